@@ -1,0 +1,252 @@
+"""An independent CasADi + IPOPT reference ("peer") for jaxsens's optimal-control problems.
+
+Discretization (the same as the library's, so that costs agree to ~1e-4):
+
+- grid t_0 < ... < t_N (the given `ts`); zero-order-hold controls, u(t) = u_k on [t_k, t_{k+1});
+- on interval k, `substeps` classical RK4 steps of size h = (t_{k+1} - t_k) / substeps integrate
+  the augmented ODE  z = (x, c),  x' = f(x, u_k),  c' = l(t, x, u_k),  from (x_k, 0); with stage
+  times t, t + h/2, t + h,
+
+      k1 = F(t, z), k2 = F(t + h/2, z + h/2 k1), k3 = F(t + h/2, z + h/2 k2), k4 = F(t + h, z + h k3),
+      z <- z + h/6 (k1 + 2 k2 + 2 k3 + k4);
+
+  this gives the interval map (x_k, u_k) -> (Phi_k(x_k, u_k), c_k(x_k, u_k));
+- discrete cost  J = sum_k c_k + m(x_N);
+- multiple shooting NLP: min J over x_0..x_N, u_0..u_{N-1} subject to x_0 = x0 (bounds) and
+  x_{k+1} = Phi_k(x_k, u_k), k = 0..N-1; the interval map is one SX Function, `map`ped over the
+  N intervals; IPOPT with the exact Hessian of the Lagrangian unless told otherwise.
+
+The variable-inertia vehicle (VIV) of MODEL.md is written here by hand (`viv_dynamics`, the
+Euler-Lagrange equations solved in closed form) so that it cross-checks the library's
+autodiff-derived model; `solve_viv` poses MODEL.md's standard and sensitivity problems.
+
+Run `python benchmarks/casadi_reference.py [--sensitivity]` to solve the VIV problem on the
+default grid from zero controls.
+"""
+
+import argparse
+import time
+
+import casadi as ca
+import numpy as np
+
+VIV_PARAMS = dict(
+    mu=0.7,
+    m_b=2.0 * np.sqrt(10.0),
+    J_b=0.04 * np.sqrt(10.0),
+    m_m=np.sqrt(10.0),
+    a=0.15,
+    b=0.10,
+    g=9.81,
+    c_lat=1.0,
+    c_lon=0.1,
+)
+VIV_Q = np.diag([15.0, 15.0, 100.0, 45.0, 0.5, 0.5, 0.1, 1.0])
+VIV_R = np.diag([1.0 / 4000.0, 900.0 / np.pi, 1.0])
+VIV_P = np.diag([2.5, 2.5, 50.0, 25.0, 2.5, 2.5, 0.25, 2.0])
+VIV_X0 = np.array([0.0, 0.0, 0.0, 0.0, 0.7, 0.0, 0.0, 0.0])
+VIV_TS = np.linspace(0.0, 10.0, 701)
+
+_SPEED = 0.7
+# Desired path segments: (start time, start point, unit direction, heading theta_d). The corners
+# are at arc lengths 2, 2.5, 4.5, 5 m, i.e. t = 20/7, 25/7, 45/7, 50/7 s; at a corner time
+# exactly the desired state is that of the segment that starts there (t >= corner).
+_SEGMENTS = (
+    (0.0, (0.0, 0.0), (1.0, 0.0), 0.0),
+    (20.0 / 7.0, (2.0, 0.0), (0.0, 1.0), np.pi / 2),
+    (25.0 / 7.0, (2.0, 0.5), (-1.0, 0.0), np.pi),
+    (45.0 / 7.0, (0.0, 0.5), (0.0, 1.0), np.pi / 2),
+    (50.0 / 7.0, (0.0, 1.0), (1.0, 0.0), 0.0),
+)
+
+
+def _rk4_interval(f, l, n, m, substeps):
+    """The SX Function (x_k, u_k, t_k, dt_k) -> (Phi_k, c_k) of `substeps` RK4 steps."""
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", m)
+    t0 = ca.SX.sym("t0")
+    dt = ca.SX.sym("dt")
+    h = dt / substeps
+
+    def rhs(t, z):
+        return ca.vertcat(f(z[:n], u), l(t, z[:n], u))
+
+    z = ca.vertcat(x, 0)
+    for j in range(substeps):
+        t = t0 + j * h
+        k1 = rhs(t, z)
+        k2 = rhs(t + h / 2, z + h / 2 * k1)
+        k3 = rhs(t + h / 2, z + h / 2 * k2)
+        k4 = rhs(t + h, z + h * k3)
+        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("interval", [x, u, t0, dt], [z[:n], z[n]])
+
+
+def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=None):
+    """Solve min sum_k c_k + m(x_N) by multiple shooting with IPOPT (see the module docstring).
+
+    `f(x, u)`, `l(t, x, u)`, `m(x)` take CasADi symbols; `x0` (n,), `ts` (N+1,), `u_guess`
+    (N, m), `x_guess` (N+1, n) defaults to the RK4 rollout of `u_guess` from `x0`.
+    Returns a dict: ts, xs (N+1, n), us (N, m), cost (the discrete cost at the solution),
+    defect (max |x_{k+1} - Phi_k|), status, iterations, solve_s, build_s, hessian.
+    """
+    start = time.perf_counter()
+    ts = np.asarray(ts, dtype=float)
+    x0 = np.asarray(x0, dtype=float)
+    u_guess = np.asarray(u_guess, dtype=float)
+    N, (n, nu) = len(ts) - 1, (len(x0), u_guess.shape[1])
+    interval = _rk4_interval(f, l, n, nu, substeps)
+    t_k, dt_k = ts[:-1][None, :], np.diff(ts)[None, :]
+    if x_guess is None:
+        x_path = interval.mapaccum(N)(x0, u_guess.T, t_k, dt_k)[0]
+        x_guess = np.vstack([x0, np.array(x_path).T])
+
+    X = ca.MX.sym("X", n, N + 1)
+    U = ca.MX.sym("U", nu, N)
+    X_next, c = interval.map(N)(X[:, :N], U, t_k, dt_k)
+    cost = ca.sum2(c) + m(X[:, N])
+    defects = ca.vec(X_next - X[:, 1:])
+    w = ca.veccat(X, U)
+    options = {"tol": 1e-10, "max_iter": 1000, "print_level": 0}
+    options.update(ipopt_options or {})
+    solver = ca.nlpsol(
+        "ms", "ipopt", {"x": w, "f": cost, "g": defects},
+        {"ipopt": options, "print_time": False},
+    )
+    lbw = np.full(w.shape[0], -np.inf)
+    ubw = np.full(w.shape[0], np.inf)
+    lbw[:n] = ubw[:n] = x0
+    w_guess = np.concatenate([np.asarray(x_guess, float).ravel(), u_guess.ravel()])
+    build_s = time.perf_counter() - start
+
+    start = time.perf_counter()
+    sol = solver(x0=w_guess, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
+    solve_s = time.perf_counter() - start
+    stats = solver.stats()
+    w_opt = np.array(sol["x"]).ravel()
+    return dict(
+        ts=ts,
+        xs=w_opt[: n * (N + 1)].reshape(N + 1, n),
+        us=w_opt[n * (N + 1):].reshape(N, nu),
+        cost=float(sol["f"]),
+        defect=float(np.max(np.abs(np.array(sol["g"])))),
+        status=stats["return_status"],
+        iterations=int(stats["iter_count"]),
+        solve_s=solve_s,
+        build_s=build_s,
+        hessian=options.get("hessian_approximation", "exact"),
+    )
+
+
+def viv_dynamics(x, u, params):
+    """The VIV's X' = [x', y', theta', Mc', x'', y'', theta'', nu] in CasADi symbols.
+
+    With s = Mc, M = m_b + m_m, c = cos(theta), sn = sin(theta), MODEL.md's Lagrangian gives
+    M(q) q'' = Q - h, q = (x, y, theta):
+
+        M x''                       - m_m s sn theta''        = Q_x - m_m (nu c  - 2 s' theta' sn - s theta'^2 c)
+        M y''                       + m_m s c  theta''        = Q_y - m_m (nu sn + 2 s' theta' c  - s theta'^2 sn)
+        -m_m s sn x'' + m_m s c y'' + (J_b + m_m s^2) theta'' = Q_theta - 2 m_m s s' theta'
+
+    Eliminating x'', y'' from the first two rows (r = Q - h):
+    theta'' = (r_theta + m_m s (sn r_x - c r_y) / M) / (J_b + m_m m_b s^2 / M),
+    x'' = (r_x + m_m s sn theta'') / M, y'' = (r_y - m_m s c theta'') / M.
+    """
+    p = params
+    theta, s, vx, vy, omega, ds = x[2], x[3], x[4], x[5], x[6], x[7]
+    F, psi, nu = u[0], u[1], u[2]
+    c, sn = ca.cos(theta), ca.sin(theta)
+    e = (ca.cos(theta + psi), ca.sin(theta + psi))
+    n = (-ca.sin(theta + psi), ca.cos(theta + psi))
+    M = p["m_b"] + p["m_m"]
+    x_cm = p["m_m"] * s / M
+    # Thrust along e, no torque; then viscous friction at the four contact points.
+    Qx, Qy, Qth = F * e[0], F * e[1], 0
+    for side in (1.0, -1.0):
+        N_i = M * p["g"] / 4 * (1 + side * x_cm / p["a"])
+        for b_i in (p["b"], -p["b"]):
+            a_i = side * p["a"]
+            rx, ry = a_i * c - b_i * sn, a_i * sn + b_i * c
+            vix, viy = vx - omega * ry, vy + omega * rx
+            v_n = vix * n[0] + viy * n[1]
+            v_e = vix * e[0] + viy * e[1]
+            Fx = -p["mu"] * N_i * (p["c_lat"] * v_n * n[0] + p["c_lon"] * v_e * e[0])
+            Fy = -p["mu"] * N_i * (p["c_lat"] * v_n * n[1] + p["c_lon"] * v_e * e[1])
+            Qx, Qy, Qth = Qx + Fx, Qy + Fy, Qth + rx * Fy - ry * Fx
+    mm = p["m_m"]
+    r_x = Qx - mm * (nu * c - 2 * ds * omega * sn - s * omega**2 * c)
+    r_y = Qy - mm * (nu * sn + 2 * ds * omega * c - s * omega**2 * sn)
+    r_th = Qth - 2 * mm * s * ds * omega
+    ddth = (r_th + mm * s * (sn * r_x - c * r_y) / M) / (p["J_b"] + mm * p["m_b"] * s**2 / M)
+    ddx = (r_x + mm * s * sn * ddth) / M
+    ddy = (r_y - mm * s * c * ddth) / M
+    return ca.vertcat(vx, vy, omega, ds, ddx, ddy, ddth, nu)
+
+
+def _desired(t, where):
+    """MODEL.md's desired state built with `where(cond, a, b)` (numpy or CasADi)."""
+    out = None
+    for t_s, (x_s, y_s), (dx, dy), heading in _SEGMENTS:
+        seg = [x_s + _SPEED * dx * (t - t_s), y_s + _SPEED * dy * (t - t_s), heading, 0.0,
+               _SPEED * dx, _SPEED * dy, 0.0, 0.0]
+        out = seg if out is None else [where(t >= t_s, a, b) for a, b in zip(seg, out)]
+    return out
+
+
+def viv_desired_state(t):
+    """The desired state Xd(t) (8,) of MODEL.md at a float time t."""
+    return np.array(_desired(float(t), lambda cond, a, b: a if cond else b), dtype=float)
+
+
+def viv_desired_state_casadi(t):
+    """The desired state Xd(t) as an (8, 1) CasADi expression of a symbolic time t."""
+    return ca.vertcat(*_desired(t, ca.if_else))
+
+
+def solve_viv(ts=VIV_TS, sensitivity=False, u_guess=None, substeps=1, ipopt_options=None,
+              params=None):
+    """MODEL.md's VIV problem, standard or (sensitivity=True) sensitivity-augmented.
+
+    Standard: l = 1/2 (X - Xd)' Q (X - Xd) + 1/2 U' R U, m = 1/2 (X(T) - Xd(T))' P (X(T) - Xd(T)).
+    Sensitivity: state [X, S], S = dX/dmu, S' = f_x S + f_mu, S(0) = 0; l adds 1/2 S' S, m is
+    unchanged (zero terminal weight on S). Returns `solve_ms`'s dict.
+    """
+    params = dict(VIV_PARAMS, **(params or {}))
+    ts = np.asarray(ts, dtype=float)
+    u_guess = np.zeros((len(ts) - 1, 3)) if u_guess is None else u_guess
+    xd_T = viv_desired_state(ts[-1])
+
+    def m(x):
+        d = x[:8] - xd_T
+        return 0.5 * ca.bilin(VIV_P, d, d)
+
+    if not sensitivity:
+        f = lambda x, u: viv_dynamics(x, u, params)
+        x0 = VIV_X0
+    else:
+        xs, S, us, mu = ca.SX.sym("x", 8), ca.SX.sym("S", 8), ca.SX.sym("u", 3), ca.SX.sym("mu")
+        fx = viv_dynamics(xs, us, dict(params, mu=mu))
+        fbar = ca.vertcat(fx, ca.jtimes(fx, xs, S) + ca.jacobian(fx, mu))
+        fbar = ca.Function("fbar", [xs, S, us, mu], [fbar])
+        f = lambda x, u: fbar(x[:8], x[8:], u, params["mu"])
+        x0 = np.concatenate([VIV_X0, np.zeros(8)])
+
+    def l(t, x, u):
+        d = x[:8] - viv_desired_state_casadi(t)
+        run = 0.5 * ca.bilin(VIV_Q, d, d) + 0.5 * ca.bilin(VIV_R, u, u)
+        return run + 0.5 * ca.sumsqr(x[8:]) if sensitivity else run
+
+    return solve_ms(f, l, m, x0, ts, u_guess, substeps=substeps, ipopt_options=ipopt_options)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sensitivity", action="store_true", help="the augmented problem")
+    parser.add_argument("--limited-memory", action="store_true", help="L-BFGS Hessian")
+    args = parser.parse_args()
+    options = {"print_level": 5}
+    if args.limited_memory:
+        options["hessian_approximation"] = "limited-memory"
+    result = solve_viv(sensitivity=args.sensitivity, ipopt_options=options)
+    for key in ("cost", "defect", "status", "iterations", "build_s", "solve_s", "hessian"):
+        print(f"{key}: {result[key]}")

@@ -1,0 +1,18 @@
+"""jaxsens: sensitivity-aware trajectory optimization (PRONTO) in JAX."""
+
+from ._cost import AbstractCost as AbstractCost, QuadraticCost as QuadraticCost
+from ._integrate import RK4 as RK4
+from ._problem import Problem as Problem
+from ._pronto import Regulator as Regulator, pronto as pronto
+from ._search import Armijo as Armijo
+from ._sensitivity import (
+    SensitivityCost as SensitivityCost,
+    augment_sensitivity as augment_sensitivity,
+    with_sensitivity as with_sensitivity,
+)
+from ._simulate import l2_error as l2_error, rollout as rollout
+from ._solution import RESULTS as RESULTS, Solution as Solution, Stats as Stats
+from ._trajectory import Trajectory as Trajectory
+from ._tvlqr import tvlqr as tvlqr
+
+__version__ = "0.1.0"

@@ -1,0 +1,109 @@
+"""Costs: h(xi) = integral_{T0}^{T} l(t, x, u) dt + m(x(T)).
+
+The paper's tracking cost (its equations (6)-(7)) is `QuadraticCost`:
+
+    l(t, x, u) = 1/2 (x - x_d(t))' Q (x - x_d(t)) + 1/2 (u - u_d(t))' R (u - u_d(t)),
+    m(x)       = 1/2 (x - x_d(T))' P (x - x_d(T)).
+
+Any object with `running(t, x, u)` and `terminal(x)` methods is a cost; PRONTO differentiates it
+with JAX.
+"""
+
+import abc
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._misc import as_pytree_callable, check_positive_definite, check_positive_semidefinite, check_square
+from ._trajectory import Trajectory
+
+
+class AbstractCost(eqx.Module):
+    """A cost h = integral l(t, x, u) dt + m(x(T)). The final time is set by the problem."""
+
+    @abc.abstractmethod
+    def running(self, t, x, u) -> Float[Array, ""]:
+        """The running cost l(t, x, u)."""
+
+    @abc.abstractmethod
+    def terminal(self, x) -> Float[Array, ""]:
+        """The terminal cost m(x(T))."""
+
+
+def _reference(ref):
+    """A reference as a function of t: a callable, a `Trajectory` (its states or controls), or None (zero)."""
+    if ref is None:
+        return None
+    if isinstance(ref, Trajectory):
+        return ref
+    return as_pytree_callable(ref)
+
+
+class QuadraticCost(AbstractCost):
+    """The tracking cost of the paper's equations (6)-(7).
+
+        l = 1/2 (x - x_ref(t))' Q (x - x_ref(t)) + 1/2 (u - u_ref(t))' R (u - u_ref(t)),
+        m = 1/2 (x - x_ref(T))' P (x - x_ref(T)).
+
+    **Arguments:**
+    - `Q`: (n, n) state weight, positive semidefinite.
+    - `R`: (m, m) control weight, positive definite.
+    - `P`: (n, n) terminal weight, positive semidefinite (default: zero).
+    - `x_ref`: the desired state, a jit-traceable callable of t returning (n,), or a
+      `Trajectory` (its interpolated states); default zero.
+    - `u_ref`: the desired control, likewise (a `Trajectory` gives its controls); default zero.
+    - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
+      to its grid's last time.
+
+    **Raises:** `ValueError` if the weights are not square of matching sizes, or R is not
+    positive definite.
+    """
+
+    Q: Float[Array, "n n"]
+    R: Float[Array, "m m"]
+    P: Float[Array, "n n"]
+    x_ref: object = None
+    u_ref: object = None
+    T: Float[Array, ""] | None = None
+
+    def __init__(self, Q, R, P=None, x_ref=None, u_ref=None, T=None):
+        self.Q = jnp.asarray(Q)
+        self.R = jnp.asarray(R)
+        self.P = jnp.zeros_like(self.Q) if P is None else jnp.asarray(P)
+        self.x_ref = _reference(x_ref)
+        self.u_ref = _reference(u_ref)
+        self.T = None if T is None else jnp.asarray(T)
+
+    def __check_init__(self):
+        check_square("Q", self.Q)
+        check_square("R", self.R)
+        check_square("P", self.P, self.Q.shape[0])
+        check_positive_semidefinite("Q", self.Q)
+        check_positive_definite("R", self.R)
+        check_positive_semidefinite("P", self.P)
+
+    def desired_state(self, t):
+        if self.x_ref is None:
+            return jnp.zeros(self.Q.shape[0], self.Q.dtype)
+        if isinstance(self.x_ref, Trajectory):
+            return self.x_ref.evaluate(t)[0]
+        return self.x_ref(t)
+
+    def desired_control(self, t):
+        if self.u_ref is None:
+            return jnp.zeros(self.R.shape[0], self.R.dtype)
+        if isinstance(self.u_ref, Trajectory):
+            return self.u_ref.evaluate(t)[1]
+        return self.u_ref(t)
+
+    def running(self, t, x, u):
+        dx = x - self.desired_state(t)
+        du = u - self.desired_control(t)
+        return 0.5 * (dx @ self.Q @ dx + du @ self.R @ du)
+
+    def terminal(self, x):
+        if self.T is None:
+            raise ValueError("QuadraticCost.T is unset: build the cost into a `Problem`, which sets it.")
+        dx = x - self.desired_state(self.T)
+        return 0.5 * dx @ self.P @ dx

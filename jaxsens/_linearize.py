@@ -1,0 +1,104 @@
+"""Linearization of the discretized problem along a trajectory, by automatic differentiation.
+
+With (x_{k+1}, c_k) = Phi_k(x_k, u_k) the interval map (see `_integrate`), the perturbation
+zeta = (z, v) of a trajectory obeys the exact discrete linearization
+
+    z_{k+1} = A_k z_k + B_k v_k,   A_k = d x_{k+1} / d x_k,   B_k = d x_{k+1} / d u_k,
+
+and the cost's derivative is Dh(xi).zeta = sum_k (q_k' z_k + r_k' v_k) + p' z_{N-1} with
+q_k = dc_k/dx_k, r_k = dc_k/du_k, p = grad m(x_{N-1}). All of these come from one `jax.jacfwd`
+of Phi_k per interval, vmapped over the grid.
+
+The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weights W_k on
+(z_k, v_k) and W_P on z_{N-1}:
+- `"identity"`: W_k = dt_k I, W_P = I;
+- `"cost"`: W_k = dt_k d^2 l / d(x, u)^2 at (t_k, x_k, u_k), W_P = d^2 m / dx^2 (for the
+  paper's quadratic cost, (Q dt_k, R dt_k) and P: the model of its equation (3));
+- second order: W_k = d^2 / d(x, u)^2 [c_k + lambda_{k+1}' Phi_k], the Hessian of the
+  discrete Lagrangian with the costate lambda_{N-1} = p, lambda_k = q_k + A_k' lambda_{k+1},
+  which makes the LQ step Newton's step.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._problem import Problem
+from ._trajectory import Trajectory
+
+
+class Linearization(eqx.Module):
+    """The discrete linearization of a problem along a trajectory (see the module docstring)."""
+
+    A: Float[Array, "K n n"]
+    B: Float[Array, "K n m"]
+    q: Float[Array, "K n"]
+    r: Float[Array, "K m"]
+    p: Float[Array, " n"]
+
+
+def _joint(problem: Problem, n: int):
+    """Phi_k as a function of the stacked (x, u), returning the stacked (x_{k+1}, c_k)."""
+
+    def phi(k, xu):
+        x_next, c = problem.interval(k, xu[:n], xu[n:])
+        return jnp.concatenate([x_next, c[None]])
+
+    return phi
+
+
+def linearize(problem: Problem, trajectory: Trajectory) -> Linearization:
+    """A_k, B_k and the cost gradients along `trajectory`, from `jax.jacfwd` of Phi_k."""
+    n = trajectory.n
+    phi = _joint(problem, n)
+    k = jnp.arange(trajectory.ts.shape[0] - 1)
+    xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
+    J = jax.vmap(jax.jacfwd(phi, argnums=1))(k, xu)
+    p = jax.grad(problem.cost.terminal)(trajectory.xs[-1])
+    return Linearization(A=J[:, :n, :n], B=J[:, :n, n:], q=J[:, n, :n], r=J[:, n, n:], p=p)
+
+
+def costate(lin: Linearization) -> Float[Array, "N n"]:
+    """The discrete costate: lambda_{N-1} = p, lambda_k = q_k + A_k' lambda_{k+1}."""
+
+    def back(lam, Aq):
+        A, q = Aq
+        lam = q + A.T @ lam
+        return lam, lam
+
+    _, lams = jax.lax.scan(back, lin.p, (lin.A, lin.q), reverse=True)
+    return jnp.concatenate([lams, lin.p[None]])
+
+
+def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):
+    """The first-order model's weights (W_k stacked on (x, u), and W_P); see the module docstring."""
+    n, m = trajectory.n, trajectory.m
+    dt = jnp.diff(trajectory.ts)
+    if metric == "identity":
+        W = dt[:, None, None] * jnp.eye(n + m, dtype=dt.dtype)
+        return W, jnp.eye(n, dtype=dt.dtype)
+    if metric == "cost":
+
+        def l(t, xu):
+            return problem.cost.running(t, xu[:n], xu[n:])
+
+        xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
+        W = dt[:, None, None] * jax.vmap(jax.hessian(l, argnums=1))(trajectory.ts[:-1], xu)
+        return W, jax.hessian(problem.cost.terminal)(trajectory.xs[-1])
+    raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
+
+
+def lagrangian_weights(problem: Problem, trajectory: Trajectory, lin: Linearization):
+    """The second-order model: Hessians of c_k + lambda_{k+1}' Phi_k in (x_k, u_k), and of m."""
+    n = trajectory.n
+    phi = _joint(problem, n)
+    lam = costate(lin)
+
+    def lagrangian(k, xu, lam_next):
+        return phi(k, xu) @ jnp.concatenate([lam_next, jnp.ones((1,), lam_next.dtype)])
+
+    k = jnp.arange(trajectory.ts.shape[0] - 1)
+    xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
+    W = jax.vmap(jax.hessian(lagrangian, argnums=1))(k, xu, lam[1:])
+    return W, jax.hessian(problem.cost.terminal)(trajectory.xs[-1])

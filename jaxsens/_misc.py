@@ -1,0 +1,53 @@
+"""Small helpers shared by the modules."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+import numpy as np
+
+
+def as_pytree_callable(fn):
+    """Wrap a plain function so that it is static in a pytree (`jax.jit` then accepts it).
+
+    Callables that are already pytrees (equinox Modules, `jtu.Partial`) are left as they are,
+    so that their array leaves stay differentiable and vmappable.
+    """
+    if isinstance(fn, (eqx.Module, jtu.Partial)):
+        return fn
+    if not callable(fn):
+        raise TypeError(f"expected a callable, got {type(fn).__name__}")
+    return jtu.Partial(fn)
+
+
+def is_concrete(*arrays) -> bool:
+    return not any(isinstance(a, jax.core.Tracer) for a in jtu.tree_leaves(arrays))
+
+
+def check_square(name: str, M, dim: int | None = None):
+    """Raise `ValueError` unless `M` is a square matrix (of size `dim`, if given)."""
+    shape = jnp.shape(M)
+    if len(shape) != 2 or shape[0] != shape[1] or (dim is not None and shape[0] != dim):
+        want = f"({dim}, {dim})" if dim is not None else "square"
+        raise ValueError(f"`{name}` must be a {want} matrix, got shape {shape}.")
+
+
+def check_positive_definite(name: str, M):
+    """Raise `ValueError` if a concrete matrix `M` is not symmetric positive definite."""
+    if not is_concrete(M):
+        return
+    M = np.asarray(M)
+    if not np.allclose(M, M.T) or not np.all(np.linalg.eigvalsh(M) > 0):
+        raise ValueError(
+            f"`{name}` must be symmetric positive definite (the LQ steps divide by it); "
+            f"its eigenvalues are {np.linalg.eigvalsh((M + M.T) / 2)}. Use e.g. a small "
+            f"positive diagonal instead of zeros."
+        )
+
+
+def check_positive_semidefinite(name: str, M):
+    if not is_concrete(M):
+        return
+    M = np.asarray(M)
+    if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -1e-12 * max(1.0, np.abs(M).max()):
+        raise ValueError(f"`{name}` must be symmetric positive semidefinite.")

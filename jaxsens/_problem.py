@@ -1,0 +1,99 @@
+"""The optimal control problem: minimize h(xi) subject to x' = f(t, x, u, p), x(T0) = x0."""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PyTree
+
+from ._cost import AbstractCost, QuadraticCost
+from ._integrate import RK4, interval_flow
+from ._misc import as_pytree_callable
+from ._trajectory import Trajectory, check_grid
+
+
+class Problem(eqx.Module):
+    """An optimal control problem on a time grid.
+
+        minimize   h(xi) = integral_{ts[0]}^{ts[-1]} l(t, x, u) dt + m(x(ts[-1]))
+        subject to x' = f(t, x, u, params),  x(ts[0]) = x0,
+
+    with the controls held constant over each interval of `ts` (see `Trajectory`).
+
+    **Arguments:**
+    - `dynamics`: `f(t, x, u, params) -> x'`, a plain (jit-traceable) JAX function.
+    - `cost`: an `AbstractCost` (e.g. `QuadraticCost`) or any object with `running(t, x, u)` and
+      `terminal(x)`.
+    - `x0`: the initial state, shape (n,).
+    - `ts`: the grid that trajectories live on, shape (N,), strictly increasing.
+    - `params`: the nominal parameters, any pytree of arrays (vmappable, differentiable).
+    - `solver`: the diffrax Runge-Kutta solver used on each interval (default `RK4()`).
+    - `substeps`: Runge-Kutta steps per grid interval (default 1).
+
+    **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, the cost's
+    weights do not match `x0`, or `dynamics` does not return a vector of the state's shape.
+    """
+
+    dynamics: object
+    cost: AbstractCost
+    x0: Float[Array, " n"]
+    ts: Float[Array, " N"]
+    params: PyTree
+    solver: diffrax.AbstractSolver = RK4()
+    substeps: int = eqx.field(static=True, default=1)
+
+    def __init__(self, dynamics, cost, x0, ts, params=None, *, solver=RK4(), substeps=1):
+        self.dynamics = as_pytree_callable(dynamics)
+        self.x0 = jnp.asarray(x0)
+        self.ts = jnp.asarray(ts)
+        if isinstance(cost, QuadraticCost) and cost.T is None:
+            cost = eqx.tree_at(lambda c: c.T, cost, self.ts[-1], is_leaf=lambda x: x is None)
+        self.cost = cost
+        self.params = params
+        self.solver = solver
+        if int(substeps) < 1:
+            raise ValueError(f"`substeps` must be a positive integer, got {substeps}.")
+        self.substeps = int(substeps)
+
+    def __check_init__(self):
+        if self.x0.ndim != 1:
+            raise ValueError(f"`x0` must be a vector of shape (n,), got shape {self.x0.shape}.")
+        check_grid(self.ts)
+        if isinstance(self.cost, QuadraticCost) and self.cost.Q.shape[0] != self.n:
+            raise ValueError(
+                f"the cost's Q is {self.cost.Q.shape} but `x0` has {self.n} states: pass a "
+                f"({self.n}, {self.n}) Q (and P)."
+            )
+
+    @property
+    def n(self) -> int:
+        return self.x0.shape[0]
+
+    def check_controls(self, m: int):
+        """Raise `ValueError` unless the dynamics and the cost accept m controls."""
+        if isinstance(self.cost, QuadraticCost) and self.cost.R.shape[0] != m:
+            raise ValueError(
+                f"the guess has {m} controls but the cost's R is {self.cost.R.shape}: pass a guess "
+                f"with controls of shape (N, {self.cost.R.shape[0]})."
+            )
+        u = jnp.zeros(m, self.x0.dtype)
+        out = jax.eval_shape(self.dynamics, self.ts[0], self.x0, u, self.params)
+        if out.shape != self.x0.shape:
+            raise ValueError(
+                f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
+                f"derivative, shape {self.x0.shape} like `x0`."
+            )
+
+    def interval(self, k, x, u, params=None):
+        """(x_{k+1}, c_k) = Phi_k(x, u): the state and running cost over interval k."""
+        params = self.params if params is None else params
+        return interval_flow(
+            self.dynamics, self.solver, self.substeps, self.ts[k], self.ts[k + 1], x, u, params,
+            running=self.cost.running,
+        )
+
+    def cost_of(self, trajectory: Trajectory) -> Float[Array, ""]:
+        """h(xi) of a feasible trajectory, by the same quadrature as the solver."""
+        k = jnp.arange(self.ts.shape[0] - 1)
+        _, c = jax.vmap(self.interval)(k, trajectory.xs[:-1], trajectory.us[:-1])
+        return jnp.sum(c) + self.cost.terminal(trajectory.xs[-1])

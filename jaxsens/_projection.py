@@ -1,0 +1,46 @@
+"""The projection operator of PRONTO (DESIGN.md, step 2).
+
+Given any curve (alpha, mu) on the grid and regulator gains K_r, the projection is the feasible
+trajectory of the closed loop
+
+    u_k = mu_k + K_r,k (alpha_k - x_k),   (x_{k+1}, c_k) = Phi_k(x_k, u_k),   x_0 = x0,
+
+(the control held over each interval, see `Trajectory`), together with its cost
+h = sum_k c_k + m(x_{N-1}). A feasible (alpha, mu) is its own projection, and a trajectory that
+comes out of it is exactly one the dynamics produce: every PRONTO iterate is feasible.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from ._integrate import interval_flow
+from ._trajectory import Trajectory
+
+
+def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, running=None):
+    """Simulate u_k = mu_k + gains_k (alpha_k - x_k) on the grid `ts`.
+
+    **Returns:** `(trajectory, c)`: the feasible `Trajectory` and the running cost of each
+    interval (zeros if `running` is None).
+    """
+
+    def step(x, stage):
+        t0, t1, a, m, K = stage
+        u = m + K @ (a - x)
+        x_next, c = interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running)
+        return x_next, (x, u, c)
+
+    stages = (ts[:-1], ts[1:], alpha[:-1], mu[:-1], gains[:-1])
+    x_last, (xs, us, c) = jax.lax.scan(step, x0, stages)
+    xs = jnp.concatenate([xs, x_last[None]])
+    us = jnp.concatenate([us, us[-1:]])
+    return Trajectory(ts, xs, us), c
+
+
+def projection(problem, alpha, mu, gains):
+    """P(alpha, mu) for `problem`: the feasible trajectory and its cost h."""
+    trajectory, c = closed_loop(
+        problem.dynamics, problem.solver, problem.substeps, problem.ts, problem.x0,
+        alpha, mu, gains, problem.params, running=problem.cost.running,
+    )
+    return trajectory, jnp.sum(c) + problem.cost.terminal(trajectory.xs[-1])

@@ -1,0 +1,205 @@
+"""PRONTO: the projection-operator-based Newton method for trajectory optimization (Hauser).
+
+Each iteration, from the feasible trajectory xi_i (DESIGN.md, steps 2-5):
+1. linearize the discretized problem along xi_i (`_linearize`);
+2. the regulator K_r(t): time-varying LQR along xi_i, weights (Q_r, R_r) (`Regulator`);
+3. the descent direction zeta = (z, v): the LQ problem
+       min Dh(xi).zeta + 1/2 sum_k zeta_k' W_k zeta_k,   z_{k+1} = A_k z_k + B_k v_k, z_0 = 0,
+   with W the first-order metric ("cost" or "identity") or, at `order=2`, the Hessian of the
+   Lagrangian (Newton's step), falling back to first order where its Riccati recursion fails;
+4. stop if -Dh(xi).zeta < tol;
+5. Armijo backtracking on h(P(xi + gamma zeta)), P the projection with K_r.
+The loop is one bounded `while_loop`, so `pronto` is jittable, vmappable and pure.
+"""
+
+import equinox as eqx
+import equinox.internal as eqxi
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+
+from ._linearize import lagrangian_weights, linearize, metric_weights
+from ._problem import Problem
+from ._projection import projection
+from ._riccati import lq_solve, riccati
+from ._search import Armijo
+from ._solution import RESULTS, Solution, Stats
+from ._trajectory import Trajectory
+
+
+class Regulator(eqx.Module):
+    """The projection's time-varying LQR weights: u = mu + K_r (alpha - x).
+
+    By default (`Q = R = None`) the cost's curvature: d^2 l / d(x, u)^2 along the trajectory
+    (for the paper's quadratic cost, its Q and R) and d^2 m / dx^2 (its P). Or give both:
+    - `Q`: (n, n), `R`: (m, m), and optionally `P`: (n, n) (default zero).
+    """
+
+    Q: object = None
+    R: object = None
+    P: object = None
+
+    def __check_init__(self):
+        if (self.Q is None) != (self.R is None):
+            raise ValueError("`Regulator` takes both `Q` and `R`, or neither (the cost's curvature).")
+
+    def weights(self, problem, trajectory):
+        """The regulator's LQ weights (W_k on (x, u), W_P) along `trajectory`."""
+        if self.Q is None:
+            return metric_weights(problem, trajectory, "cost")
+        Q, R = jnp.asarray(self.Q), jnp.asarray(self.R)
+        P = jnp.zeros_like(Q) if self.P is None else jnp.asarray(self.P)
+        dt = jnp.diff(trajectory.ts)[:, None, None]
+        return dt * jsl.block_diag(Q, R), P
+
+
+class _State(eqx.Module):
+    trajectory: Trajectory
+    cost: jax.Array
+    step: jax.Array
+    result: RESULTS
+    done: jax.Array
+    stats: Stats
+
+
+def _as_guess(problem: Problem, guess) -> Trajectory:
+    """A guess as a (possibly infeasible) curve: a Trajectory, or controls (N, m) from x0."""
+    N = problem.ts.shape[0]
+    if isinstance(guess, Trajectory):
+        if guess.xs.shape != (N, problem.n):
+            raise ValueError(f"`guess.xs` must have shape ({N}, {problem.n}), got {guess.xs.shape}.")
+        return guess
+    us = jnp.asarray(guess)
+    if us.ndim != 2 or us.shape[0] != N:
+        raise ValueError(
+            f"`guess` must be a Trajectory or controls of shape (N, m) = ({N}, m) on the problem's "
+            f"grid, got shape {us.shape}."
+        )
+    return Trajectory(problem.ts, jnp.broadcast_to(problem.x0, (N, problem.n)), us)
+
+
+def _descent(problem, trajectory, lin, order, metric):
+    """The descent direction (LQSolution) and the order actually used."""
+    first = metric_weights(problem, trajectory, metric)
+    desc1 = lq_solve(lin.A, lin.B, *first, lin.q, lin.r, lin.p)
+    if order == 1:
+        return desc1, jnp.array(1)
+    desc2 = lq_solve(lin.A, lin.B, *lagrangian_weights(problem, trajectory, lin), lin.q, lin.r, lin.p)
+    dh2 = _dh_zeta(lin, desc2)
+    newton = desc2.ok & jnp.isfinite(dh2) & (dh2 < 0)
+    desc = jax.tree.map(lambda a, b: jnp.where(newton, a, b), desc2, desc1)
+    return desc, jnp.where(newton, 2, 1)
+
+
+def _dh_zeta(lin, desc):
+    """Dh(xi).zeta = sum_k (q_k' z_k + r_k' v_k) + p' z_{N-1}."""
+    return jnp.sum(lin.q * desc.z[:-1]) + jnp.sum(lin.r * desc.v) + lin.p @ desc.z[-1]
+
+
+def _regulator_gains(problem, trajectory, lin, regulator):
+    W, WP = regulator.weights(problem, trajectory)
+    K, _, ok = riccati(lin.A, lin.B, W, WP)
+    return -jnp.concatenate([K, K[-1:]]), ok
+
+
+def pronto(
+    problem: Problem,
+    guess,
+    *,
+    order: int = 1,
+    metric: str = "cost",
+    regulator: Regulator = Regulator(),
+    search: Armijo = Armijo(),
+    max_steps: int = 100,
+    tol: float = 1e-8,
+    throw: bool = True,
+    verbose: bool = False,
+) -> Solution:
+    """Solve `problem` with PRONTO from `guess`; every iterate is a feasible trajectory.
+
+    **Arguments:**
+    - `problem`: a `Problem`.
+    - `guess`: a `Trajectory` on the problem's grid (any curve: it is projected first) or a
+      control sequence of shape (N, m) (simulated open loop from x0).
+    - `order`: 1 (the paper's first-order step) or 2 (Newton's step, falling back to first
+      order at iterations where the Newton model is not positive definite).
+    - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
+    - `regulator`: the projection's LQR weights (`Regulator`).
+    - `search`: the line search (`Armijo`).
+    - `max_steps`: the most descent iterations.
+    - `tol`: stop when -Dh(xi).zeta < tol.
+    - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`).
+    - `verbose`: print each iteration from inside jit.
+
+    **Returns:** a `Solution`.
+
+    **Raises:** `ValueError` for a guess of the wrong shape, dynamics of the wrong output shape,
+    or a bad `order`/`metric`; with `throw=True`, an error naming the `RESULTS` code.
+    """
+    if order not in (1, 2):
+        raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
+    if metric not in ("cost", "identity"):
+        raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
+    guess = _as_guess(problem, guess)
+    problem.check_controls(guess.m)
+
+    lin0 = linearize(problem, guess)
+    gains0, _ = _regulator_gains(problem, guess, lin0, regulator)
+    trajectory, cost = projection(problem, guess.xs, guess.us, gains0)
+
+    zeros = jnp.zeros(max_steps, cost.dtype)
+    stats = Stats(
+        iterations=jnp.array(0),
+        cost=jnp.full(max_steps + 1, jnp.nan, cost.dtype).at[0].set(cost),
+        dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(max_steps, int), order=jnp.zeros(max_steps, int),
+    )
+    finite = jnp.isfinite(cost)
+    init = _State(trajectory, cost, jnp.array(0), RESULTS.where(finite, RESULTS.successful, RESULTS.nonfinite),
+                  ~finite, stats)
+
+    def body(s: _State) -> _State:
+        lin = linearize(problem, s.trajectory)
+        gains, _ = _regulator_gains(problem, s.trajectory, lin, regulator)
+        desc, used = _descent(problem, s.trajectory, lin, order, metric)
+        dh = _dh_zeta(lin, desc)
+        converged = -dh < tol
+
+        def trial(gamma):
+            vs = jnp.concatenate([desc.v, desc.v[-1:]])
+            return projection(problem, s.trajectory.xs + gamma * desc.z, s.trajectory.us + gamma * vs, gains)
+
+        found = search(trial, s.cost, dh)
+        take = ~converged & found.accepted
+        trajectory = jax.tree.map(lambda a, b: jnp.where(take, a, b), found.trajectory, s.trajectory)
+        cost = jnp.where(take, found.cost, s.cost)
+        result = RESULTS.where(converged | take, RESULTS.successful, RESULTS.line_search_failed)
+        result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
+        result = RESULTS.where(jnp.isfinite(dh), result, RESULTS.nonfinite)
+        i = s.step
+        stats = Stats(
+            iterations=i + take.astype(int),
+            cost=s.stats.cost.at[i + 1].set(jnp.where(take, cost, jnp.nan)),
+            dh_zeta=s.stats.dh_zeta.at[i].set(dh),
+            step=s.stats.step.at[i].set(jnp.where(take, found.step, 0.0)),
+            backtracks=s.stats.backtracks.at[i].set(found.backtracks),
+            order=s.stats.order.at[i].set(used),
+        )
+        if verbose:
+            jax.debug.print(
+                "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  order {o}",
+                i=i, c=cost, d=dh, g=found.step, o=used,
+            )
+        done = ~take
+        return _State(trajectory, cost, i + take.astype(int), result, done, stats)
+
+    def cond(s: _State):
+        return ~s.done & (s.step < max_steps)
+
+    final = eqxi.while_loop(cond, body, init, max_steps=max_steps, kind="lax")
+    result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
+    lin = linearize(problem, final.trajectory)
+    gains, _ = _regulator_gains(problem, final.trajectory, lin, regulator)
+    sol = Solution(final.trajectory, gains, final.cost, result, final.stats)
+    if throw:
+        sol = result.error_if(sol, result != RESULTS.successful)
+    return sol

@@ -1,0 +1,61 @@
+"""Armijo backtracking on the projected cost (DESIGN.md, step 4).
+
+A step gamma along the descent direction zeta is accepted when
+
+    h(P(xi + gamma zeta)) <= h(xi) + alpha gamma Dh(xi).zeta,
+
+trying gamma = 1, beta, beta^2, ... at most `max_backtracks` times. A trial whose cost is not
+finite (the closed loop blew up) is rejected like any other.
+"""
+
+import equinox as eqx
+import equinox.internal as eqxi
+import jax.numpy as jnp
+
+
+class SearchResult(eqx.Module):
+    trajectory: object
+    cost: object
+    step: object
+    backtracks: object
+    accepted: object
+
+
+class Armijo(eqx.Module):
+    """Armijo backtracking (PRONTO's usual alpha = 0.4, beta = 0.7).
+
+    **Arguments:**
+    - `alpha`: the sufficient-decrease fraction, in (0, 1/2).
+    - `beta`: the reduction factor of gamma, in (0, 1).
+    - `max_backtracks`: how many reductions to try before giving up.
+    """
+
+    alpha: float = 0.4
+    beta: float = 0.7
+    max_backtracks: int = eqx.field(static=True, default=25)
+
+    def __check_init__(self):
+        if not 0 < self.alpha < 0.5:
+            raise ValueError(f"`Armijo(alpha=...)` must lie in (0, 0.5), got {self.alpha}.")
+        if not 0 < self.beta < 1:
+            raise ValueError(f"`Armijo(beta=...)` must lie in (0, 1), got {self.beta}.")
+
+    def __call__(self, trial, cost, dh_zeta) -> SearchResult:
+        """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost`."""
+
+        def accepted(gamma, c):
+            return jnp.isfinite(c) & (c <= cost + self.alpha * gamma * dh_zeta)
+
+        def cond(carry):
+            gamma, i, traj, c = carry
+            return ~accepted(gamma, c) & (i < self.max_backtracks)
+
+        def body(carry):
+            gamma, i, _, _ = carry
+            gamma = gamma * self.beta
+            return (gamma, i + 1, *trial(gamma))
+
+        gamma0 = jnp.ones_like(cost)
+        init = (gamma0, jnp.array(0), *trial(gamma0))
+        gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks, kind="lax")
+        return SearchResult(traj, c, gamma, i, accepted(gamma, c))

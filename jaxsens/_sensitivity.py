@@ -1,0 +1,126 @@
+"""Parametric sensitivity augmentation (the paper's Section III, equations (8)-(13)).
+
+The sensitivity S = dx/dp of the trajectory to the parameters p solves the variational equation
+
+    S' = f_x(t, x, u, p) S + f_p(t, x, u, p),   S(T0) = 0,
+
+and the augmented state xbar = [x, vec(S)] has the dynamics fbar = [f; f_x S + f_p]. Its
+linearization (the paper's blocks (10)-(13), which hold second derivatives of f) is simply
+`jax.jacfwd` of fbar, so PRONTO runs unchanged on the augmented problem with the cost
+Qbar = blkdiag(Q, W_S), Pbar = blkdiag(P, W_S,T): it trades tracking for a trajectory whose
+sensitivity to p is small.
+
+S has shape (n, k), S[i, j] = dx_i / dp_j, with p the chosen part of the parameter pytree
+flattened in `jax.flatten_util.ravel_pytree` order, and vec(S) = S.reshape(-1) (row-major).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+
+from ._cost import AbstractCost
+from ._misc import check_square
+from ._problem import Problem
+
+
+def _parameter_split(params, wrt):
+    """The flat vector of the chosen parameters, and the map back to a full parameter pytree."""
+    if wrt is None:
+        flat, unravel = ravel_pytree(params)
+        return flat, unravel
+    flat, unravel = ravel_pytree(wrt(params))
+    return flat, lambda v: eqx.tree_at(wrt, params, unravel(v))
+
+
+def sensitivity_size(params, wrt=None) -> int:
+    """k, the number of parameters that `augment_sensitivity(..., wrt)` differentiates by."""
+    return _parameter_split(params, wrt)[0].shape[0]
+
+
+def augment_sensitivity(dynamics, wrt=None):
+    """The sensitivity-augmented dynamics fbar(t, xbar, u, params) (see the module docstring).
+
+    **Arguments:**
+    - `dynamics`: `f(t, x, u, params) -> x'`.
+    - `wrt`: which parameters: `None` for all leaves of `params`, or a function selecting part
+      of the pytree (as `eqx.tree_at`'s `where`, e.g. `lambda p: p.mu`).
+
+    **Returns:** `fbar(t, xbar, u, params)`, with xbar = concatenate([x, S.reshape(-1)]).
+    Each column of f_x S + f_p is one forward-mode product (`jax.jvp`), so f_x is never formed.
+    """
+
+    def fbar(t, xbar, u, params):
+        p, full = _parameter_split(params, wrt)
+        k = p.shape[0]
+        n = xbar.shape[0] // (k + 1)
+        x, S = xbar[:n], xbar[n:].reshape(n, k)
+
+        def f(x, p):
+            return dynamics(t, x, u, full(p))
+
+        tangent = lambda s, e: jax.jvp(f, (x, p), (s, e))
+        dx, dS = jax.vmap(tangent, in_axes=(1, 0), out_axes=(None, 1))(S, jnp.eye(k, dtype=p.dtype))
+        return jnp.concatenate([dx, dS.reshape(-1)])
+
+    return fbar
+
+
+class SensitivityCost(AbstractCost):
+    """A cost on the augmented state: the base cost on x plus 1/2 s' W_S s (s = vec(S)).
+
+        lbar(t, xbar, u) = l(t, x, u) + 1/2 s' W_S s,   mbar(xbar) = m(x) + 1/2 s' W_S,T s.
+    """
+
+    base: AbstractCost
+    weight: jax.Array
+    terminal_weight: jax.Array
+    n: int = eqx.field(static=True)
+
+    def sensitivity(self, xbar):
+        return xbar[self.n:]
+
+    def running(self, t, xbar, u):
+        s = self.sensitivity(xbar)
+        return self.base.running(t, xbar[: self.n], u) + 0.5 * s @ self.weight @ s
+
+    def terminal(self, xbar):
+        s = self.sensitivity(xbar)
+        return self.base.terminal(xbar[: self.n]) + 0.5 * s @ self.terminal_weight @ s
+
+
+def _weight(name, w, size, dtype):
+    w = jnp.asarray(w, dtype)
+    if w.ndim == 0:
+        return w * jnp.eye(size, dtype=dtype)
+    check_square(name, w, size)
+    return w
+
+
+def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -> Problem:
+    """The sensitivity-augmented problem (the paper's equation (16)).
+
+    **Arguments:**
+    - `problem`: the nominal `Problem`.
+    - `weight`: W_S, a scalar (times the identity) or an (n k, n k) matrix on vec(S).
+    - `terminal_weight`: W_S,T likewise (default 0).
+    - `wrt`: which parameters (see `augment_sensitivity`).
+
+    **Returns:** a `Problem` on xbar = [x, vec(S)] with x0 padded by S(T0) = 0, the dynamics
+    `augment_sensitivity(problem.dynamics, wrt)` and a `SensitivityCost`.
+    """
+    k = sensitivity_size(problem.params, wrt)
+    n = problem.n
+    dtype = problem.x0.dtype
+    terminal_weight = 0.0 if terminal_weight is None else terminal_weight
+    cost = SensitivityCost(
+        base=problem.cost,
+        weight=_weight("weight", weight, n * k, dtype),
+        terminal_weight=_weight("terminal_weight", terminal_weight, n * k, dtype),
+        n=n,
+    )
+    return Problem(
+        augment_sensitivity(problem.dynamics, wrt), cost,
+        jnp.concatenate([problem.x0, jnp.zeros(n * k, dtype)]), problem.ts, problem.params,
+        solver=problem.solver, substeps=problem.substeps,
+    )

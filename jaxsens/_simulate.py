@@ -1,0 +1,61 @@
+"""Closed-loop simulation and the error metric of the paper's evaluations (its Figures 1, 3, 4).
+
+`rollout` applies the tracking law
+
+    U(t) = u*(t) + K(t) (x*(t) - x(t)),
+
+sampled and held at the grid of the nominal trajectory (a digital controller at the grid's
+rate), to the dynamics with parameters `params`, which may differ from the nominal ones. It is
+pure and vmappable over `params`: `jax.vmap` of it is the friction sweep.
+"""
+
+import jax.numpy as jnp
+
+from ._integrate import RK4
+from ._projection import closed_loop
+from ._trajectory import Trajectory
+
+
+def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_mask=None,
+            solver=RK4(), substeps: int = 1) -> Trajectory:
+    """Simulate the tracking law U = u* + K (x* - x) about `trajectory`.
+
+    **Arguments:**
+    - `dynamics`: `f(t, x, u, params)`.
+    - `trajectory`: the nominal (x*, u*) and its grid.
+    - `gains`: K(t_k), shape (N, m, n); `None` is open loop (the feedforward u* alone).
+    - `params`: the parameters to simulate with.
+    - `x0`: the initial state (default x*(t_0)).
+    - `state_mask`: a boolean or 0/1 vector (n,) of the states that are fed back (partial-state
+      feedback: the gain's other columns are zeroed).
+    - `solver`, `substeps`: the integration of each interval.
+
+    **Returns:** the simulated `Trajectory` (its controls are the ones applied).
+    """
+    N, n, m = trajectory.ts.shape[0], trajectory.n, trajectory.m
+    if gains is None:
+        gains = jnp.zeros((N, m, n), trajectory.xs.dtype)
+    if jnp.shape(gains) != (N, m, n):
+        raise ValueError(f"`gains` must have shape (N, m, n) = {(N, m, n)}, got {jnp.shape(gains)}.")
+    if state_mask is not None:
+        if jnp.shape(state_mask) != (n,):
+            raise ValueError(f"`state_mask` must have shape ({n},), got {jnp.shape(state_mask)}.")
+        gains = gains * jnp.asarray(state_mask, gains.dtype)
+    x0 = trajectory.xs[0] if x0 is None else jnp.asarray(x0)
+    simulated, _ = closed_loop(dynamics, solver, substeps, trajectory.ts, x0,
+                               trajectory.xs, trajectory.us, gains, params)
+    return simulated
+
+
+def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
+    """E = sqrt( integral ||x_states(t) - x*_states(t)||^2 dt ), by the trapezoidal rule.
+
+    **Arguments:**
+    - `trajectory`, `reference`: on the same grid.
+    - `states`: indices of the states to compare (default all), e.g. `(0, 1)` for position.
+    """
+    err = trajectory.xs - reference.xs
+    if states is not None:
+        err = err[..., jnp.asarray(states)]
+    sq = jnp.sum(err**2, axis=-1)
+    return jnp.sqrt(jnp.trapezoid(sq, trajectory.ts, axis=-1))

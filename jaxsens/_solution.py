@@ -1,0 +1,69 @@
+"""Result codes and the `Solution` returned by `jaxsens.pronto`."""
+
+import diffrax
+import equinox as eqx
+from jaxtyping import Array, Bool, Float, Int
+
+from ._trajectory import Trajectory
+
+
+class RESULTS(diffrax.RESULTS):
+    """diffrax's result codes, extended with the ways a PRONTO solve can end."""
+
+    line_search_failed = (
+        "The Armijo line search found no step with sufficient decrease. The descent direction "
+        "is probably inaccurate: enable float64 (`jax.config.update('jax_enable_x64', True)`), "
+        "refine the grid (`ts`) or raise `substeps`, or loosen `tol`."
+    )
+    riccati_failed = (
+        "The Riccati recursion of the descent direction broke down (its control Hessian is not "
+        "positive definite). Check that the cost's R is positive definite, or pass `order=1`."
+    )
+    pronto_max_steps_reached = (
+        "PRONTO reached `max_steps` before -Dh.zeta fell below `tol`. The returned trajectory "
+        "is feasible; raise `max_steps` to continue, or warm-start from it."
+    )
+
+
+class Stats(eqx.Module):
+    """Per-iteration history of a PRONTO solve (entries past `iterations` are padding).
+
+    **Fields:**
+    - `iterations`: the number of accepted descent steps.
+    - `cost`: `cost[i]` is h(xi_i), the cost of the i-th feasible iterate (`cost[0]` is the
+      projected guess).
+    - `dh_zeta`: `dh_zeta[i]` is the directional derivative Dh(xi_i).zeta_i (negative).
+    - `step`: the Armijo step gamma accepted at iteration i.
+    - `backtracks`: how many times gamma was reduced at iteration i.
+    - `order`: the descent order used at iteration i (2 for Newton, 1 where it fell back).
+    """
+
+    iterations: Int[Array, ""]
+    cost: Float[Array, " max_steps+1"]
+    dh_zeta: Float[Array, " max_steps"]
+    step: Float[Array, " max_steps"]
+    backtracks: Int[Array, " max_steps"]
+    order: Int[Array, " max_steps"]
+
+
+class Solution(eqx.Module):
+    """What `jaxsens.pronto` returns.
+
+    **Fields:**
+    - `trajectory`: the final iterate, a feasible `Trajectory` of the problem's dynamics.
+    - `gains`: the regulator gains K_r(t_k) of the final projection, shape (N, m, n), so that
+      u = mu + K_r (alpha - x) keeps trajectories near it.
+    - `cost`: h(trajectory).
+    - `result`: a `RESULTS` code.
+    - `stats`: a `Stats` history.
+    """
+
+    trajectory: Trajectory
+    gains: Float[Array, "N m n"]
+    cost: Float[Array, ""]
+    result: RESULTS
+    stats: Stats
+
+    @property
+    def converged(self) -> Bool[Array, ""]:
+        return self.result == RESULTS.successful

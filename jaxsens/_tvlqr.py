@@ -1,0 +1,102 @@
+"""Time-varying LQR gains along a trajectory (the projection's regulator and the evaluation feedback).
+
+For the linearization z' = A(t) z + B(t) v of the dynamics along xi = (x(t), u(t)) and weights
+Q, R, P, the LQR gain is K(t) = R^{-1} B(t)' P(t), with the differential Riccati equation
+
+    -P' = A' P + P A - P B R^{-1} B' P + Q,   P(T) = P_T,                        (continuous)
+
+so that u = u(t) + K(t) (x(t) - x) tracks xi. `method="discrete"` (the default) solves the exact
+discretization of the same problem on the trajectory's grid (z_{k+1} = A_k z_k + B_k v_k with
+v held over each interval, weights Q dt_k and R dt_k) by the recursion of `_riccati`: it is what
+the sample-and-hold loop really needs, costs one scan, and converges to the continuous gains as
+the grid is refined (tested). `method="continuous"` integrates the equation above backwards with
+diffrax (Tsit5, adaptive, stepping exactly onto the grid where the held control jumps).
+"""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+from jaxtyping import Array, Float
+
+from ._cost import QuadraticCost
+from ._integrate import RK4
+from ._linearize import linearize, metric_weights
+from ._misc import check_square
+from ._problem import Problem
+from ._riccati import riccati
+from ._trajectory import Trajectory
+
+
+def tvlqr(
+    dynamics,
+    trajectory: Trajectory,
+    Q,
+    R,
+    P=None,
+    params=None,
+    *,
+    method: str = "discrete",
+    solver=RK4(),
+    substeps: int = 1,
+    rtol: float = 1e-8,
+    atol: float = 1e-8,
+) -> Float[Array, "N m n"]:
+    """Time-varying LQR gains K(t_k) along `trajectory` (see the module docstring).
+
+    **Arguments:**
+    - `dynamics`: `f(t, x, u, params)`.
+    - `trajectory`: the `Trajectory` to linearize about.
+    - `Q`, `R`, `P`: state, control and terminal weights ((n, n), (m, m), (n, n); P default 0).
+    - `params`: the parameters of `dynamics`.
+    - `method`: `"discrete"` or `"continuous"`.
+    - `solver`, `substeps`: the integration of each interval (discrete method).
+    - `rtol`, `atol`: the tolerances of the continuous Riccati integration.
+
+    **Returns:** gains of shape (N, m, n), for the feedback u = u*(t) + K(t) (x*(t) - x).
+
+    **Raises:** `ValueError` for weights of the wrong shape, a non-positive-definite R, or an
+    unknown `method`.
+    """
+    n, m = trajectory.n, trajectory.m
+    check_square("Q", Q, n)
+    check_square("R", R, m)
+    cost = QuadraticCost(Q, R, P)
+    if method == "discrete":
+        problem = Problem(dynamics, cost, trajectory.xs[0], trajectory.ts, params,
+                          solver=solver, substeps=substeps)
+        lin = linearize(problem, trajectory)
+        W, WP = metric_weights(problem, trajectory, "cost")
+        K, _, _ = riccati(lin.A, lin.B, W, WP)
+        return -jnp.concatenate([K, K[-1:]])
+    if method == "continuous":
+        return _continuous(dynamics, trajectory, cost, params, rtol, atol)
+    raise ValueError(f"`method` must be 'discrete' or 'continuous', got {method!r}.")
+
+
+def _continuous(dynamics, trajectory, cost, params, rtol, atol):
+    Q, R, P_T = cost.Q, cost.R, cost.P
+    factor = jsl.cho_factor(R, lower=True)
+
+    def AB(t):
+        x, u = trajectory.evaluate(t)
+        return jax.jacfwd(dynamics, argnums=(1, 2))(t, x, u, params)
+
+    def rhs(t, P, args):
+        A, B = AB(t)
+        PB = P @ B
+        dP = -(A.T @ P + P @ A - PB @ jsl.cho_solve(factor, PB.T) + Q)
+        return 0.5 * (dP + dP.T)
+
+    ts = trajectory.ts
+    controller = diffrax.ClipStepSizeController(
+        diffrax.PIDController(rtol=rtol, atol=atol), jump_ts=ts
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(rhs), diffrax.Tsit5(), t0=ts[-1], t1=ts[0], dt0=-(ts[-1] - ts[-2]),
+        y0=P_T, saveat=diffrax.SaveAt(ts=ts[::-1]), stepsize_controller=controller,
+        max_steps=100 * ts.shape[0],
+    )
+    Ps = sol.ys[::-1]
+    Bs = jax.vmap(lambda t: AB(t)[1])(ts)
+    return jax.vmap(lambda B, P: jsl.cho_solve(factor, B.T @ P))(Bs, Ps)
