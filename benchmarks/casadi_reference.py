@@ -7,7 +7,8 @@ Discretization (the same as the library's, so that costs agree to ~1e-4):
   the augmented ODE  z = (x, c),  x' = f(x, u_k),  c' = l(t, x, u_k),  from (x_k, 0); with stage
   times t, t + h/2, t + h,
 
-      k1 = F(t, z), k2 = F(t + h/2, z + h/2 k1), k3 = F(t + h/2, z + h/2 k2), k4 = F(t + h, z + h k3),
+      k1 = F(t, z),            k2 = F(t + h/2, z + h/2 k1),
+      k3 = F(t + h/2, z + h/2 k2), k4 = F(t + h, z + h k3),
       z <- z + h/6 (k1 + 2 k2 + 2 k3 + k4);
 
   this gives the interval map (x_k, u_k) -> (Phi_k(x_k, u_k), c_k(x_k, u_k));
@@ -144,8 +145,8 @@ def viv_dynamics(x, u, params):
     With s = Mc, M = m_b + m_m, c = cos(theta), sn = sin(theta), MODEL.md's Lagrangian gives
     M(q) q'' = Q - h, q = (x, y, theta):
 
-        M x''                       - m_m s sn theta''        = Q_x - m_m (nu c  - 2 s' theta' sn - s theta'^2 c)
-        M y''                       + m_m s c  theta''        = Q_y - m_m (nu sn + 2 s' theta' c  - s theta'^2 sn)
+        M x'' - m_m s sn theta''  = Q_x - m_m (nu c  - 2 s' theta' sn - s theta'^2 c)
+        M y'' + m_m s c  theta''  = Q_y - m_m (nu sn + 2 s' theta' c  - s theta'^2 sn)
         -m_m s sn x'' + m_m s c y'' + (J_b + m_m s^2) theta'' = Q_theta - 2 m_m s s' theta'
 
     Eliminating x'', y'' from the first two rows (r = Q - h):
@@ -220,16 +221,20 @@ def solve_viv(ts=VIV_TS, sensitivity=False, u_guess=None, substeps=1, ipopt_opti
         d = x[:8] - xd_T
         return 0.5 * ca.bilin(VIV_P, d, d)
 
-    if not sensitivity:
-        f = lambda x, u: viv_dynamics(x, u, params)
-        x0 = VIV_X0
-    else:
-        xs, S, us, mu = ca.SX.sym("x", 8), ca.SX.sym("S", 8), ca.SX.sym("u", 3), ca.SX.sym("mu")
-        fx = viv_dynamics(xs, us, dict(params, mu=mu))
-        fbar = ca.vertcat(fx, ca.jtimes(fx, xs, S) + ca.jacobian(fx, mu))
-        fbar = ca.Function("fbar", [xs, S, us, mu], [fbar])
-        f = lambda x, u: fbar(x[:8], x[8:], u, params["mu"])
+    if sensitivity:
+        # fbar(X, S, U) = [f; f_x S + f_mu] at the nominal mu, f_x S as a Jacobian-vector product.
+        X, S, U, mu = ca.SX.sym("X", 8), ca.SX.sym("S", 8), ca.SX.sym("U", 3), ca.SX.sym("mu")
+        f_of_mu = viv_dynamics(X, U, dict(params, mu=mu))
+        S_dot = ca.jtimes(f_of_mu, X, S) + ca.jacobian(f_of_mu, mu)
+        fbar = ca.Function("fbar", [X, S, U, mu], [ca.vertcat(f_of_mu, S_dot)])
         x0 = np.concatenate([VIV_X0, np.zeros(8)])
+    else:
+        x0 = VIV_X0
+
+    def f(x, u):
+        if sensitivity:
+            return fbar(x[:8], x[8:], u, params["mu"])
+        return viv_dynamics(x, u, params)
 
     def l(t, x, u):
         d = x[:8] - viv_desired_state_casadi(t)

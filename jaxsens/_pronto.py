@@ -78,17 +78,31 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
     return Trajectory(problem.ts, jnp.broadcast_to(problem.x0, (N, problem.n)), us)
 
 
+NEWTON_DAMPING = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01, 0.0)
+
+
 def _descent(problem, trajectory, lin, order, metric):
-    """The descent direction (LQSolution) and the order actually used."""
-    first = metric_weights(problem, trajectory, metric)
-    desc1 = lq_solve(lin.A, lin.B, *first, lin.q, lin.r, lin.p)
+    """The descent direction (an LQSolution) and the curvature fraction tau it used.
+
+    At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
+    tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite: tau = 1 is Newton's
+    step, tau = 0 the first-order step (all candidates are solved at once, vmapped).
+    """
+    W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
-        return desc1, jnp.array(1)
-    desc2 = lq_solve(lin.A, lin.B, *lagrangian_weights(problem, trajectory, lin), lin.q, lin.r, lin.p)
-    dh2 = _dh_zeta(lin, desc2)
-    newton = desc2.ok & jnp.isfinite(dh2) & (dh2 < 0)
-    desc = jax.tree.map(lambda a, b: jnp.where(newton, a, b), desc2, desc1)
-    return desc, jnp.where(newton, 2, 1)
+        return lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p), jnp.zeros((), W1.dtype)
+    W2, WP2 = lagrangian_weights(problem, trajectory, lin)
+    taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
+
+    def solve(tau):
+        W, WP = W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1)
+        desc = lq_solve(lin.A, lin.B, W, WP, lin.q, lin.r, lin.p)
+        dh = _dh_zeta(lin, desc)
+        return desc, desc.ok & jnp.isfinite(dh) & (dh < 0)
+
+    descs, good = jax.vmap(solve)(taus)
+    best = jnp.argmax(good)  # the first (largest) good tau; tau = 0 is the first-order step
+    return jax.tree.map(lambda a: a[best], descs), taus[best]
 
 
 def _dh_zeta(lin, desc):
@@ -151,7 +165,7 @@ def pronto(
     stats = Stats(
         iterations=jnp.array(0),
         cost=jnp.full(max_steps + 1, jnp.nan, cost.dtype).at[0].set(cost),
-        dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(max_steps, int), order=jnp.zeros(max_steps, int),
+        dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(max_steps, int), curvature=zeros,
     )
     finite = jnp.isfinite(cost)
     init = _State(trajectory, cost, jnp.array(0), RESULTS.where(finite, RESULTS.successful, RESULTS.nonfinite),
@@ -160,7 +174,7 @@ def pronto(
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains, _ = _regulator_gains(problem, s.trajectory, lin, regulator)
-        desc, used = _descent(problem, s.trajectory, lin, order, metric)
+        desc, tau = _descent(problem, s.trajectory, lin, order, metric)
         dh = _dh_zeta(lin, desc)
         converged = -dh < tol
 
@@ -182,12 +196,12 @@ def pronto(
             dh_zeta=s.stats.dh_zeta.at[i].set(dh),
             step=s.stats.step.at[i].set(jnp.where(take, found.step, 0.0)),
             backtracks=s.stats.backtracks.at[i].set(found.backtracks),
-            order=s.stats.order.at[i].set(used),
+            curvature=s.stats.curvature.at[i].set(tau),
         )
         if verbose:
             jax.debug.print(
-                "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  order {o}",
-                i=i, c=cost, d=dh, g=found.step, o=used,
+                "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
+                i=i, c=cost, d=dh, g=found.step, o=tau,
             )
         done = ~take
         return _State(trajectory, cost, i + take.astype(int), result, done, stats)

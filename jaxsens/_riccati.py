@@ -22,8 +22,9 @@ W = blkdiag(Q dt, R dt), W_P = P this is the time-varying LQR of `tvlqr`.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 from jaxtyping import Array, Bool, Float
+
+from ._linalg import cholesky_solve
 
 
 class LQSolution(eqx.Module):
@@ -50,12 +51,10 @@ def riccati(A, B, W, WP, q=None, r=None, p=None):
         H_uu = W[n:, n:] + B.T @ PB
         H_ux = W[n:, :n] + PB.T @ A
         h_u = r + B.T @ s
-        factor = jsl.cho_factor(0.5 * (H_uu + H_uu.T), lower=True)
-        K = -jsl.cho_solve(factor, H_ux)
-        kappa = -jsl.cho_solve(factor, h_u)
+        sol, ok = cholesky_solve(0.5 * (H_uu + H_uu.T), jnp.concatenate([H_ux, h_u[:, None]], axis=1))
+        K, kappa = -sol[:, :n], -sol[:, n]
         P = W[:n, :n] + A.T @ PA + H_ux.T @ K
         s = q + A.T @ s + H_ux.T @ kappa
-        ok = jnp.all(jnp.isfinite(factor[0]))
         return (0.5 * (P + P.T), s), (K, kappa, ok)
 
     _, (K, kappa, ok) = jax.lax.scan(back, (WP, p), (A, B, W, q, r), reverse=True)

@@ -35,7 +35,8 @@ class Stats(eqx.Module):
     - `dh_zeta`: `dh_zeta[i]` is the directional derivative Dh(xi_i).zeta_i (negative).
     - `step`: the Armijo step gamma accepted at iteration i.
     - `backtracks`: how many times gamma was reduced at iteration i.
-    - `order`: the descent order used at iteration i (2 for Newton, 1 where it fell back).
+    - `curvature`: the fraction tau of the Lagrangian's curvature in the model at iteration i:
+      1 for Newton's step, 0 for the first-order step (see `pronto(order=2)`).
     """
 
     iterations: Int[Array, ""]
@@ -43,7 +44,7 @@ class Stats(eqx.Module):
     dh_zeta: Float[Array, " max_steps"]
     step: Float[Array, " max_steps"]
     backtracks: Int[Array, " max_steps"]
-    order: Int[Array, " max_steps"]
+    curvature: Float[Array, " max_steps"]
 
 
 class Solution(eqx.Module):

@@ -16,8 +16,8 @@ Momenta and the Euler-Lagrange equations d/dt dL/dq' - dL/dq = Q:
     dL/dtheta' = (J_b + m_m s^2) theta' + m_m s (y' c - x' sn)
     dL/dtheta  = -m_m x' (s' sn + s theta' c) + m_m y' (s' c - s theta' sn)
 
-    EL_x:      M x''                  - m_m s sn theta''   = Q_x - m_m (nu c  - 2 s' theta' sn - s theta'^2 c)
-    EL_y:      M y''                  + m_m s c  theta''   = Q_y - m_m (nu sn + 2 s' theta' c  - s theta'^2 sn)
+    EL_x:      M x'' - m_m s sn theta''  = Q_x - m_m (nu c  - 2 s' theta' sn - s theta'^2 c)
+    EL_y:      M y'' + m_m s c  theta''  = Q_y - m_m (nu sn + 2 s' theta' c  - s theta'^2 sn)
     EL_theta:  -m_m s sn x'' + m_m s c y'' + (J_b + m_m s^2) theta'' = Q_theta - 2 m_m s s' theta'
 
 (in EL_theta the x' s', x' theta', y' s', y' theta' terms of d/dt dL/dtheta' cancel exactly
@@ -107,7 +107,7 @@ def accelerations(x, u, params):
 
 
 def dynamics(x, u, params):
-    """X' = [x', y', theta', Mc', x'', y'', theta'', nu] for X = [x, y, theta, Mc, x', y', theta', Mc']."""
+    """X' = [x', y', theta', Mc', x'', y'', theta'', nu] of X = [x, y, theta, Mc, x', y', ...]."""
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     return np.concatenate([x[4:8], accelerations(x, u, params), u[2:3]])

@@ -1,0 +1,33 @@
+"""Solves with small symmetric positive definite matrices, unrolled.
+
+The Riccati recursions and the Euler-Lagrange solve factor tiny (m x m, a few coordinates)
+matrices at every grid point and every integration stage. LAPACK calls on such matrices are
+dominated by call overhead under `vmap` on a CPU, so the Cholesky factorization
+M = L L' and the two triangular solves are written out element by element (the size is static),
+which XLA fuses with the surrounding arithmetic.
+"""
+
+import jax.numpy as jnp
+
+
+def cholesky_solve(M, B):
+    """Solve M X = B for symmetric positive definite M (n, n), B (n,) or (n, k).
+
+    **Returns:** `(X, ok)`, with `ok` False (and X not finite) when M is not positive definite.
+    """
+    n = M.shape[-1]
+    L = [[None] * n for _ in range(n)]
+    ok = jnp.array(True)
+    for j in range(n):
+        d = M[j, j] - sum(L[j][k] ** 2 for k in range(j))
+        ok = ok & (d > 0)
+        L[j][j] = jnp.sqrt(jnp.where(d > 0, d, jnp.nan))
+        for i in range(j + 1, n):
+            L[i][j] = (M[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = [None] * n
+    for i in range(n):
+        y[i] = (B[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return jnp.stack(x), ok

@@ -1,0 +1,3 @@
+"""Built-in models: `viv`, the variable-inertia vehicle of the paper."""
+
+from . import viv as viv
