@@ -39,7 +39,7 @@ class Problem(eqx.Module):
     x0: Float[Array, " n"]
     ts: Float[Array, " N"]
     params: PyTree
-    solver: diffrax.AbstractSolver = RK4()
+    solver: diffrax.AbstractSolver = eqx.field(static=True, default=RK4())
     substeps: int = eqx.field(static=True, default=1)
 
     def __init__(self, dynamics, cost, x0, ts, params=None, *, solver=RK4(), substeps=1):

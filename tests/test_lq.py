@@ -1,0 +1,100 @@
+"""PRONTO and tvlqr on linear-quadratic problems, against the exact continuous-time optimum."""
+
+import jax.numpy as jnp
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import jaxsens as js
+
+A = np.array([[0.0, 1.0], [-2.0, -0.3]])
+B = np.array([[0.0], [1.0]])
+Q = np.diag([3.0, 0.5])
+R = np.array([[0.2]])
+P = np.diag([2.0, 1.0])
+X0 = np.array([1.0, -0.5])
+T = 2.0
+
+
+def x_ref(t):
+    return jnp.array([jnp.sin(2 * t), 2 * jnp.cos(2 * t)])
+
+
+def linear(t, x, u, p):
+    return jnp.asarray(A) @ x + jnp.asarray(B) @ u
+
+
+def exact_optimum():
+    """J* = 1/2 x0' P(0) x0 + s(0)' x0 + c(0) from the Riccati, affine and scalar ODEs."""
+    Rinv = np.linalg.inv(R)
+
+    def rhs(t, y):
+        Pm, s = y[:4].reshape(2, 2), y[4:6]
+        r = np.asarray(x_ref(t))
+        dP = -(A.T @ Pm + Pm @ A - Pm @ B @ Rinv @ B.T @ Pm + Q)
+        ds = -(A.T @ s - Pm @ B @ Rinv @ B.T @ s - Q @ r)
+        dc = -(0.5 * r @ Q @ r - 0.5 * s @ B @ Rinv @ B.T @ s)
+        return np.concatenate([dP.ravel(), ds, [dc]])
+
+    rT = np.asarray(x_ref(T))
+    yT = np.concatenate([P.ravel(), -P @ rT, [0.5 * rT @ P @ rT]])
+    sol = solve_ivp(rhs, (T, 0.0), yT, rtol=1e-12, atol=1e-12, dense_output=True)
+    y0 = sol.y[:, -1]
+    P0, s0, c0 = y0[:4].reshape(2, 2), y0[4:6], y0[6]
+    return 0.5 * X0 @ P0 @ X0 + s0 @ X0 + c0, sol
+
+
+def problem(N):
+    cost = js.QuadraticCost(Q, R, P, x_ref=x_ref)
+    return js.Problem(linear, cost, X0, jnp.linspace(0.0, T, N), None)
+
+
+def test_pronto_reaches_exact_lq_optimum():
+    J_exact, _ = exact_optimum()
+    sol = js.pronto(problem(4001), jnp.zeros((4001, 1)))
+    assert sol.converged
+    assert abs(float(sol.cost) - J_exact) / J_exact < 1e-5
+
+
+def test_discretization_error_shrinks_quadratically():
+    """Held controls: the optimum's cost error is O(dt^2), so halving dt quarters it."""
+    J_exact, _ = exact_optimum()
+    errors = [abs(float(js.pronto(problem(N), jnp.zeros((N, 1))).cost) - J_exact) for N in (201, 401)]
+    assert 3.0 < errors[0] / errors[1] < 5.0
+
+
+def test_newton_step_solves_lq_in_one_step():
+    """On an LQ problem the second-order model is exact: one full step reaches the optimum."""
+    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=2)
+    assert int(sol.stats.iterations) == 1
+    assert float(sol.stats.step[0]) == 1.0 and float(sol.stats.curvature[0]) == 1.0
+    assert abs(float(sol.stats.dh_zeta[1])) < 1e-20
+
+
+def test_first_order_step_is_nearly_exact_on_lq():
+    """The first-order model samples Q dt, R dt at the nodes: exact up to O(dt^2)."""
+    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=1)
+    c = np.asarray(sol.stats.cost)
+    assert float(sol.stats.step[0]) == 1.0
+    assert (c[1] - float(sol.cost)) / float(sol.cost) < 1e-4
+
+
+def test_tvlqr_continuous_matches_scipy_riccati():
+    _, ref = exact_optimum()
+    ts = jnp.linspace(0.0, T, 101)
+    traj = js.Trajectory(ts, jnp.zeros((101, 2)), jnp.zeros((101, 1)))
+    K = js.tvlqr(linear, traj, Q, R, P, method="continuous")
+    P_ref = np.stack([ref.sol(float(t))[:4].reshape(2, 2) for t in ts])
+    K_ref = np.linalg.inv(R) @ B.T @ P_ref
+    np.testing.assert_allclose(K, K_ref, rtol=1e-6, atol=1e-8)
+
+
+def test_tvlqr_discrete_converges_to_continuous():
+    _, ref = exact_optimum()
+    errs = []
+    for N in (101, 201):
+        ts = jnp.linspace(0.0, T, N)
+        traj = js.Trajectory(ts, jnp.zeros((N, 2)), jnp.zeros((N, 1)))
+        K = np.asarray(js.tvlqr(linear, traj, Q, R, P))
+        K_ref = np.stack([np.linalg.inv(R) @ B.T @ ref.sol(float(t))[:4].reshape(2, 2) for t in ts])
+        errs.append(np.max(np.abs(K[:-1] - K_ref[:-1])))
+    assert errs[1] < 0.6 * errs[0] and errs[1] < 0.05 * np.max(np.abs(K_ref))

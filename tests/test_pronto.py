@@ -1,0 +1,116 @@
+"""PRONTO on nonlinear problems: feasibility, Armijo decrease, jit/vmap, bad input."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import jaxsens as js
+from systems import pendulum, pendulum_problem
+
+SEARCH = js.Armijo()
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return pendulum_problem()
+
+
+def _scipy_defects(problem, trajectory):
+    """Integrate the plain dynamics independently (scipy, tight tolerance) over each interval
+    from x_k under the held control u_k, and return the mismatch with x_{k+1}. (Over the whole
+    horizon the swing-up is unstable near the top, so tiny per-step errors grow there.)"""
+    params = {k: float(v) for k, v in problem.params.items()}
+    ts, xs, us = (np.asarray(a) for a in (trajectory.ts, trajectory.xs, trajectory.us))
+    defects = []
+    for k in range(len(ts) - 1):
+        f = lambda t, x: np.asarray(pendulum(t, jnp.asarray(x), jnp.asarray(us[k]), params))
+        x_next = solve_ivp(f, (ts[k], ts[k + 1]), xs[k], rtol=1e-12, atol=1e-12).y[:, -1]
+        defects.append(x_next - xs[k + 1])
+    return np.stack(defects)
+
+
+@pytest.mark.parametrize("max_steps", [1, 3, 100])
+def test_every_iterate_is_feasible(problem, max_steps):
+    sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=max_steps, throw=False)
+    assert np.array_equal(sol.trajectory.xs[0], problem.x0)
+    defects = _scipy_defects(problem, sol.trajectory)
+    assert np.max(np.abs(defects)) < 1e-6 * np.max(np.abs(sol.trajectory.xs))
+
+
+def test_armijo_decrease_and_monotone_cost(problem):
+    sol = js.pronto(problem, jnp.zeros((201, 1)))
+    n = int(sol.stats.iterations)
+    c = np.asarray(sol.stats.cost[: n + 1])
+    dh, step = np.asarray(sol.stats.dh_zeta[:n]), np.asarray(sol.stats.step[:n])
+    assert n > 2 and np.all(np.diff(c) < 0)
+    assert np.all(c[1:] <= c[:-1] + SEARCH.alpha * step * dh)
+    assert float(sol.stats.dh_zeta[n]) > -1e-8  # stopped because -Dh.zeta < tol
+    np.testing.assert_allclose(float(sol.cost), problem.cost_of(sol.trajectory), rtol=1e-12)
+
+
+def test_jit_does_not_retrace_and_vmap_equals_loop(problem):
+    @eqx.filter_jit
+    @eqx.debug.assert_max_traces(max_traces=1)
+    def solve(x0, g):
+        return js.pronto(eqx.tree_at(lambda p: p.x0, problem, x0), jnp.zeros((201, 1)), throw=False)
+
+    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
+    loop = [solve(x0, jnp.array(9.81)).cost for x0 in x0s]
+    batched = jax.vmap(solve, in_axes=(0, None))(x0s, jnp.array(9.81))
+    np.testing.assert_allclose(batched.cost, jnp.stack(loop), rtol=1e-9)
+
+
+def test_jax_jit_of_pronto_directly(problem):
+    sol = jax.jit(lambda p: js.pronto(p, jnp.zeros((201, 1)), throw=False))(problem)
+    assert bool(sol.converged)
+
+
+def test_verbose_prints_progress(problem, capfd):
+    js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False, verbose=True)
+    assert "pronto" in capfd.readouterr().out
+
+
+def test_bad_shapes_raise_named_errors(problem):
+    with pytest.raises(ValueError, match="guess"):
+        js.pronto(problem, jnp.zeros((200, 1)))
+    with pytest.raises(ValueError, match="R"):
+        js.pronto(problem, jnp.zeros((201, 2)))
+    with pytest.raises(ValueError, match="Q"):
+        js.Problem(pendulum, problem.cost, jnp.zeros(3), problem.ts, problem.params)
+    with pytest.raises(ValueError, match="ts"):
+        js.Problem(pendulum, problem.cost, jnp.zeros(2), jnp.array([0.0, 2.0, 1.0]), problem.params)
+    with pytest.raises(ValueError, match="x0"):
+        js.Problem(pendulum, problem.cost, jnp.zeros((2, 1)), problem.ts, problem.params)
+    with pytest.raises(ValueError, match="positive definite"):
+        js.QuadraticCost(np.eye(2), np.array([[0.0]]))
+    with pytest.raises(ValueError, match=r"\(2, 2\)"):
+        js.QuadraticCost(np.eye(2), np.eye(1), P=np.eye(3))
+    with pytest.raises(ValueError, match="dynamics"):
+        bad = js.Problem(lambda t, x, u, p: x[:1], problem.cost, jnp.zeros(2), problem.ts, problem.params)
+        js.pronto(bad, jnp.zeros((201, 1)))
+    with pytest.raises(ValueError, match="order"):
+        js.pronto(problem, jnp.zeros((201, 1)), order=3)
+
+
+def test_nan_and_blowup_give_result_codes(problem):
+    nan_dyn = js.Problem(lambda t, x, u, p: x * jnp.nan, problem.cost, jnp.zeros(2), problem.ts, None)
+    sol = js.pronto(nan_dyn, jnp.zeros((201, 1)), throw=False)
+    assert sol.result == js.RESULTS.nonfinite
+    with pytest.raises(Exception, match="(?i)nonfinite"):
+        js.pronto(nan_dyn, jnp.zeros((201, 1)))
+    # Finite-time blow-up past some control level: the search must reject those steps, not hang.
+    blow = js.Problem(lambda t, x, u, p: jnp.array([x[1], x[0] ** 3 + u[0]]), problem.cost,
+                      jnp.zeros(2), problem.ts, None)
+    sol = js.pronto(blow, jnp.zeros((201, 1)), max_steps=20, throw=False)
+    assert bool(jnp.all(jnp.isfinite(sol.trajectory.xs)))
+    assert sol.result != js.RESULTS.successful or bool(jnp.isfinite(sol.cost))
+
+
+def test_max_steps_is_reported(problem):
+    sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False)
+    assert sol.result == js.RESULTS.pronto_max_steps_reached
+    with pytest.raises(Exception, match="max_steps"):
+        js.pronto(problem, jnp.zeros((201, 1)), max_steps=2)
