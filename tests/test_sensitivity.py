@@ -1,0 +1,106 @@
+"""Sensitivity augmentation: against finite differences and the paper's blocks (10)-(13)."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.flatten_util import ravel_pytree
+
+import jaxsens as js
+from systems import UNICYCLE_PARAMS, pendulum, unicycle
+
+TS = jnp.linspace(0.0, 3.0, 151)
+
+
+def _open_loop(dynamics, x0, us, params):
+    traj = js.Trajectory(TS, jnp.broadcast_to(x0, (TS.shape[0], x0.shape[0])), us)
+    return js.rollout(dynamics, traj, None, params, substeps=2).xs
+
+
+def _fd_sensitivity(dynamics, x0, us, params, wrt, eps=1e-6):
+    """Central differences of plain rollouts in each chosen parameter: S[t, i, j]."""
+    flat, unravel = ravel_pytree(wrt(params))
+    cols = []
+    for j in range(flat.shape[0]):
+        e = jnp.zeros_like(flat).at[j].set(eps)
+        plus = eqx.tree_at(wrt, params, unravel(flat + e))
+        minus = eqx.tree_at(wrt, params, unravel(flat - e))
+        cols.append((_open_loop(dynamics, x0, us, plus) - _open_loop(dynamics, x0, us, minus)) / (2 * eps))
+    return jnp.stack(cols, axis=-1)
+
+
+CASES = {
+    "pendulum, all parameters (dict)": (
+        pendulum, jnp.array([0.3, 0.0]), {"g": jnp.array(9.81), "c": jnp.array(0.1)}, None, 1),
+    "unicycle, a nested pytree part": (
+        unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
+        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: p["drag"], 2),
+    "unicycle, one scalar": (
+        unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
+        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: p["k"], 2),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_sensitivity_matches_finite_differences(case):
+    dynamics, x0, params, wrt, m = CASES[case]
+    us = jnp.stack([jnp.sin(TS + j) for j in range(m)], axis=-1)
+    where = (lambda p: p) if wrt is None else wrt
+    k = ravel_pytree(where(params))[0].shape[0]
+    n = x0.shape[0]
+    fbar = js.augment_sensitivity(dynamics, wrt=wrt)
+    xbar = _open_loop(fbar, jnp.concatenate([x0, jnp.zeros(n * k)]), us, params)
+    S = xbar[:, n:].reshape(-1, n, k)
+    np.testing.assert_allclose(xbar[:, :n], _open_loop(dynamics, x0, us, params), rtol=1e-12)
+    S_fd = _fd_sensitivity(dynamics, x0, us, params, where)
+    scale = np.max(np.abs(S_fd))
+    assert scale > 1e-2
+    np.testing.assert_allclose(S, S_fd, atol=1e-6 * scale)
+
+
+def test_augmented_jacobian_equals_paper_blocks():
+    """jacfwd of fbar = [[f_x, 0], [f_xx S + f_xp, I (x) f_x]], [[f_u], [f_xu S + f_pu]]."""
+    params = jax.tree.map(jnp.asarray, UNICYCLE_PARAMS)
+    wrt = lambda p: p["drag"]
+    n, k = 4, 2
+    key = jax.random.PRNGKey(0)
+    x = jax.random.normal(key, (n,))
+    S = jax.random.normal(jax.random.PRNGKey(1), (n, k))
+    u = jnp.array([0.4, -0.3])
+    fbar = js.augment_sensitivity(unicycle, wrt=wrt)
+    Abar, Bbar = jax.jacfwd(fbar, argnums=(1, 2))(0.0, jnp.concatenate([x, S.reshape(-1)]), u, params)
+
+    def f(x, u, drag):
+        return unicycle(0.0, x, u, {**params, "drag": {"lin": drag[0], "quad": drag[1]}})
+
+    d = jnp.array([params["drag"]["lin"], params["drag"]["quad"]])
+    f_x = jax.jacfwd(f, 0)(x, u, d)
+    f_u = jax.jacfwd(f, 1)(x, u, d)
+    f_xx = jax.jacfwd(jax.jacfwd(f, 0), 0)(x, u, d)  # [i, a, b] = d2 f_i / dx_a dx_b
+    f_xp = jax.jacfwd(jax.jacfwd(f, 0), 2)(x, u, d)  # [i, a, j]
+    f_xu = jax.jacfwd(jax.jacfwd(f, 0), 1)(x, u, d)  # [i, a, c]
+    f_pu = jax.jacfwd(jax.jacfwd(f, 2), 1)(x, u, d)  # [i, j, c]
+    # Row block of vec(S)' = (f_x S + f_p) in row-major vec: index (i, j) -> i * k + j.
+    dS_dx = jnp.einsum("iab,aj->ijb", f_xx, S) + jnp.transpose(f_xp, (0, 2, 1))
+    dS_dS = jnp.einsum("ia,jl->ijal", f_x, jnp.eye(k))
+    dS_du = jnp.einsum("iac,aj->ijc", f_xu, S) + f_pu
+    A_paper = jnp.block([[f_x, jnp.zeros((n, n * k))], [dS_dx.reshape(n * k, n), dS_dS.reshape(n * k, n * k)]])
+    B_paper = jnp.concatenate([f_u, dS_du.reshape(n * k, 2)])
+    np.testing.assert_allclose(Abar, A_paper, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Bbar, B_paper, rtol=1e-12, atol=1e-12)
+
+
+def test_with_sensitivity_pads_state_and_cost():
+    from systems import pendulum_problem
+
+    nominal = pendulum_problem(N=51)
+    aug = js.with_sensitivity(nominal, weight=2.0, wrt=lambda p: p["c"])
+    assert aug.x0.shape == (4,) and np.all(aug.x0[2:] == 0)
+    xbar = jnp.array([0.1, 0.2, 0.3, -0.4])
+    u = jnp.array([0.5])
+    extra = 0.5 * 2.0 * (0.3**2 + 0.4**2)
+    np.testing.assert_allclose(aug.cost.running(0.5, xbar, u), nominal.cost.running(0.5, xbar[:2], u) + extra)
+    np.testing.assert_allclose(aug.cost.terminal(xbar), nominal.cost.terminal(xbar[:2]))
+    with pytest.raises(ValueError, match="weight"):
+        js.with_sensitivity(nominal, weight=jnp.eye(3))
