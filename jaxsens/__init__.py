@@ -2,6 +2,7 @@
 
 from ._cost import AbstractCost as AbstractCost, QuadraticCost as QuadraticCost
 from ._integrate import RK4 as RK4
+from ._lagrangian import lagrangian_dynamics as lagrangian_dynamics
 from ._problem import Problem as Problem
 from ._pronto import Regulator as Regulator, pronto as pronto
 from ._search import Armijo as Armijo

@@ -1,0 +1,33 @@
+"""The `jaxsens` command line: `jaxsens reproduce [--out DIR] [--quick]`."""
+
+import argparse
+import os
+import sys
+
+
+def _enable_jax(cache_dir: str):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_compilation_cache_dir", cache_dir)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="jaxsens", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    rep = sub.add_parser("reproduce", help="the paper's Figures 1, 3, 4 on the built-in vehicle")
+    rep.add_argument("--out", default="out", help="output folder (default: ./out)")
+    rep.add_argument("--quick", action="store_true", help="coarser grid and fewer frictions (CI)")
+    rep.add_argument("--cache", default=os.path.join(os.path.expanduser("~"), ".cache", "jaxsens"),
+                     help="JAX's persistent compilation cache folder")
+    args = parser.parse_args(argv)
+    _enable_jax(args.cache)
+    from .experiments import paper
+
+    paper.run(args.out, quick=args.quick, progress=lambda s: print(s, flush=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,243 @@
+"""The paper's experiments on the variable-inertia vehicle (MODEL.md): Figures 1, 3 and 4.
+
+1. Solve the standard tracking problem and the sensitivity-augmented one (state [X, dX/dmu],
+   Q_bar = blkdiag(Q, I8)), the latter warm-started from the former.
+2. Feedback designs (time-varying LQR on the plain vehicle, terminal weight P): none, medium
+   (Q, 50 R), high (Q, R) and partial-state (medium, theta and theta' columns zeroed), under two
+   protocols: "shared" (the paper's: gains around the standard optimum, used with both
+   feedforwards) and "own" (its footnote 4: each trajectory with gains around itself).
+3. Sweep friction mu = r mu0 over r in [0.55, 1.75] with the tracking law
+   U = U*(t) + K(t) (X*(t) - X(t)), one vmapped call per case, and measure
+   E(r) = sqrt( integral ||(x, y) - (x*, y*)||^2 dt ) (and the same over the full state).
+A rollout that goes non-finite or leaves the path by more than `DIVERGED_M` is flagged as
+diverged: reported as such, never plotted as a number.
+"""
+
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _pronto
+from .._simulate import l2_error, rollout
+from .._trajectory import Trajectory
+from .._tvlqr import tvlqr
+from ..models import viv
+
+RATIOS_FIG1 = (0.55, 0.70, 0.85, 1.25, 1.50, 1.75)
+DIVERGED_M = 5.0
+FEEDBACK = {"none": None, "medium": 50.0, "high": 1.0, "partial": 50.0}
+PARTIAL_MASK = np.array([1, 1, 0, 1, 1, 1, 0, 1])  # no theta, theta' feedback
+PROTOCOLS = ("shared", "own")
+METHODS = ("standard", "sensitivity")
+
+
+def config(quick: bool) -> dict:
+    """The run's size: `quick` halves the grid and sweeps 13 frictions instead of 49."""
+    return {"n_intervals": 350 if quick else 700, "n_ratios": 13 if quick else 49,
+            "max_steps": 200 if quick else 300}
+
+
+def _timed(fn, *args):
+    """Run a jitted `fn` twice: (result, first call's seconds (compile + run), second call's)."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    t1 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return out, t1 - t0, time.perf_counter() - t1
+
+
+@eqx.filter_jit
+def _solve(problem, guess, max_steps):
+    return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, throw=False)
+
+
+def solve(quick: bool = False, progress=print) -> dict:
+    """Solve the standard and the sensitivity problems; returns solutions, problems and timings."""
+    cfg = config(quick)
+    standard = viv.problem(n_intervals=cfg["n_intervals"])
+    sensitive = viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])
+    N = standard.ts.shape[0]
+    out = {"problems": {"standard": standard, "sensitivity": sensitive}}
+    progress(f"solving the standard problem ({N} grid points, Newton PRONTO from zero controls)")
+    sol, first, second = _timed(_solve, standard, jnp.zeros((N, 3)), cfg["max_steps"])
+    out["standard"] = (sol, first, second)
+    progress(f"  cost {float(sol.cost):.6f} in {int(sol.stats.iterations)} iterations, "
+             f"{second:.2f} s (first call {first:.1f} s)")
+    progress("solving the sensitivity problem (warm start: the standard optimum's controls)")
+    sol_s, first, second = _timed(_solve, sensitive, sol.trajectory.us, cfg["max_steps"])
+    out["sensitivity"] = (sol_s, first, second)
+    progress(f"  cost {float(sol_s.cost):.6f} in {int(sol_s.stats.iterations)} iterations, "
+             f"{second:.2f} s (first call {first:.1f} s)")
+    return out
+
+
+def nominal(solution) -> Trajectory:
+    """The optimal trajectory on the vehicle's own 8 states (drops dX/dmu)."""
+    tr = solution.trajectory
+    return Trajectory(tr.ts, tr.xs[:, :8], tr.us)
+
+
+def gains(trajectory: Trajectory, feedback: str, params=None):
+    """The evaluation feedback of MODEL.md along `trajectory` (None for open loop)."""
+    scale = FEEDBACK[feedback]
+    if scale is None:
+        return None
+    K = tvlqr(viv.dynamics, trajectory, viv.Q, scale * viv.R, viv.P,
+              viv.Params() if params is None else params)
+    return K * PARTIAL_MASK if feedback == "partial" else K
+
+
+@eqx.filter_jit
+def sweep(trajectory: Trajectory, K, ratios):
+    """Rollouts at mu = r mu0 for every r (one vmapped call): E(r), E_full(r), diverged(r)."""
+    base = viv.Params()
+
+    def one(r):
+        sim = rollout(viv.dynamics, trajectory, K, eqx.tree_at(lambda p: p.mu, base, r * base.mu))
+        gap = jnp.max(jnp.linalg.norm(sim.xs[:, :2] - trajectory.xs[:, :2], axis=-1))
+        diverged = ~jnp.all(jnp.isfinite(sim.xs)) | ~(gap < DIVERGED_M)
+        return l2_error(sim, trajectory, (0, 1)), l2_error(sim, trajectory), diverged, sim.xs[:, :2]
+
+    return jax.vmap(one)(ratios)
+
+
+def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
+    """Every method x feedback x protocol sweep (see the module docstring)."""
+    cfg = config(quick)
+    ratios = jnp.linspace(0.55, 1.75, cfg["n_ratios"])
+    trajs = {m: nominal(solutions[m][0]) for m in METHODS}
+    results = {"ratios": np.asarray(ratios), "paths": {}, "sweeps": {}}
+    for protocol in PROTOCOLS:
+        results["sweeps"][protocol] = {}
+        for feedback in FEEDBACK:
+            t0 = time.perf_counter()
+            case = {}
+            for method in METHODS:
+                around = trajs["standard"] if protocol == "shared" else trajs[method]
+                K = gains(around, feedback)
+                K = jnp.zeros((trajs[method].ts.shape[0], 3, 8)) if K is None else K
+                E, E_full, diverged, _ = sweep(trajs[method], K, ratios)
+                case[method] = {"E_position": np.where(diverged, np.nan, E),
+                                "E_state": np.where(diverged, np.nan, E_full),
+                                "diverged": np.asarray(diverged)}
+            results["sweeps"][protocol][feedback] = case
+            progress(f"  sweep {protocol:6s} {feedback:7s}: {len(ratios)} frictions x 2 methods, "
+                     f"{time.perf_counter() - t0:.2f} s")
+    fig1 = jnp.asarray(RATIOS_FIG1)
+    for method in METHODS:
+        zero = jnp.zeros((trajs[method].ts.shape[0], 3, 8))
+        results["paths"][method] = np.asarray(sweep(trajs[method], zero, fig1)[3])
+    return results
+
+
+def _solve_record(problems, name, entry) -> dict:
+    sol, first, second = entry
+    record = {"cost": float(sol.cost), "iterations": int(sol.stats.iterations),
+              "result": _result_name(sol.result),
+              "run_s": second, "compile_and_run_s": first}
+    if name == "sensitivity":
+        tracking = problems["standard"].cost_of(nominal(sol))
+        record.update(tracking=float(tracking), sensitivity=float(sol.cost - tracking))
+    else:
+        record.update(tracking=float(sol.cost), sensitivity=0.0)
+    return record
+
+
+def _result_name(result) -> str:
+    from .._solution import RESULTS
+
+    for name in ("successful", "line_search_failed", "riccati_failed", "pronto_max_steps_reached", "nonfinite"):
+        if result == getattr(RESULTS, name):
+            return name
+    return "other"
+
+
+def claims(results: dict) -> dict:
+    """The paper's claims, checked on the sweeps (r = 1 excluded), as they come out."""
+    r = results["ratios"]
+    off = np.abs(r - 1.0) > 1e-9
+    out = {}
+    for protocol, cases in results["sweeps"].items():
+        for fb, case in cases.items():
+            Es = np.asarray(case["standard"]["E_position"])[off]
+            Ex = np.asarray(case["sensitivity"]["E_position"])[off]
+            both = np.isfinite(Es) & np.isfinite(Ex)
+            out[f"{protocol}/{fb}"] = {
+                "sensitivity_lower_at": int(np.sum(Ex[both] < Es[both])), "of": int(off.sum()),
+                "mean_E_standard": float(np.nanmean(Es)) if np.isfinite(Es).any() else None,
+                "mean_E_sensitivity": float(np.nanmean(Ex)) if np.isfinite(Ex).any() else None,
+                "diverged_standard": int(np.sum(~np.isfinite(Es))),
+                "diverged_sensitivity": int(np.sum(~np.isfinite(Ex))),
+            }
+    return out
+
+
+def summary_table(checked: dict) -> str:
+    lines = ["| gains | feedback | mean E standard | mean E sensitivity | ratio | sensitivity lower | diverged (std / sens) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for key, c in checked.items():
+        protocol, fb = key.split("/")
+        s, x = c["mean_E_standard"], c["mean_E_sensitivity"]
+        ratio = f"{x / s:.3f}" if s and x else "-"
+        fmt = lambda v: f"{v:.4f}" if v is not None else "all diverged"
+        lines.append(f"| {protocol} | {fb} | {fmt(s)} | {fmt(x)} | {ratio} | "
+                     f"{c['sensitivity_lower_at']}/{c['of']} | {c['diverged_standard']} / {c['diverged_sensitivity']} |")
+    return "\n".join(lines)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return [None if (isinstance(v, float) and not np.isfinite(v)) else v for v in np.asarray(x).tolist()]
+    return x
+
+
+def run(out_dir, quick: bool = False, progress=print) -> dict:
+    """The whole reproduction: solves, sweeps, `fig1.png`, `fig3.png`, `fig4.png`, `results.json`."""
+    import json
+    import os
+    import platform
+
+    from .. import plotting
+
+    t_start = time.perf_counter()
+    os.makedirs(out_dir, exist_ok=True)
+    solutions = solve(quick, progress)
+    progress("friction sweeps")
+    results = evaluate(solutions, quick, progress)
+    problems = solutions["problems"]
+    checked = claims(results)
+    record = {
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count(), "jax": jax.__version__, "backend": jax.default_backend()},
+        "config": {**config(quick), "quick": quick},
+        "solves": {m: _solve_record(problems, m, solutions[m]) for m in METHODS},
+        "ratios": results["ratios"],
+        "sweeps": results["sweeps"],
+        "claims": checked,
+    }
+    progress("figures")
+    ts = problems["standard"].ts
+    desired = np.asarray(viv.desired_state(jnp.linspace(0.0, viv.T_FINAL, 2001)))[:, :2]
+    nominal_xy = {m: np.asarray(nominal(solutions[m][0]).xs[:, :2]) for m in METHODS}
+    plotting.figure1(os.path.join(out_dir, "fig1.png"), desired, nominal_xy, results["paths"], RATIOS_FIG1)
+    plotting.figure3(os.path.join(out_dir, "fig3.png"), results["ratios"], results["sweeps"])
+    plotting.figure4(os.path.join(out_dir, "fig4.png"), results["ratios"], results["sweeps"])
+    plotting.convergence(os.path.join(out_dir, "convergence.png"),
+                         {m: solutions[m][0] for m in METHODS})
+    record["wall_s"] = time.perf_counter() - t_start
+    with open(os.path.join(out_dir, "results.json"), "w") as f:
+        json.dump(_jsonable(record), f, indent=1)
+    table = summary_table(checked)
+    progress("\nsolves:")
+    for m, s in record["solves"].items():
+        progress(f"  {m:11s} cost {s['cost']:.6f} (tracking {s['tracking']:.6f}, sensitivity "
+                 f"{s['sensitivity']:.6f}), {s['iterations']} iterations, {s['result']}, {s['run_s']:.2f} s")
+    progress("\nposition error E(r), mean over r != 1:\n" + table)
+    progress(f"\ntotal {record['wall_s']:.1f} s; wrote {out_dir}/fig1.png, fig3.png, fig4.png, "
+             f"convergence.png, results.json")
+    return record

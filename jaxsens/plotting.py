@@ -1,0 +1,111 @@
+"""Figures: the paper's Figures 1, 3 and 4, and PRONTO's convergence. matplotlib is imported lazily."""
+
+import numpy as np
+
+COLORS = {"standard": "tab:blue", "sensitivity": "tab:orange"}
+LABELS = {"standard": "standard optimum", "sensitivity": "sensitivity optimum"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figure1(path, desired_xy, nominal_xy: dict, perturbed_xy: dict, ratios):
+    """Both optima, the desired path and the feedforward-only runs at each friction ratio."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), sharex=True, sharey=True)
+    cmap = plt.get_cmap("viridis")
+    for ax, method in zip(axes, ("standard", "sensitivity")):
+        ax.plot(*desired_xy.T, "k--", lw=1, label="desired path")
+        for i, r in enumerate(ratios):
+            xy = perturbed_xy[method][i]
+            ax.plot(*xy.T, color=cmap(i / max(len(ratios) - 1, 1)), lw=1, label=f"no feedback, r = {r:.2f}")
+        ax.plot(*nominal_xy[method].T, color="tab:red", lw=2.5, label="nominal optimum (r = 1)")
+        ax.set_title(LABELS[method].capitalize())
+        ax.set_xlabel("x [m]")
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("y [m]")
+    axes[1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8)
+    fig.suptitle("Figure 1: feedforward-only runs with friction mu = r mu0")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _error_panel(ax, ratios, case, title):
+    top = max(np.nanmax(np.r_[case[m]["E_position"], 1e-3]) for m in case) * 1.6
+    for method, data in case.items():
+        E = np.asarray(data["E_position"], float)
+        ax.plot(ratios, E, "o-", ms=3, color=COLORS[method], label=LABELS[method])
+        bad = np.asarray(data["diverged"], bool)
+        if bad.any():
+            ax.plot(ratios[bad], np.full(bad.sum(), top), "x", color=COLORS[method], ms=7,
+                    label=f"{LABELS[method]}: diverged ({bad.sum()})")
+    ax.axvline(1.0, color="gray", lw=0.8, ls=":")
+    ax.set_yscale("log")
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("friction ratio r = mu / mu0")
+    ax.grid(alpha=0.3, which="both")
+
+
+def figure3(path, ratios, sweeps: dict):
+    """Position L2 error vs friction: no / medium / high-gain feedback, both gain protocols."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
+    names = {"none": "no feedback", "medium": "medium gain (Q, 50 R)", "high": "high gain (Q, R)"}
+    protocol_names = {"shared": "gains around the standard optimum (paper)",
+                      "own": "gains around each trajectory (footnote 4)"}
+    for row, protocol in enumerate(("shared", "own")):
+        for col, fb in enumerate(("none", "medium", "high")):
+            ax = axes[row, col]
+            _error_panel(ax, ratios, sweeps[protocol][fb], f"{names[fb]}\n{protocol_names[protocol]}")
+            if col == 0:
+                ax.set_ylabel("position error E(r) [m s^1/2]")
+    axes[0, 0].legend(fontsize=8)
+    for ax in axes.ravel():
+        if len(ax.get_legend_handles_labels()[0]) > 2:
+            ax.legend(fontsize=7)
+    fig.suptitle("Figure 3: L2 position error from the nominal optimum vs friction")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def figure4(path, ratios, sweeps: dict):
+    """Position L2 error vs friction under partial-state feedback (no theta, theta')."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
+    for ax, protocol, title in zip(axes, ("shared", "own"),
+                                   ("gains around the standard optimum", "gains around each trajectory")):
+        _error_panel(ax, ratios, sweeps[protocol]["partial"], f"medium gain, no theta / theta' feedback\n{title}")
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("position error E(r) [m s^1/2]")
+    fig.suptitle("Figure 4: partial-state feedback")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def convergence(path, solutions: dict):
+    """-Dh.zeta and the cost per iteration, for each named `Solution`."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for name, sol in solutions.items():
+        n = int(sol.stats.iterations)
+        axes[0].semilogy(-np.asarray(sol.stats.dh_zeta[: n + 1]), ".-", label=name)
+        c = np.asarray(sol.stats.cost[: n + 1])
+        axes[1].semilogy(c - float(sol.cost) + 1e-12, ".-", label=name)
+    axes[0].set(xlabel="iteration", ylabel="-Dh(xi).zeta", title="descent decrement")
+    axes[1].set(xlabel="iteration", ylabel="h(xi_i) - h(xi_final)", title="cost gap")
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

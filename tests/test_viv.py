@@ -1,0 +1,141 @@
+"""The variable-inertia vehicle and the Lagrangian helper."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxsens as js
+import viv_closed_form
+from jaxsens.models import viv
+
+FIELDS = ("mu", "m_b", "J_b", "m_m", "a", "b", "g", "c_lat", "c_lon")
+
+
+def test_accelerations_match_hand_derived_closed_form():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x = rng.normal(size=8)
+        x[3] *= 0.05  # the mass stays within the wheelbase
+        u = rng.normal(size=3) * np.array([10.0, 0.5, 1.0])
+        p = {k: v * rng.uniform(0.7, 1.3) for k, v in viv_closed_form.DEFAULTS.items()}
+        ours = viv.dynamics(0.0, jnp.asarray(x), jnp.asarray(u), viv.Params(**p))
+        np.testing.assert_allclose(ours, viv_closed_form.dynamics(x, u, p), rtol=1e-12, atol=1e-12)
+
+
+def _integrate(f, x0, T, steps):
+    traj = js.Trajectory(jnp.linspace(0.0, T, steps + 1), jnp.broadcast_to(x0, (steps + 1, x0.shape[0])),
+                         jnp.zeros((steps + 1, 3 if x0.shape[0] == 8 else 1)))
+    return js.rollout(f, traj, None, None, substeps=4).xs
+
+
+def test_frictionless_vehicle_conserves_energy_and_momentum():
+    p = viv.Params(mu=0.0)
+    f = lambda t, x, u, _: viv.dynamics(t, x, u, p)
+    x0 = jnp.array([0.0, 0.0, 0.3, 0.04, 0.5, -0.2, 1.5, 0.0])
+    xs = _integrate(f, x0, 20.0, 2000)
+    energy = jax.vmap(lambda x: viv.lagrangian(x[:4], x[4:], p))(xs)
+    # linear momentum: dL/d(x', y')
+    momentum = jax.vmap(lambda x: jax.grad(viv.lagrangian, argnums=1)(x[:4], x[4:], p)[:2])(xs)
+    np.testing.assert_allclose(energy, energy[0], rtol=1e-9)
+    np.testing.assert_allclose(momentum, jnp.broadcast_to(momentum[0], momentum.shape), atol=1e-9)
+    assert np.ptp(np.asarray(xs[:, 2])) > 1.0  # it did rotate
+
+
+def test_double_pendulum_matches_textbook_equations():
+    m1, m2, l1, l2, g = 1.0, 0.7, 1.2, 0.8, 9.81
+
+    def L(q, qd, p):
+        a, b = q
+        ad, bd = qd
+        T = 0.5 * (m1 + m2) * l1**2 * ad**2 + 0.5 * m2 * l2**2 * bd**2 + m2 * l1 * l2 * ad * bd * jnp.cos(a - b)
+        V = -(m1 + m2) * g * l1 * jnp.cos(a) - m2 * g * l2 * jnp.cos(b)
+        return T - V
+
+    f = js.lagrangian_dynamics(L, lambda t, q, qd, u, p: jnp.zeros(2))
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        a, b, ad, bd = rng.normal(size=4)
+        d = a - b
+        den = 2 * m1 + m2 - m2 * np.cos(2 * d)
+        add = (-g * (2 * m1 + m2) * np.sin(a) - m2 * g * np.sin(a - 2 * b)
+               - 2 * np.sin(d) * m2 * (bd**2 * l2 + ad**2 * l1 * np.cos(d))) / (l1 * den)
+        bdd = (2 * np.sin(d) * (ad**2 * l1 * (m1 + m2) + g * (m1 + m2) * np.cos(a)
+               + bd**2 * l2 * m2 * np.cos(d))) / (l2 * den)
+        out = f(0.0, jnp.array([a, b, ad, bd]), jnp.zeros(0), None)
+        np.testing.assert_allclose(out[2:], [add, bdd], rtol=1e-11)
+
+
+def test_conservative_system_keeps_energy():
+    def L(q, qd, p):
+        return 0.5 * qd @ qd - 0.5 * p * jnp.sum(q**2) - 0.1 * q[0] ** 4
+
+    f = js.lagrangian_dynamics(L, lambda t, q, qd, u, p: jnp.zeros(2))
+    H = lambda x: 0.5 * x[2:] @ x[2:] + 0.5 * 2.0 * jnp.sum(x[:2] ** 2) + 0.1 * x[0] ** 4
+    traj = js.Trajectory(jnp.linspace(0, 50.0, 5001), jnp.zeros((5001, 4)), jnp.zeros((5001, 1)))
+    xs = js.rollout(f, traj, None, jnp.array(2.0), x0=jnp.array([1.0, 0.0, 0.0, 0.7]), substeps=2).xs
+    energy = jax.vmap(H)(xs)
+    np.testing.assert_allclose(energy, energy[0], rtol=1e-8)
+
+
+def test_desired_path_at_and_between_corners():
+    d = jax.jit(viv.desired_state)
+    T1, T2, T3, T4 = viv.CORNERS
+    np.testing.assert_allclose(viv.CORNERS, (20 / 7, 25 / 7, 45 / 7, 50 / 7))
+    cases = {
+        0.0: [0, 0, 0, 0, 0.7, 0, 0, 0],
+        T1 / 2: [1.0, 0, 0, 0, 0.7, 0, 0, 0],
+        T1: [2.0, 0, np.pi / 2, 0, 0, 0.7, 0, 0],
+        (T1 + T2) / 2: [2.0, 0.25, np.pi / 2, 0, 0, 0.7, 0, 0],
+        T2: [2.0, 0.5, np.pi, 0, -0.7, 0, 0, 0],
+        (T2 + T3) / 2: [1.0, 0.5, np.pi, 0, -0.7, 0, 0, 0],
+        T3: [0.0, 0.5, np.pi / 2, 0, 0, 0.7, 0, 0],
+        T4: [0.0, 1.0, 0, 0, 0.7, 0, 0, 0],
+        10.0: [2.0, 1.0, 0, 0, 0.7, 0, 0, 0],
+    }
+    for t, want in cases.items():
+        np.testing.assert_allclose(d(t), want, atol=1e-12, err_msg=f"t = {t}")
+    # the position is continuous across each corner; the heading jumps (the path is infeasible)
+    for Tc in viv.CORNERS:
+        np.testing.assert_allclose(d(Tc - 1e-9)[:2], d(Tc)[:2], atol=1e-8)
+
+
+def test_dynamics_vmap_over_mu_and_grad_every_field():
+    x = jnp.array([0.1, 0.2, 0.3, 0.02, 0.7, 0.1, 0.4, 0.05])
+    u = jnp.array([5.0, 0.1, 0.3])
+    mus = jnp.linspace(0.3, 1.2, 7)
+    batched = jax.vmap(lambda mu: viv.dynamics(0.0, x, u, viv.Params(mu=mu)))(mus)
+    loop = jnp.stack([viv.dynamics(0.0, x, u, viv.Params(mu=mu)) for mu in mus])
+    np.testing.assert_allclose(batched, loop, rtol=1e-13)
+    grads = jax.grad(lambda p: jnp.sum(viv.dynamics(0.0, x, u, p) ** 2))(viv.Params())
+    for name in FIELDS:
+        assert np.isfinite(getattr(grads, name)) and getattr(grads, name) != 0, name
+
+
+def test_vehicle_sensitivity_to_mu_matches_finite_differences():
+    problem = viv.problem(sensitivity=True, n_intervals=700)
+    ts = problem.ts
+    us = jnp.stack([8.0 * jnp.sin(ts), 0.05 * jnp.cos(2 * ts), 0.3 * jnp.sin(3 * ts)], axis=-1)
+    guess = js.Trajectory(ts, jnp.broadcast_to(problem.x0, (ts.shape[0], 16)), us)
+    S = js.rollout(problem.dynamics, guess, None, problem.params).xs[:, 8:]
+
+    def run(mu):
+        plain = js.Trajectory(ts, guess.xs[:, :8], us)
+        return js.rollout(viv.dynamics, plain, None, viv.Params(mu=mu)).xs
+
+    eps = 1e-6
+    S_fd = (run(0.7 + eps) - run(0.7 - eps)) / (2 * eps)
+    scale = float(jnp.max(jnp.abs(S_fd)))
+    assert scale > 0.1
+    np.testing.assert_allclose(S, S_fd, atol=1e-6 * scale)
+
+
+def test_problem_builder():
+    std = viv.problem(n_intervals=14)
+    sen = viv.problem(sensitivity=True, n_intervals=14)
+    assert std.x0.shape == (8,) and sen.x0.shape == (16,)
+    np.testing.assert_allclose(sen.cost.weight, np.eye(8))
+    np.testing.assert_allclose(sen.cost.terminal_weight, np.zeros((8, 8)))
+    np.testing.assert_allclose(std.cost.Q, viv.Q)
+    assert np.allclose(np.min(np.abs(np.asarray(std.ts)[:, None] - np.asarray(viv.CORNERS)), axis=0), 0)
