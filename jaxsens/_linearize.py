@@ -14,9 +14,12 @@ The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weig
 - `"identity"`: W_k = dt_k I, W_P = I;
 - `"cost"`: W_k = dt_k d^2 l / d(x, u)^2 at (t_k, x_k, u_k), W_P = d^2 m / dx^2 (for the
   paper's quadratic cost, (Q dt_k, R dt_k) and P: the model of its equation (3));
-- second order: W_k = d^2 / d(x, u)^2 [c_k + lambda_{k+1}' Phi_k], the Hessian of the
-  discrete Lagrangian with the costate lambda_{N-1} = p, lambda_k = q_k + A_k' lambda_{k+1},
-  which makes the LQ step Newton's step.
+- second order: the Hessian of the Lagrangian with the discrete costate lambda_{N-1} = p,
+  lambda_k = q_k + A_k' lambda_{k+1}, either `"exact"`: W_k = d^2/d(x, u)^2 [c_k +
+  lambda_{k+1}' Phi_k], the discrete problem's own (the LQ step is then exactly Newton's step),
+  or `"sampled"`: W_k = dt_k d^2/d(x, u)^2 [l + lambda_{k+1}' f] at (t_k, x_k, u_k), continuous
+  PRONTO's Hessian of l + lambda' f sampled at the nodes, equal to the exact one up to O(dt^2)
+  and several times cheaper (no second derivatives through the Runge-Kutta stages).
 """
 
 import equinox as eqx
@@ -89,16 +92,26 @@ def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):
     raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
 
 
-def lagrangian_weights(problem: Problem, trajectory: Trajectory, lin: Linearization):
-    """The second-order model: Hessians of c_k + lambda_{k+1}' Phi_k in (x_k, u_k), and of m."""
+def lagrangian_weights(problem: Problem, trajectory: Trajectory, lin: Linearization, hessian: str):
+    """The second-order model's weights (`hessian` "exact" or "sampled"; see the module docstring)."""
     n = trajectory.n
-    phi = _joint(problem, n)
-    lam = costate(lin)
-
-    def lagrangian(k, xu, lam_next):
-        return phi(k, xu) @ jnp.concatenate([lam_next, jnp.ones((1,), lam_next.dtype)])
-
+    lam = costate(lin)[1:]
     k = jnp.arange(trajectory.ts.shape[0] - 1)
     xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
-    W = jax.vmap(jax.hessian(lagrangian, argnums=1))(k, xu, lam[1:])
-    return W, jax.hessian(problem.cost.terminal)(trajectory.xs[-1])
+    WP = jax.hessian(problem.cost.terminal)(trajectory.xs[-1])
+    if hessian == "exact":
+        phi = _joint(problem, n)
+
+        def lagrangian(k, xu, lam_next):
+            return phi(k, xu) @ jnp.concatenate([lam_next, jnp.ones((1,), lam_next.dtype)])
+
+        return jax.vmap(jax.hessian(lagrangian, argnums=1))(k, xu, lam), WP
+    if hessian == "sampled":
+
+        def lagrangian(t, xu, lam_next):
+            x, u = xu[:n], xu[n:]
+            return problem.cost.running(t, x, u) + lam_next @ problem.dynamics(t, x, u, problem.params)
+
+        dt = jnp.diff(trajectory.ts)[:, None, None]
+        return dt * jax.vmap(jax.hessian(lagrangian, argnums=1))(trajectory.ts[:-1], xu, lam), WP
+    raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")

@@ -78,10 +78,10 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
     return Trajectory(problem.ts, jnp.broadcast_to(problem.x0, (N, problem.n)), us)
 
 
-NEWTON_DAMPING = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01, 0.0)
+NEWTON_DAMPING = (1.0, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
-def _descent(problem, trajectory, lin, order, metric):
+def _descent(problem, trajectory, lin, order, metric, hessian):
     """The descent direction (an LQSolution) and the curvature fraction tau it used.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
@@ -91,7 +91,7 @@ def _descent(problem, trajectory, lin, order, metric):
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
         return lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p), jnp.zeros((), W1.dtype)
-    W2, WP2 = lagrangian_weights(problem, trajectory, lin)
+    W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian)
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
     def solve(tau):
@@ -122,6 +122,7 @@ def pronto(
     *,
     order: int = 1,
     metric: str = "cost",
+    hessian: str = "sampled",
     regulator: Regulator = Regulator(),
     search: Armijo = Armijo(),
     max_steps: int = 100,
@@ -138,6 +139,9 @@ def pronto(
     - `order`: 1 (the paper's first-order step) or 2 (Newton's step, falling back to first
       order at iterations where the Newton model is not positive definite).
     - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
+    - `hessian`: the second-order model: `"sampled"` (continuous PRONTO's Hessian of
+      l + lambda' f at the grid points, cheap) or `"exact"` (the discrete problem's own
+      Hessian: exact Newton steps, quadratic convergence, costlier).
     - `regulator`: the projection's LQR weights (`Regulator`).
     - `search`: the line search (`Armijo`).
     - `max_steps`: the most descent iterations.
@@ -154,6 +158,8 @@ def pronto(
         raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
     if metric not in ("cost", "identity"):
         raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
+    if hessian not in ("sampled", "exact"):
+        raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
     guess = _as_guess(problem, guess)
     problem.check_controls(guess.m)
 
@@ -174,7 +180,7 @@ def pronto(
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains, _ = _regulator_gains(problem, s.trajectory, lin, regulator)
-        desc, tau = _descent(problem, s.trajectory, lin, order, metric)
+        desc, tau = _descent(problem, s.trajectory, lin, order, metric, hessian)
         dh = _dh_zeta(lin, desc)
         converged = -dh < tol
 

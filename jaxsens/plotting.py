@@ -67,10 +67,8 @@ def figure3(path, ratios, sweeps: dict):
             _error_panel(ax, ratios, sweeps[protocol][fb], f"{names[fb]}\n{protocol_names[protocol]}")
             if col == 0:
                 ax.set_ylabel("position error E(r) [m s^1/2]")
-    axes[0, 0].legend(fontsize=8)
     for ax in axes.ravel():
-        if len(ax.get_legend_handles_labels()[0]) > 2:
-            ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper center")
     fig.suptitle("Figure 3: L2 position error from the nominal optimum vs friction")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -2,6 +2,7 @@
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 import jaxsens as js
@@ -64,15 +65,16 @@ def test_discretization_error_shrinks_quadratically():
 
 def test_newton_step_solves_lq_in_one_step():
     """On an LQ problem the second-order model is exact: one full step reaches the optimum."""
-    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=2)
+    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=2, hessian="exact")
     assert int(sol.stats.iterations) == 1
     assert float(sol.stats.step[0]) == 1.0 and float(sol.stats.curvature[0]) == 1.0
     assert abs(float(sol.stats.dh_zeta[1])) < 1e-20
 
 
-def test_first_order_step_is_nearly_exact_on_lq():
-    """The first-order model samples Q dt, R dt at the nodes: exact up to O(dt^2)."""
-    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=1)
+@pytest.mark.parametrize("order", [1, 2])
+def test_sampled_model_step_is_nearly_exact_on_lq(order):
+    """The first-order and the sampled Newton model take Q dt, R dt at the nodes: exact up to O(dt^2)."""
+    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=order)
     c = np.asarray(sol.stats.cost)
     assert float(sol.stats.step[0]) == 1.0
     assert (c[1] - float(sol.cost)) / float(sol.cost) < 1e-4

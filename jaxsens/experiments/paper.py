@@ -80,14 +80,18 @@ def nominal(solution) -> Trajectory:
     return Trajectory(tr.ts, tr.xs[:, :8], tr.us)
 
 
-def gains(trajectory: Trajectory, feedback: str, params=None):
-    """The evaluation feedback of MODEL.md along `trajectory` (None for open loop)."""
+def gains(trajectory: Trajectory, feedback: str):
+    """The evaluation feedback of MODEL.md along `trajectory`: K(t_k), shape (N, 3, 8)."""
     scale = FEEDBACK[feedback]
     if scale is None:
-        return None
-    K = tvlqr(viv.dynamics, trajectory, viv.Q, scale * viv.R, viv.P,
-              viv.Params() if params is None else params)
+        return jnp.zeros((trajectory.ts.shape[0], 3, 8), trajectory.xs.dtype)
+    K = _tvlqr(trajectory, scale)
     return K * PARTIAL_MASK if feedback == "partial" else K
+
+
+@eqx.filter_jit
+def _tvlqr(trajectory, scale):
+    return tvlqr(viv.dynamics, trajectory, viv.Q, scale * viv.R, viv.P, viv.Params())
 
 
 @eqx.filter_jit
@@ -117,9 +121,7 @@ def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
             case = {}
             for method in METHODS:
                 around = trajs["standard"] if protocol == "shared" else trajs[method]
-                K = gains(around, feedback)
-                K = jnp.zeros((trajs[method].ts.shape[0], 3, 8)) if K is None else K
-                E, E_full, diverged, _ = sweep(trajs[method], K, ratios)
+                E, E_full, diverged, _ = sweep(trajs[method], gains(around, feedback), ratios)
                 case[method] = {"E_position": np.where(diverged, np.nan, E),
                                 "E_state": np.where(diverged, np.nan, E_full),
                                 "diverged": np.asarray(diverged)}
@@ -128,8 +130,7 @@ def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
                      f"{time.perf_counter() - t0:.2f} s")
     fig1 = jnp.asarray(RATIOS_FIG1)
     for method in METHODS:
-        zero = jnp.zeros((trajs[method].ts.shape[0], 3, 8))
-        results["paths"][method] = np.asarray(sweep(trajs[method], zero, fig1)[3])
+        results["paths"][method] = np.asarray(sweep(trajs[method], gains(trajs[method], "none"), fig1)[3])
     return results
 
 

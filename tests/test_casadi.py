@@ -1,0 +1,34 @@
+"""Against an independent solver: CasADi + IPOPT on the same discretization (multiple shooting)."""
+
+import sys
+from pathlib import Path
+
+import casadi as ca
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxsens as js
+from systems import pendulum_problem
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+import casadi_reference  # noqa: E402
+
+
+def _pendulum_ipopt(ts):
+    f = lambda x, u: ca.vertcat(x[1], -9.81 * ca.sin(x[0]) - 0.1 * x[1] + u[0])
+    l = lambda t, x, u: 0.5 * ((x[0] - np.pi) ** 2 + 0.1 * x[1] ** 2 + 0.01 * u[0] ** 2)
+    m = lambda x: 0.5 * (10 * (x[0] - np.pi) ** 2 + x[1] ** 2)
+    return casadi_reference.solve_ms(f, l, m, np.zeros(2), ts, np.zeros((len(ts) - 1, 1)),
+                                     ipopt_options={"print_level": 0})
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_pendulum_swing_up_matches_ipopt(order):
+    problem = pendulum_problem()
+    sol = js.pronto(problem, jnp.zeros((201, 1)), order=order)
+    ref = _pendulum_ipopt(np.asarray(problem.ts))
+    assert ref["status"] == "Solve_Succeeded"
+    assert float(sol.cost) <= ref["cost"] * (1 + 5e-3)
+    np.testing.assert_allclose(float(sol.cost), ref["cost"], rtol=1e-6)
+    np.testing.assert_allclose(sol.trajectory.us[:-1], ref["us"], atol=1e-3 * np.max(np.abs(ref["us"])))

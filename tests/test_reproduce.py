@@ -1,0 +1,29 @@
+"""`jaxsens reproduce --quick` end to end: figures, results.json, diverged flags."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.slow
+def test_reproduce_quick(tmp_path):
+    subprocess.run([sys.executable, "-m", "jaxsens", "reproduce", "--quick", "--out", str(tmp_path),
+                    "--cache", str(tmp_path / "cache")], check=True)
+    for name in ("fig1.png", "fig3.png", "fig4.png", "results.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    rec = json.loads((tmp_path / "results.json").read_text())
+    assert set(rec["solves"]) == {"standard", "sensitivity"}
+    for s in rec["solves"].values():
+        assert s["result"] == "successful"
+        assert abs(s["tracking"] + s["sensitivity"] - s["cost"]) < 1e-9 * s["cost"]
+    assert len(rec["ratios"]) == 13
+    for protocol in ("shared", "own"):
+        for fb in ("none", "medium", "high", "partial"):
+            for m in ("standard", "sensitivity"):
+                case = rec["sweeps"][protocol][fb][m]
+                assert len(case["E_position"]) == 13
+                # a diverged element is flagged and carries no number
+                for E, bad in zip(case["E_position"], case["diverged"]):
+                    assert (E is None) == bad
