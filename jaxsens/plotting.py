@@ -39,9 +39,12 @@ def figure1(path, desired_xy, nominal_xy: dict, perturbed_xy: dict, ratios):
 
 
 def _error_panel(ax, ratios, case, title):
+    """E(r) of both methods; r = 1 (the nominal itself, E = 0) is left out of the log axis."""
+    ratios = np.asarray(ratios)
+    nominal = np.abs(ratios - 1.0) < 1e-9
     top = max(np.nanmax(np.r_[case[m]["E_position"], 1e-3]) for m in case) * 1.6
     for method, data in case.items():
-        E = np.asarray(data["E_position"], float)
+        E = np.where(nominal, np.nan, np.asarray(data["E_position"], float))
         ax.plot(ratios, E, "o-", ms=3, color=COLORS[method], label=LABELS[method])
         bad = np.asarray(data["diverged"], bool)
         if bad.any():
@@ -68,7 +71,7 @@ def figure3(path, ratios, sweeps: dict):
             if col == 0:
                 ax.set_ylabel("position error E(r) [m s^1/2]")
     for ax in axes.ravel():
-        ax.legend(fontsize=7, loc="upper center")
+        ax.legend(fontsize=7, loc="best")
     fig.suptitle("Figure 3: L2 position error from the nominal optimum vs friction")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -1,6 +1,7 @@
 """`jaxsens reproduce --quick` end to end: figures, results.json, diverged flags."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -10,7 +11,7 @@ import pytest
 @pytest.mark.slow
 def test_reproduce_quick(tmp_path):
     subprocess.run([sys.executable, "-m", "jaxsens", "reproduce", "--quick", "--out", str(tmp_path),
-                    "--cache", str(tmp_path / "cache")], check=True)
+                    "--cache", os.environ["JAX_COMPILATION_CACHE_DIR"]], check=True)
     for name in ("fig1.png", "fig3.png", "fig4.png", "results.json"):
         assert (tmp_path / name).stat().st_size > 0
     rec = json.loads((tmp_path / "results.json").read_text())

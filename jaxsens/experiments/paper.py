@@ -40,13 +40,24 @@ def config(quick: bool) -> dict:
             "max_steps": 200 if quick else 300}
 
 
-def _timed(fn, *args):
-    """Run a jitted `fn` twice: (result, first call's seconds (compile + run), second call's)."""
+def _compile(fn, *args):
+    """Compile a jitted `fn` for `args` ahead of time: (compiled, seconds)."""
     t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    t1 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    return out, t1 - t0, time.perf_counter() - t1
+    compiled = fn.lower(*args).compile()
+    return compiled, time.perf_counter() - t0
+
+
+def _run(compiled, *args):
+    """(result, seconds) of a compiled call."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(compiled(*args))
+    return out, time.perf_counter() - t0
+
+
+SCREEN_GUESSES = 8
+SCREEN_STEPS = 15
+SCREEN_FINISH = 3
+GUESS_SCALE = np.array([5.0, 0.1, 0.5])  # N, rad, m/s^2
 
 
 @eqx.filter_jit
@@ -54,23 +65,47 @@ def _solve(problem, guess, max_steps):
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, throw=False)
 
 
+def guesses(N: int, count: int = SCREEN_GUESSES, seed: int = 0):
+    """Zero controls, then `count - 1` white-noise control sequences of scale `GUESS_SCALE`."""
+    noise = np.random.default_rng(seed).normal(size=(count - 1, N, 3)) * GUESS_SCALE
+    return jnp.asarray(np.concatenate([np.zeros((1, N, 3)), noise]))
+
+
 def solve(quick: bool = False, progress=print) -> dict:
-    """Solve the standard and the sensitivity problems; returns solutions, problems and timings."""
+    """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
+
+    The standard problem has several local minima (IPOPT and PRONTO from zero controls both
+    stop about 1.5% above the best known one), so it is solved by a screened multistart:
+    `SCREEN_GUESSES` guesses, `SCREEN_STEPS` Newton iterations each, then the `SCREEN_FINISH`
+    cheapest are finished and the best optimum is kept. The sensitivity problem starts from
+    the standard optimum's controls.
+    """
     cfg = config(quick)
     standard = viv.problem(n_intervals=cfg["n_intervals"])
     sensitive = viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])
     N = standard.ts.shape[0]
     out = {"problems": {"standard": standard, "sensitivity": sensitive}}
-    progress(f"solving the standard problem ({N} grid points, Newton PRONTO from zero controls)")
-    sol, first, second = _timed(_solve, standard, jnp.zeros((N, 3)), cfg["max_steps"])
-    out["standard"] = (sol, first, second)
-    progress(f"  cost {float(sol.cost):.6f} in {int(sol.stats.iterations)} iterations, "
-             f"{second:.2f} s (first call {first:.1f} s)")
+    progress(f"screening {SCREEN_GUESSES} guesses x {SCREEN_STEPS} Newton iterations ({N} grid points)")
+    t0 = time.perf_counter()
+    screened = [_solve(standard, g, SCREEN_STEPS) for g in guesses(N)]
+    costs = [float(s.cost) for s in screened]
+    order = [int(i) for i in np.argsort(np.nan_to_num(costs, nan=np.inf))[:SCREEN_FINISH]]
+    progress(f"  costs {np.round(costs, 3).tolist()}: finishing guesses {order}")
+    finish, compile_s = _compile(_solve, standard, screened[order[0]].trajectory, cfg["max_steps"])
+    finished = {i: _run(finish, standard, screened[i].trajectory, cfg["max_steps"]) for i in order}
+    finals = {i: float(f[0].cost) for i, f in finished.items()}
+    best = min(finals, key=finals.get)
+    out["screen"] = {"costs": costs, "finished": finals, "best": best, "wall_s": time.perf_counter() - t0}
+    sol, run_s = finished[best]
+    out["standard"] = (sol, compile_s, run_s)
+    progress(f"  finished costs {finals}: best {float(sol.cost):.6f} (guess {best}, "
+             f"{int(sol.stats.iterations)} more iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
     progress("solving the sensitivity problem (warm start: the standard optimum's controls)")
-    sol_s, first, second = _timed(_solve, sensitive, sol.trajectory.us, cfg["max_steps"])
-    out["sensitivity"] = (sol_s, first, second)
+    finish, compile_s = _compile(_solve, sensitive, sol.trajectory.us, cfg["max_steps"])
+    sol_s, run_s = _run(finish, sensitive, sol.trajectory.us, cfg["max_steps"])
+    out["sensitivity"] = (sol_s, compile_s, run_s)
     progress(f"  cost {float(sol_s.cost):.6f} in {int(sol_s.stats.iterations)} iterations, "
-             f"{second:.2f} s (first call {first:.1f} s)")
+             f"{run_s:.2f} s (compile {compile_s:.1f} s)")
     return out
 
 
@@ -135,10 +170,9 @@ def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
 
 
 def _solve_record(problems, name, entry) -> dict:
-    sol, first, second = entry
+    sol, compile_s, run_s = entry
     record = {"cost": float(sol.cost), "iterations": int(sol.stats.iterations),
-              "result": _result_name(sol.result),
-              "run_s": second, "compile_and_run_s": first}
+              "result": _result_name(sol.result), "run_s": run_s, "compile_s": compile_s}
     if name == "sensitivity":
         tracking = problems["standard"].cost_of(nominal(sol))
         record.update(tracking=float(tracking), sensitivity=float(sol.cost - tracking))
@@ -217,6 +251,7 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
                     "cpus": os.cpu_count(), "jax": jax.__version__, "backend": jax.default_backend()},
         "config": {**config(quick), "quick": quick},
         "solves": {m: _solve_record(problems, m, solutions[m]) for m in METHODS},
+        "screen": solutions["screen"],
         "ratios": results["ratios"],
         "sweeps": results["sweeps"],
         "claims": checked,

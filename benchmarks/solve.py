@@ -1,0 +1,113 @@
+"""Benchmark 2, optimization: jaxsens's PRONTO against CasADi + IPOPT on the vehicle's problems.
+
+Both solve MODEL.md's problems on the same 701-point grid (141 with --quick) and discretization:
+- "solve/standard": the tracking problem, from zero controls;
+- "solve/sensitivity": the sensitivity-augmented problem (state [X, dX/dmu]), warm-started from
+  the controls of the standard optimum (jaxsens: its order-2 optimum's; IPOPT: its own).
+
+Implementations (each in its own process, see `common.isolated`):
+- `jaxsens order 2` / `jaxsens order 1`: `jaxsens.pronto(order=2 | 1, throw=False)` under
+  `equinox.filter_jit`; `compile_s` is the time to trace and compile it, `run_s` the median
+  of `repeats` calls of the compiled solve;
+- `ipopt`: `solve_ipopt.ipopt_solve` (one run; `compile_s` is CasADi's build).
+Accuracy is the final `cost` (the same discrete cost for both); `cost_vs_ipopt` is
+cost / IPOPT's cost - 1 and `ipopt_speedup` IPOPT's run_s / this run_s.
+"""
+
+import os
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import common  # noqa: E402
+import jaxsens  # noqa: E402
+from jaxsens.experiments.paper import _result_name  # noqa: E402
+from jaxsens.models import viv  # noqa: E402
+
+MAX_STEPS = 1000
+
+
+def config(quick):
+    """The grid (141 points with --quick, else 701) and the jaxsens repeats."""
+    return {"n_intervals": 140 if quick else 700, "repeats": 3}
+
+
+def standard_file(workdir, n_intervals):
+    """Where the jaxsens standard optimum (order 2, from zero controls) is kept for reuse."""
+    return os.path.join(workdir, f"standard_{n_intervals}.npz")
+
+
+def standard_optimum(workdir, n_intervals):
+    """The jaxsens standard optimum's .npz (ts, xs, us), solved here if no worker saved it yet."""
+    path = standard_file(workdir, n_intervals)
+    if not os.path.exists(path):
+        jaxsens_solve(n_intervals, sensitivity=False, order=2, repeats=1, save_file=path)
+    return path
+
+
+def jaxsens_solve(n_intervals, sensitivity, order, repeats, guess_file=None, save_file=None,
+                  max_steps=MAX_STEPS, tol=1e-8):
+    """Worker: compile the PRONTO solve, then time `repeats` runs of it."""
+    problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
+    if guess_file is None:
+        guess = jnp.zeros((n_intervals + 1, 3))
+    else:
+        guess = jnp.asarray(np.load(guess_file)["us"])
+    solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
+        problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False))
+    compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)
+    times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats)
+    if save_file is not None:
+        tr = sol.trajectory
+        np.savez(save_file, ts=tr.ts, xs=tr.xs[:, :8], us=tr.us)
+    return {"compile_s": compile_times[0], "run_times": times, "cost": float(sol.cost),
+            "iterations": int(sol.stats.iterations), "status": _result_name(sol.result)}
+
+
+def plan(workdir, n, repeats):
+    """(benchmark, implementation, module, function, kwargs), in an order that warm starts work."""
+    standard = standard_file(workdir, n)
+    ipopt_standard = os.path.join(workdir, f"ipopt_standard_{n}.npz")
+    jx = dict(n_intervals=n, repeats=repeats)
+    return [
+        ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve",
+         dict(jx, sensitivity=False, order=2, save_file=standard)),
+        ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
+        ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
+         dict(n_intervals=n, sensitivity=False, save_file=ipopt_standard)),
+        ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve",
+         dict(jx, sensitivity=True, order=2, guess_file=standard)),
+        ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
+         dict(jx, sensitivity=True, order=1, guess_file=standard)),
+        ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",
+         dict(n_intervals=n, sensitivity=True, guess_file=ipopt_standard)),
+    ]
+
+
+def compare_to_ipopt(records):
+    """Add `cost_vs_ipopt` and `ipopt_speedup` to every record, per benchmark."""
+    for r in records:
+        ipopt = next(p for p in records if p["benchmark"] == r["benchmark"] and p["implementation"] == "ipopt")
+        r["cost_vs_ipopt"] = r["cost"] / ipopt["cost"] - 1
+        r["ipopt_speedup"] = ipopt["run_s"] / r["run_s"]
+    return records
+
+
+def run(quick, workdir, progress=print):
+    """Every solve: a list of records (benchmarks "solve/standard", "solve/sensitivity")."""
+    cfg = config(quick)
+    n = cfg["n_intervals"]
+    records = []
+    for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"]):
+        progress(f"{benchmark}: {name} ({n + 1}-point grid)")
+        result = common.isolated(module, function, **kwargs)
+        records.append(common.record(benchmark, name, result, n_intervals=n))
+        r = records[-1]
+        progress(f"  cost {r['cost']:.6f} in {r['iterations']} iterations ({r['status']}), "
+                 f"run {r['run_s']:.2f} s, compile {r['compile_s']:.1f} s, {r['peak_mem_mb']:.0f} MB")
+    return compare_to_ipopt(records)
