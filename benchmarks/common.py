@@ -3,11 +3,9 @@
 - Timing: `timed` runs a function several times (wall clock, `time.perf_counter`); a record's
   `run_s` is the median, `repeats` how many runs it is the median of.
 - Memory: each implementation runs in its own Python process (`isolated` starts `worker.py`),
-  which reports its peak resident set size, `resource.getrusage(RUSAGE_SELF).ru_maxrss`, when
-  it is done: the whole process's peak (interpreter, imports, compilation and data included).
-  (In the parent, `RUSAGE_CHILDREN` would be the running maximum over all children so far,
-  not the peak of the last one.) The child's environment drops `JAX_COMPILATION_CACHE_DIR`, so
-  every JAX compilation in it is cold.
+  which reports its peak resident set size (VmHWM, see `worker.py`) when it is done: the whole
+  process's peak, interpreter, imports, compilation and data included. The child's environment
+  drops `JAX_COMPILATION_CACHE_DIR`, so every JAX compilation in it is cold.
 - Records: one dict per (benchmark, implementation) with `benchmark`, `implementation`,
   `compile_s`, `run_s`, `repeats`, `peak_mem_mb`, an accuracy figure and `machine`.
 """

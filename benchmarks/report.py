@@ -66,7 +66,8 @@ def _sweep_table(records):
         jx = next((j for j in sweeps if j["implementation"] == "jaxsens" and j["integrator"] == r["integrator"]), None)
         vs = f"{r['run_s'] / jx['run_s']:.1f}x" if jx else "-"
         extra = f" (from {r['extrapolated_from']})" if "extrapolated_from" in r else ""
-        rows.append([r["implementation"], r["integrator"], f"{r['run_s']:.4g}{extra}", f"{r['compile_s']:.1f}",
+        step = f", dt = 1/{round(1 / r['dt'])} s" if r["dt"] else ""
+        rows.append([r["implementation"], r["integrator"] + step, f"{r['run_s']:.4g}{extra}", f"{r['compile_s']:.1f}",
                      r["repeats"], f"{r['peak_mem_mb']:.0f}", f"{r['max_state_error']:.1e}", vs])
     return _table(["implementation", "integrator", "run (s)", "compile (s)", "repeats", "peak (MiB)",
                    "max state error", "time / jaxsens's"], rows)

@@ -3,19 +3,30 @@
     python benchmarks/worker.py MODULE FUNCTION KWARGS_JSON OUT_JSON
 
 imports MODULE (a file of benchmarks/), calls FUNCTION(**KWARGS), adds the process's peak
-resident set size (`peak_mem_mb`, from `resource.getrusage(RUSAGE_SELF).ru_maxrss`) and writes
-the dict to OUT_JSON. `common.isolated` is the caller.
+resident set size (`peak_mem_mb`, MiB) and writes the dict to OUT_JSON. `common.isolated` is
+the caller.
+
+The peak is the kernel's high-water mark of this process's address space, `VmHWM` of
+/proc/self/status (Linux). `getrusage(...).ru_maxrss` would not do: Linux carries the parent's
+peak over into the child across fork and exec, so every child would report at least the
+parent's resident size.
 """
 
 import importlib
 import json
-import resource
 import sys
+
+
+def peak_rss_mib():
+    """VmHWM of /proc/self/status, in MiB."""
+    with open("/proc/self/status") as f:
+        kib = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+    return kib / 1024
 
 
 def main(module, function, kwargs, out):
     result = getattr(importlib.import_module(module), function)(**json.loads(kwargs))
-    result["peak_mem_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    result["peak_mem_mb"] = peak_rss_mib()
     with open(out, "w") as f:
         json.dump(result, f)
 

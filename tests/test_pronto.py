@@ -114,3 +114,20 @@ def test_max_steps_is_reported(problem):
     assert sol.result == js.RESULTS.pronto_max_steps_reached
     with pytest.raises(Exception, match="max_steps"):
         js.pronto(problem, jnp.zeros((201, 1)), max_steps=2)
+
+
+def test_exact_newton_converges_quadratically(problem):
+    """Near the optimum each exact Newton step squares the decrement: |Dh_{i+1}| <= C |Dh_i|^2,
+    over the last two steps; the first-order method's linear rate fails the same test."""
+
+    def last_ratios(sol):
+        n = int(sol.stats.iterations)
+        dh = np.abs(np.asarray(sol.stats.dh_zeta[: n + 1]))
+        return dh[n] / dh[n - 1] ** 2, dh[n - 1] / dh[n - 2] ** 2
+
+    newton = js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="exact", tol=1e-13)
+    n = int(newton.stats.iterations)
+    assert np.all(np.asarray(newton.stats.curvature[n - 2 : n + 1]) == 1.0)  # full Newton steps
+    assert max(last_ratios(newton)) < 10.0
+    first = js.pronto(problem, jnp.zeros((201, 1)), order=1, tol=1e-13)
+    assert max(last_ratios(first)) > 1e3
