@@ -31,7 +31,7 @@ def _target(name, value, limit, at_most, unit):
     else:
         factor = limit / value if at_most else value / limit
         margin = f"{factor:.1f}x to spare" if met else f"missed by {1 / factor:.1f}x"
-        shown = f"{value:.3g} {unit}".strip()
+        shown = {"s": f"{value:.3g} s", "x": f"{value:.2f}x", "MiB": f"{value:.0f} MiB"}[unit]
     return {"target": name, "measured": shown, "met": met, "margin": margin}
 
 
@@ -39,7 +39,8 @@ def targets(records):
     """The issue's targets, each with its measured value, met or not, and the margin."""
     jx = _find(records, "sweep", "jaxsens", integrator=SWEEP_TARGET_INTEGRATOR)
     npb = _find(records, "sweep", "numpy batched", integrator=SWEEP_TARGET_INTEGRATOR)
-    rows = [_target(f"sweep of {jx['n_rollouts']} rollouts, dt = 1/140 s, <= 0.2 s", jx["run_s"], 0.2, True, "s"),
+    rows = [_target(f"sweep of {jx['n_rollouts']} rollouts, dt = 1/{round(1 / jx['dt'])} s, <= 0.2 s",
+                    jx["run_s"], 0.2, True, "s"),
             _target("sweep >= 5x faster than numpy batched", npb["run_s"] / jx["run_s"], 5, False, "x")]
     for r in _jaxsens_solves(records):
         problem, who = r["benchmark"].split("/")[1], r["implementation"]
@@ -63,8 +64,9 @@ def _sweep_table(records):
     sweeps = [r for r in records if r["benchmark"] == "sweep"]
     rows = []
     for r in sweeps:
-        jx = next((j for j in sweeps if j["implementation"] == "jaxsens" and j["integrator"] == r["integrator"]), None)
-        vs = f"{r['run_s'] / jx['run_s']:.1f}x" if jx else "-"
+        same = r["integrator"] if r["dt"] else SWEEP_TARGET_INTEGRATOR  # scipy: against the finer RK4
+        jx = _find(records, "sweep", "jaxsens", integrator=same)
+        vs = f"{r['run_s'] / jx['run_s']:.2f}x" + ("" if r["dt"] else " (vs 2 steps)")
         extra = f" (from {r['extrapolated_from']})" if "extrapolated_from" in r else ""
         step = f", dt = 1/{round(1 / r['dt'])} s" if r["dt"] else ""
         rows.append([r["implementation"], r["integrator"] + step, f"{r['run_s']:.4g}{extra}", f"{r['compile_s']:.1f}",

@@ -51,9 +51,9 @@ def sweep_records(cfg, workdir, progress):
     for B in cfg["batches"]:
         paths = {"nominal_file": nominal, "reference_file": sweep.reference_file(workdir, nominal, B),
                  "substeps": SUBSTEPS}
-        numpy_repeats = cfg["repeats"] if B <= 1000 else 1  # 10000 rollouts in numpy take a minute
-        for name, module, function, repeats in (("jaxsens", "sweep", "jaxsens_sweep", 3 * cfg["repeats"]),
-                                                ("numpy batched", "numpy_viv", "batched", numpy_repeats)):
+        repeats = cfg["repeats"] if B <= 1000 else 1  # 10000 rollouts take a minute or two
+        for name, module, function in (("jaxsens", "sweep", "jaxsens_sweep"),
+                                       ("numpy batched", "numpy_viv", "batched")):
             result = common.isolated(module, function, **paths, repeats=repeats)
             records.append(common.record("scaling/sweep", name, result, n_rollouts=B, n_intervals=n,
                                          integrator=sweep.INTEGRATORS[SUBSTEPS],

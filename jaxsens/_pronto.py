@@ -85,8 +85,9 @@ def _descent(problem, trajectory, lin, order, metric, hessian):
     """The descent direction (an LQSolution) and the curvature fraction tau it used.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
-    tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite: tau = 1 is Newton's
-    step, tau = 0 the first-order step (all candidates are solved at once, vmapped).
+    tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
+    direction: tau = 1 is Newton's step, tau = 0 the first-order step. The candidates are tried
+    in turn, so near a minimum (where Newton's model is convex) one Riccati solve suffices.
     """
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
@@ -94,15 +95,19 @@ def _descent(problem, trajectory, lin, order, metric, hessian):
     W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian)
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
-    def solve(tau):
-        W, WP = W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1)
-        desc = lq_solve(lin.A, lin.B, W, WP, lin.q, lin.r, lin.p)
+    def solve(i):
+        tau = taus[i]
+        desc = lq_solve(lin.A, lin.B, W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1), lin.q, lin.r, lin.p)
         dh = _dh_zeta(lin, desc)
-        return desc, desc.ok & jnp.isfinite(dh) & (dh < 0)
+        return i, desc, desc.ok & jnp.isfinite(dh) & (dh < 0)
 
-    descs, good = jax.vmap(solve)(taus)
-    best = jnp.argmax(good)  # the first (largest) good tau; tau = 0 is the first-order step
-    return jax.tree.map(lambda a: a[best], descs), taus[best]
+    def cond(carry):
+        i, _, good = carry
+        return ~good & (i < len(NEWTON_DAMPING) - 1)
+
+    i, desc, _ = eqxi.while_loop(cond, lambda c: solve(c[0] + 1), solve(0),
+                                 max_steps=len(NEWTON_DAMPING), kind="lax")
+    return desc, taus[i]
 
 
 def _dh_zeta(lin, desc):
