@@ -1,6 +1,7 @@
 """jaxsens: sensitivity-aware trajectory optimization (PRONTO) in JAX."""
 
 from ._cost import AbstractCost as AbstractCost, QuadraticCost as QuadraticCost
+from ._diagnostics import DescentProfile as DescentProfile, descent_profile as descent_profile
 from ._integrate import RK4 as RK4
 from ._lagrangian import lagrangian_dynamics as lagrangian_dynamics
 from ._problem import Problem as Problem

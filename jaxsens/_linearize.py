@@ -14,8 +14,8 @@ The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weig
 - `"identity"`: W_k = dt_k I, W_P = I;
 - `"cost"`: W_k = dt_k d^2 l / d(x, u)^2 at (t_k, x_k, u_k), W_P = d^2 m / dx^2 (for the
   paper's quadratic cost, (Q dt_k, R dt_k) and P: the model of its equation (3));
-- second order: the Hessian of the Lagrangian with the discrete costate lambda_{N-1} = p,
-  lambda_k = q_k + A_k' lambda_{k+1}, either `"exact"`: W_k = d^2/d(x, u)^2 [c_k +
+- second order: the Hessian of the Lagrangian with the discrete costate of the projection's
+  closed loop (see `costate`), either `"exact"`: W_k = d^2/d(x, u)^2 [c_k +
   lambda_{k+1}' Phi_k], the discrete problem's own (the LQ step is then exactly Newton's step),
   or `"sampled"`: W_k = dt_k d^2/d(x, u)^2 [l + lambda_{k+1}' f] at (t_k, x_k, u_k), continuous
   PRONTO's Hessian of l + lambda' f sampled at the nodes, equal to the exact one up to O(dt^2)
@@ -62,15 +62,23 @@ def linearize(problem: Problem, trajectory: Trajectory) -> Linearization:
     return Linearization(A=J[:, :n, :n], B=J[:, :n, n:], q=J[:, n, :n], r=J[:, n, n:], p=p)
 
 
-def costate(lin: Linearization) -> Float[Array, "N n"]:
-    """The discrete costate: lambda_{N-1} = p, lambda_k = q_k + A_k' lambda_{k+1}."""
+def costate(lin: Linearization, gains=None) -> Float[Array, "N n"]:
+    """The discrete costate of the closed loop u = mu + K (alpha - x) (open loop: K = 0):
 
-    def back(lam, Aq):
-        A, q = Aq
-        lam = q + A.T @ lam
+        lambda_{N-1} = p,   lambda_k = q_k - K_k' r_k + (A_k - B_k K_k)' lambda_{k+1}.
+
+    With it, sum_k lambda_{k+1}' (second-order term of Phi_k) is the second-order term that
+    the cost picks up through the projection: the Hessian of h o P, not just of h.
+    """
+    if gains is None:
+        gains = jnp.zeros(lin.B.shape[:1] + lin.B.shape[-1:] + lin.A.shape[-1:], lin.A.dtype)
+
+    def back(lam, stage):
+        A, B, q, r, K = stage
+        lam = q - K.T @ r + (A - B @ K).T @ lam
         return lam, lam
 
-    _, lams = jax.lax.scan(back, lin.p, (lin.A, lin.q), reverse=True)
+    _, lams = jax.lax.scan(back, lin.p, (lin.A, lin.B, lin.q, lin.r, gains[:-1]), reverse=True)
     return jnp.concatenate([lams, lin.p[None]])
 
 
@@ -92,10 +100,12 @@ def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):
     raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
 
 
-def lagrangian_weights(problem: Problem, trajectory: Trajectory, lin: Linearization, hessian: str):
-    """The second-order model's weights (`hessian` "exact" or "sampled"; see the module docstring)."""
+def lagrangian_weights(problem: Problem, trajectory: Trajectory, lin: Linearization, hessian: str,
+                       gains=None):
+    """The second-order model's weights (`hessian` "exact" or "sampled"; see the module docstring),
+    with the costate of the projection's closed loop (`gains`, see `costate`)."""
     n = trajectory.n
-    lam = costate(lin)[1:]
+    lam = costate(lin, gains)[1:]
     k = jnp.arange(trajectory.ts.shape[0] - 1)
     xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
     WP = jax.hessian(problem.cost.terminal)(trajectory.xs[-1])

@@ -81,7 +81,7 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
 NEWTON_DAMPING = (1.0, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
-def _descent(problem, trajectory, lin, order, metric, hessian):
+def _descent(problem, trajectory, lin, order, metric, hessian, gains):
     """The descent direction (an LQSolution) and the curvature fraction tau it used.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
@@ -92,7 +92,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian):
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
         return lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p), jnp.zeros((), W1.dtype)
-    W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian)
+    W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian, gains)
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
     def solve(i):
@@ -131,6 +131,7 @@ def pronto(
     regulator: Regulator = Regulator(),
     search: Armijo = Armijo(),
     max_steps: int = 100,
+    first_order_steps: int = 0,
     tol: float = 1e-8,
     throw: bool = True,
     verbose: bool = False,
@@ -150,6 +151,8 @@ def pronto(
     - `regulator`: the projection's LQR weights (`Regulator`).
     - `search`: the line search (`Armijo`).
     - `max_steps`: the most descent iterations.
+    - `first_order_steps`: with `order=2`, take this many first-order iterations before the
+      Newton ones (a hybrid schedule: cheap steps far from the minimum).
     - `tol`: stop when -Dh(xi).zeta < tol.
     - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`).
     - `verbose`: print each iteration from inside jit.
@@ -185,7 +188,14 @@ def pronto(
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains, _ = _regulator_gains(problem, s.trajectory, lin, regulator)
-        desc, tau = _descent(problem, s.trajectory, lin, order, metric, hessian)
+        if order == 2 and first_order_steps > 0:
+            desc, tau = jax.lax.cond(
+                s.step < first_order_steps,
+                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains),
+                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains),
+            )
+        else:
+            desc, tau = _descent(problem, s.trajectory, lin, order, metric, hessian, gains)
         dh = _dh_zeta(lin, desc)
         converged = -dh < tol
 

@@ -110,3 +110,30 @@ def convergence(path, solutions: dict):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def descent(path, profile, beta: float = 0.7):
+    """The true projected cost along a descent direction against the model and the Armijo line.
+
+    `profile` is a `jaxsens.DescentProfile`; the Armijo trial points gamma = beta^j are marked
+    where they fall inside its range, filled where sufficient decrease holds.
+    """
+    plt = _plt()
+    g = np.asarray(profile.gammas)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.plot(g, profile.cost, "k-", label="h(P(xi + gamma zeta)) (true)")
+    ax.plot(g, profile.model, "--", label="LQ model prediction")
+    ax.plot(g, profile.armijo, ":", label="Armijo line")
+    trials = beta ** np.arange(40)
+    trials = trials[(trials >= g.min()) & (trials <= g.max())]
+    true = np.interp(trials, g, profile.cost)
+    ok = true <= np.interp(trials, g, profile.armijo)
+    ax.plot(trials[ok], true[ok], "go", label="Armijo trials: accepted")
+    ax.plot(trials[~ok], true[~ok], "rx", label="Armijo trials: rejected")
+    ax.set(xlabel="step gamma", ylabel="cost h",
+           title=f"descent diagnostic (Dh.zeta = {float(profile.dh_zeta):.3g}, tau = {float(profile.curvature):.2f})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -131,3 +131,23 @@ def test_exact_newton_converges_quadratically(problem):
     assert max(last_ratios(newton)) < 10.0
     first = js.pronto(problem, jnp.zeros((201, 1)), order=1, tol=1e-13)
     assert max(last_ratios(first)) > 1e3
+
+
+def test_descent_profile_matches_model_to_first_order(problem, tmp_path):
+    """phi(gamma) - m(gamma) = O(gamma^2), and O(gamma^3) for the exact Newton model."""
+    start = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False).trajectory
+    gammas = jnp.array([1e-3, 2e-3])
+    for order, hessian, power in ((1, "sampled", 2), (2, "exact", 3)):
+        prof = js.descent_profile(problem, start, gammas, order=order, hessian=hessian)
+        gap = np.abs(np.asarray(prof.cost - prof.model))
+        assert 2 ** (power - 0.5) < gap[1] / gap[0] < 2 ** (power + 0.5), (order, gap)
+    from jaxsens import plotting
+
+    plotting.descent(tmp_path / "descent.png", js.descent_profile(problem, start, jnp.linspace(0, 1, 41)))
+    assert (tmp_path / "descent.png").stat().st_size > 0
+
+
+def test_first_order_schedule_before_newton(problem):
+    sol = js.pronto(problem, jnp.zeros((201, 1)), order=2, first_order_steps=3)
+    assert np.all(np.asarray(sol.stats.curvature[:3]) == 0.0)
+    assert float(sol.stats.curvature[int(sol.stats.iterations) - 1]) == 1.0

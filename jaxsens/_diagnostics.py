@@ -1,0 +1,61 @@
+"""The descent diagnostic: the true projected cost along a PRONTO direction against its model.
+
+Along the descent direction zeta from xi, the line search sees
+
+    phi(gamma) = h(P(xi + gamma zeta))                         (the true projected cost)
+
+and the LQ problem predicted
+
+    m(gamma) = h(xi) + gamma Dh(xi).zeta + gamma^2 / 2 zeta' W zeta,
+
+with W the model's weights. Near gamma = 0 they agree to first order (to second order for an
+exact Newton model); the Armijo line h(xi) + alpha gamma Dh(xi).zeta marks the accepted steps.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._linearize import lagrangian_weights, linearize, metric_weights
+from ._projection import projection
+from ._pronto import Regulator, _descent, _dh_zeta, _regulator_gains
+from ._search import Armijo
+
+
+class DescentProfile(eqx.Module):
+    """phi(gamma), m(gamma) and the Armijo line on a grid of steps (see the module docstring)."""
+
+    gammas: Float[Array, " G"]
+    cost: Float[Array, " G"]
+    model: Float[Array, " G"]
+    armijo: Float[Array, " G"]
+    dh_zeta: Float[Array, ""]
+    curvature: Float[Array, ""]
+
+
+def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hessian="sampled",
+                    regulator=Regulator(), search=Armijo()) -> DescentProfile:
+    """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`."""
+    gammas = jnp.asarray(gammas)
+    lin = linearize(problem, trajectory)
+    gains, _ = _regulator_gains(problem, trajectory, lin, regulator)
+    desc, tau = _descent(problem, trajectory, lin, order, metric, hessian, gains)
+    W1, WP1 = metric_weights(problem, trajectory, metric)
+    if order == 2:
+        W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian, gains)
+        W1, WP1 = W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1)
+    zv = jnp.concatenate([desc.z[:-1], desc.v], axis=-1)
+    curvature = jnp.einsum("ki,kij,kj->", zv, W1, zv) + desc.z[-1] @ WP1 @ desc.z[-1]
+    dh = _dh_zeta(lin, desc)
+    h0 = problem.cost_of(trajectory)
+    vs = jnp.concatenate([desc.v, desc.v[-1:]])
+
+    def true_cost(gamma):
+        return projection(problem, trajectory.xs + gamma * desc.z, trajectory.us + gamma * vs, gains)[1]
+
+    return DescentProfile(
+        gammas=gammas, cost=jax.vmap(true_cost)(gammas),
+        model=h0 + gammas * dh + 0.5 * gammas**2 * curvature,
+        armijo=h0 + search.alpha * gammas * dh, dh_zeta=dh, curvature=tau,
+    )
