@@ -39,7 +39,7 @@ def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hess
     """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`."""
     gammas = jnp.asarray(gammas)
     lin = linearize(problem, trajectory)
-    gains, _ = _regulator_gains(problem, trajectory, lin, regulator)
+    gains = _regulator_gains(problem, trajectory, lin, regulator)
     desc, tau = _descent(problem, trajectory, lin, order, metric, hessian, gains)
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 2:

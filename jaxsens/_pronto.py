@@ -6,7 +6,8 @@ Each iteration, from the feasible trajectory xi_i (DESIGN.md, steps 2-5):
 3. the descent direction zeta = (z, v): the LQ problem
        min Dh(xi).zeta + 1/2 sum_k zeta_k' W_k zeta_k,   z_{k+1} = A_k z_k + B_k v_k, z_0 = 0,
    with W the first-order metric ("cost" or "identity") or, at `order=2`, the Hessian of the
-   Lagrangian (Newton's step), falling back to first order where its Riccati recursion fails;
+   Lagrangian (Newton's step), blended back towards the first-order metric by the largest
+   fraction tau of its curvature for which the Riccati recursion is positive definite;
 4. stop if -Dh(xi).zeta < tol;
 5. Armijo backtracking on h(P(xi + gamma zeta)), P the projection with K_r.
 The loop is one bounded `while_loop`, so `pronto` is jittable, vmappable and pure.
@@ -117,8 +118,8 @@ def _dh_zeta(lin, desc):
 
 def _regulator_gains(problem, trajectory, lin, regulator):
     W, WP = regulator.weights(problem, trajectory)
-    K, _, ok = riccati(lin.A, lin.B, W, WP)
-    return -jnp.concatenate([K, K[-1:]]), ok
+    K, _, _ = riccati(lin.A, lin.B, W, WP)
+    return -jnp.concatenate([K, K[-1:]])
 
 
 def pronto(
@@ -142,8 +143,9 @@ def pronto(
     - `problem`: a `Problem`.
     - `guess`: a `Trajectory` on the problem's grid (any curve: it is projected first) or a
       control sequence of shape (N, m) (simulated open loop from x0).
-    - `order`: 1 (the paper's first-order step) or 2 (Newton's step, falling back to first
-      order at iterations where the Newton model is not positive definite).
+    - `order`: 1 (the paper's first-order step) or 2 (Newton's step; where its model is not
+      positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
+      the first-order step; `Solution.stats.curvature` records tau).
     - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
     - `hessian`: the second-order model: `"sampled"` (continuous PRONTO's Hessian of
       l + lambda' f at the grid points, cheap) or `"exact"` (the discrete problem's own
@@ -172,7 +174,7 @@ def pronto(
     problem.check_controls(guess.m)
 
     lin0 = linearize(problem, guess)
-    gains0, _ = _regulator_gains(problem, guess, lin0, regulator)
+    gains0 = _regulator_gains(problem, guess, lin0, regulator)
     trajectory, cost = projection(problem, guess.xs, guess.us, gains0)
 
     zeros = jnp.zeros(max_steps, cost.dtype)
@@ -187,7 +189,7 @@ def pronto(
 
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
-        gains, _ = _regulator_gains(problem, s.trajectory, lin, regulator)
+        gains = _regulator_gains(problem, s.trajectory, lin, regulator)
         if order == 2 and first_order_steps > 0:
             desc, tau = jax.lax.cond(
                 s.step < first_order_steps,
@@ -233,7 +235,7 @@ def pronto(
     final = eqxi.while_loop(cond, body, init, max_steps=max_steps, kind="lax")
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
     lin = linearize(problem, final.trajectory)
-    gains, _ = _regulator_gains(problem, final.trajectory, lin, regulator)
+    gains = _regulator_gains(problem, final.trajectory, lin, regulator)
     sol = Solution(final.trajectory, gains, final.cost, result, final.stats)
     if throw:
         sol = result.error_if(sol, result != RESULTS.successful)
