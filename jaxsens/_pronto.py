@@ -122,6 +122,7 @@ def _regulator_gains(problem, trajectory, lin, regulator):
     return -jnp.concatenate([K, K[-1:]])
 
 
+@eqx.filter_jit
 def pronto(
     problem: Problem,
     guess,

@@ -15,6 +15,7 @@ diffrax (Tsit5, adaptive, stepping exactly onto the grid where the held control 
 
 import diffrax
 import jax
+import equinox as eqx
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
@@ -28,6 +29,7 @@ from ._riccati import riccati
 from ._trajectory import Trajectory
 
 
+@eqx.filter_jit
 def tvlqr(
     dynamics,
     trajectory: Trajectory,

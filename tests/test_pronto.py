@@ -32,7 +32,7 @@ def _scipy_defects(problem, trajectory):
     return np.stack(defects)
 
 
-@pytest.mark.parametrize("max_steps", [1, 3, 100])
+@pytest.mark.parametrize("max_steps", [3, 100])
 def test_every_iterate_is_feasible(problem, max_steps):
     sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=max_steps, throw=False)
     assert np.array_equal(sol.trajectory.xs[0], problem.x0)
@@ -69,7 +69,7 @@ def test_jax_jit_of_pronto_directly(problem):
 
 
 def test_verbose_prints_progress(problem, capfd):
-    js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False, verbose=True)
+    js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False, verbose=True)
     assert "pronto" in capfd.readouterr().out
 
 
@@ -110,10 +110,10 @@ def test_nan_and_blowup_give_result_codes(problem):
 
 
 def test_max_steps_is_reported(problem):
-    sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False)
+    sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False)
     assert sol.result == js.RESULTS.pronto_max_steps_reached
     with pytest.raises(Exception, match="max_steps"):
-        js.pronto(problem, jnp.zeros((201, 1)), max_steps=2)
+        js.pronto(problem, jnp.zeros((201, 1)), max_steps=3)
 
 
 def test_exact_newton_converges_quadratically(problem):

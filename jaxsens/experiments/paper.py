@@ -35,9 +35,10 @@ METHODS = ("standard", "sensitivity")
 
 
 def config(quick: bool) -> dict:
-    """The run's size: `quick` halves the grid and sweeps 13 frictions instead of 49."""
+    """The run's size: `quick` halves the grid, screens 4 guesses instead of 8 and sweeps 13
+    frictions instead of 49."""
     return {"n_intervals": 350 if quick else 700, "n_ratios": 13 if quick else 49,
-            "max_steps": 200 if quick else 300}
+            "max_steps": 200 if quick else 300, "screen_guesses": 4 if quick else 8}
 
 
 def _compile(fn, *args):
@@ -54,7 +55,6 @@ def _run(compiled, *args):
     return out, time.perf_counter() - t0
 
 
-SCREEN_GUESSES = 8
 SCREEN_STEPS = 15
 SCREEN_FINISH = 3
 GUESS_SCALE = np.array([5.0, 0.1, 0.5])  # N, rad, m/s^2
@@ -65,7 +65,7 @@ def _solve(problem, guess, max_steps):
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, throw=False)
 
 
-def guesses(N: int, count: int = SCREEN_GUESSES, seed: int = 0):
+def guesses(N: int, count: int, seed: int = 0):
     """Zero controls, then `count - 1` white-noise control sequences of scale `GUESS_SCALE`."""
     noise = np.random.default_rng(seed).normal(size=(count - 1, N, 3)) * GUESS_SCALE
     return jnp.asarray(np.concatenate([np.zeros((1, N, 3)), noise]))
@@ -76,8 +76,8 @@ def solve(quick: bool = False, progress=print) -> dict:
 
     The standard problem has several local minima (IPOPT and PRONTO from zero controls both
     stop about 1.5% above the best known one), so it is solved by a screened multistart:
-    `SCREEN_GUESSES` guesses, `SCREEN_STEPS` Newton iterations each, then the `SCREEN_FINISH`
-    cheapest are finished and the best optimum is kept. The sensitivity problem starts from
+    `config(quick)["screen_guesses"]` guesses, `SCREEN_STEPS` Newton iterations each, then
+    the `SCREEN_FINISH` cheapest are finished and the best optimum is kept. The sensitivity problem starts from
     the standard optimum's controls.
     """
     cfg = config(quick)
@@ -85,9 +85,9 @@ def solve(quick: bool = False, progress=print) -> dict:
     sensitive = viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])
     N = standard.ts.shape[0]
     out = {"problems": {"standard": standard, "sensitivity": sensitive}}
-    progress(f"screening {SCREEN_GUESSES} guesses x {SCREEN_STEPS} Newton iterations ({N} grid points)")
+    progress(f"screening {cfg['screen_guesses']} guesses x {SCREEN_STEPS} Newton iterations ({N} grid points)")
     t0 = time.perf_counter()
-    screened = [_solve(standard, g, SCREEN_STEPS) for g in guesses(N)]
+    screened = [_solve(standard, g, SCREEN_STEPS) for g in guesses(N, cfg["screen_guesses"])]
     costs = [float(s.cost) for s in screened]
     order = [int(i) for i in np.argsort(np.nan_to_num(costs, nan=np.inf))[:SCREEN_FINISH]]
     progress(f"  costs {np.round(costs, 3).tolist()}: finishing guesses {order}")
