@@ -26,6 +26,7 @@ from ._riccati import lq_solve, riccati
 from ._search import Armijo
 from ._solution import RESULTS, Solution, Stats
 from ._trajectory import Trajectory
+from ._tvlqr import tvlqr
 
 
 class Regulator(eqx.Module):
@@ -34,15 +35,23 @@ class Regulator(eqx.Module):
     By default (`Q = R = None`) the cost's curvature: d^2 l / d(x, u)^2 along the trajectory
     (for the paper's quadratic cost, its Q and R) and d^2 m / dx^2 (its P). Or give both:
     - `Q`: (n, n), `R`: (m, m), and optionally `P`: (n, n) (default zero).
+    - `method`: `"discrete"` (the exact discretization's Riccati recursion) or `"continuous"`
+      (the differential Riccati equation integrated by diffrax, `tvlqr(method="continuous")`;
+      needs `Q` and `R`).
     """
 
     Q: object = None
     R: object = None
     P: object = None
+    method: str = eqx.field(static=True, default="discrete")
 
     def __check_init__(self):
         if (self.Q is None) != (self.R is None):
             raise ValueError("`Regulator` takes both `Q` and `R`, or neither (the cost's curvature).")
+        if self.method not in ("discrete", "continuous"):
+            raise ValueError(f"`Regulator(method=...)` must be 'discrete' or 'continuous', got {self.method!r}.")
+        if self.method == "continuous" and self.Q is None:
+            raise ValueError("`Regulator(method='continuous')` needs explicit `Q` and `R`.")
 
     def weights(self, problem, trajectory):
         """The regulator's LQ weights (W_k on (x, u), W_P) along `trajectory`."""
@@ -117,6 +126,9 @@ def _dh_zeta(lin, desc):
 
 
 def _regulator_gains(problem, trajectory, lin, regulator):
+    if regulator.method == "continuous":
+        return tvlqr(problem.dynamics, trajectory, regulator.Q, regulator.R, regulator.P,
+                     problem.params, method="continuous")
     W, WP = regulator.weights(problem, trajectory)
     K, _, _ = riccati(lin.A, lin.B, W, WP)
     return -jnp.concatenate([K, K[-1:]])

@@ -100,3 +100,14 @@ def test_tvlqr_discrete_converges_to_continuous():
         K_ref = np.stack([np.linalg.inv(R) @ B.T @ ref.sol(float(t))[:4].reshape(2, 2) for t in ts])
         errs.append(np.max(np.abs(K[:-1] - K_ref[:-1])))
     assert errs[1] < 0.6 * errs[0] and errs[1] < 0.05 * np.max(np.abs(K_ref))
+
+
+def test_continuous_regulator_projection_reaches_the_same_optimum():
+    """The projection's gains only shape the path: diffrax's continuous Riccati gains give the
+    same optimum as the discrete ones."""
+    reg = js.Regulator(Q, R, P, method="continuous")
+    sol = js.pronto(problem(201), jnp.zeros((201, 1)), regulator=reg)
+    ref = js.pronto(problem(201), jnp.zeros((201, 1)))
+    np.testing.assert_allclose(float(sol.cost), float(ref.cost), rtol=1e-9)
+    K = js.tvlqr(linear, sol.trajectory, Q, R, P, method="continuous")
+    np.testing.assert_allclose(sol.gains, K, rtol=1e-10)
