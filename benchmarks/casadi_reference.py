@@ -31,6 +31,8 @@ import time
 import casadi as ca
 import numpy as np
 
+import viv_equations
+
 VIV_PARAMS = dict(
     mu=0.7,
     m_b=2.0 * np.sqrt(10.0),
@@ -140,48 +142,10 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
 
 
 def viv_dynamics(x, u, params):
-    """The VIV's X' = [x', y', theta', Mc', x'', y'', theta'', nu] in CasADi symbols.
-
-    With s = Mc, M = m_b + m_m, c = cos(theta), sn = sin(theta), MODEL.md's Lagrangian gives
-    M(q) q'' = Q - h, q = (x, y, theta):
-
-        M x'' - m_m s sn theta''  = Q_x - m_m (nu c  - 2 s' theta' sn - s theta'^2 c)
-        M y'' + m_m s c  theta''  = Q_y - m_m (nu sn + 2 s' theta' c  - s theta'^2 sn)
-        -m_m s sn x'' + m_m s c y'' + (J_b + m_m s^2) theta'' = Q_theta - 2 m_m s s' theta'
-
-    Eliminating x'', y'' from the first two rows (r = Q - h):
-    theta'' = (r_theta + m_m s (sn r_x - c r_y) / M) / (J_b + m_m m_b s^2 / M),
-    x'' = (r_x + m_m s sn theta'') / M, y'' = (r_y - m_m s c theta'') / M.
-    """
-    p = params
-    theta, s, vx, vy, omega, ds = x[2], x[3], x[4], x[5], x[6], x[7]
-    F, psi, nu = u[0], u[1], u[2]
-    c, sn = ca.cos(theta), ca.sin(theta)
-    e = (ca.cos(theta + psi), ca.sin(theta + psi))
-    n = (-ca.sin(theta + psi), ca.cos(theta + psi))
-    M = p["m_b"] + p["m_m"]
-    x_cm = p["m_m"] * s / M
-    # Thrust along e, no torque; then viscous friction at the four contact points.
-    Qx, Qy, Qth = F * e[0], F * e[1], 0
-    for side in (1.0, -1.0):
-        N_i = M * p["g"] / 4 * (1 + side * x_cm / p["a"])
-        for b_i in (p["b"], -p["b"]):
-            a_i = side * p["a"]
-            rx, ry = a_i * c - b_i * sn, a_i * sn + b_i * c
-            vix, viy = vx - omega * ry, vy + omega * rx
-            v_n = vix * n[0] + viy * n[1]
-            v_e = vix * e[0] + viy * e[1]
-            Fx = -p["mu"] * N_i * (p["c_lat"] * v_n * n[0] + p["c_lon"] * v_e * e[0])
-            Fy = -p["mu"] * N_i * (p["c_lat"] * v_n * n[1] + p["c_lon"] * v_e * e[1])
-            Qx, Qy, Qth = Qx + Fx, Qy + Fy, Qth + rx * Fy - ry * Fx
-    mm = p["m_m"]
-    r_x = Qx - mm * (nu * c - 2 * ds * omega * sn - s * omega**2 * c)
-    r_y = Qy - mm * (nu * sn + 2 * ds * omega * c - s * omega**2 * sn)
-    r_th = Qth - 2 * mm * s * ds * omega
-    ddth = (r_th + mm * s * (sn * r_x - c * r_y) / M) / (p["J_b"] + mm * p["m_b"] * s**2 / M)
-    ddx = (r_x + mm * s * sn * ddth) / M
-    ddy = (r_y - mm * s * c * ddth) / M
-    return ca.vertcat(vx, vy, omega, ds, ddx, ddy, ddth, nu)
+    """The VIV's X' = [x', y', theta', Mc', x'', y'', theta'', nu] in CasADi symbols
+    (`viv_equations.rhs`, the hand-derived closed form)."""
+    return ca.vertcat(*viv_equations.rhs([x[i] for i in range(8)], [u[i] for i in range(3)],
+                                         params, ca.sin, ca.cos))
 
 
 def _desired(t, where):

@@ -2,9 +2,9 @@
 
 No JAX here, so that a subprocess running one of these implementations measures numpy's own
 memory. The vehicle is MODEL.md's, written by hand in closed form: the Euler-Lagrange equations
-M(q) q'' = Q - h solved by eliminating x'', y'' (the derivation is in the docstring of
-`casadi_reference.viv_dynamics`, which this mirrors line by line), with every component taken
-along the last axis, so one function serves a single state (8,) and a batch (B, 8).
+M(q) q'' = Q - h solved by eliminating x'', y'' (`viv_equations.rhs`, shared with the CasADi
+reference), with every component taken along the last axis, so one function serves a single
+state (8,) and a batch (B, 8).
 
 Every implementation simulates the same law as `jaxsens.rollout`: on interval k the control
 
@@ -24,41 +24,19 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import common
+import viv_equations
 
 PARAMS = dict(m_b=2.0 * np.sqrt(10.0), J_b=0.04 * np.sqrt(10.0), m_m=np.sqrt(10.0),
               a=0.15, b=0.10, g=9.81, c_lat=1.0, c_lon=0.1)
-CONTACTS = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))  # (front/rear, left/right)
 SCIPY_TOL = dict(method="RK45", rtol=1e-8, atol=1e-8)
 REFERENCE_TOL = dict(method="DOP853", rtol=1e-11, atol=1e-11)
 
 
 def dynamics(x, u, mu, p=PARAMS):
     """X' of the vehicle for states x (..., 8), controls u (..., 3), frictions mu (...)."""
-    theta, s, vx, vy, omega, ds = (x[..., i] for i in range(2, 8))
-    F, psi, nu = u[..., 0], u[..., 1], u[..., 2]
-    c, sn = np.cos(theta), np.sin(theta)
-    ex, ey = np.cos(theta + psi), np.sin(theta + psi)  # rolling direction e; lateral n = (-ey, ex)
-    M = p["m_b"] + p["m_m"]
-    x_cm = p["m_m"] * s / M
-    Qx, Qy, Qth = F * ex, F * ey, 0.0
-    for axle, side in CONTACTS:
-        N_i = M * p["g"] / 4 * (1 + axle * x_cm / p["a"])
-        a_i, b_i = axle * p["a"], side * p["b"]
-        rx, ry = a_i * c - b_i * sn, a_i * sn + b_i * c
-        vix, viy = vx - omega * ry, vy + omega * rx
-        v_n = -vix * ey + viy * ex
-        v_e = vix * ex + viy * ey
-        Fx = -mu * N_i * (-p["c_lat"] * v_n * ey + p["c_lon"] * v_e * ex)
-        Fy = -mu * N_i * (p["c_lat"] * v_n * ex + p["c_lon"] * v_e * ey)
-        Qx, Qy, Qth = Qx + Fx, Qy + Fy, Qth + rx * Fy - ry * Fx
-    mm = p["m_m"]
-    r_x = Qx - mm * (nu * c - 2 * ds * omega * sn - s * omega**2 * c)
-    r_y = Qy - mm * (nu * sn + 2 * ds * omega * c - s * omega**2 * sn)
-    r_th = Qth - 2 * mm * s * ds * omega
-    ddth = (r_th + mm * s * (sn * r_x - c * r_y) / M) / (p["J_b"] + mm * p["m_b"] * s**2 / M)
-    ddx = (r_x + mm * s * sn * ddth) / M
-    ddy = (r_y - mm * s * c * ddth) / M
-    return np.stack([vx, vy, omega, ds, ddx, ddy, ddth, nu], axis=-1)
+    parts = viv_equations.rhs([x[..., i] for i in range(8)], [u[..., i] for i in range(3)],
+                              {**p, "mu": mu}, np.sin, np.cos)
+    return np.stack(np.broadcast_arrays(*parts), axis=-1)
 
 
 def rk4_closed_loop(nominal, mu, substeps=1):

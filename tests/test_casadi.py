@@ -32,3 +32,18 @@ def test_pendulum_swing_up_matches_ipopt(order):
     assert float(sol.cost) <= ref["cost"] * (1 + 5e-3)
     np.testing.assert_allclose(float(sol.cost), ref["cost"], rtol=1e-6)
     np.testing.assert_allclose(sol.trajectory.us[:-1], ref["us"], atol=1e-3 * np.max(np.abs(ref["us"])))
+
+
+def test_casadi_vehicle_equals_the_library_vehicle():
+    """The hand-derived vehicle of the IPOPT reference (and of the numpy benchmark peers)."""
+    import jax
+
+    from jaxsens.models import viv
+
+    xs, us = ca.SX.sym("x", 8), ca.SX.sym("u", 3)
+    f = ca.Function("f", [xs, us], [casadi_reference.viv_dynamics(xs, us, casadi_reference.VIV_PARAMS)])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x, u = rng.normal(size=8) * 0.3, rng.normal(size=3) * np.array([10.0, 0.3, 1.0])
+        ours = jax.jit(viv.dynamics)(0.0, jnp.asarray(x), jnp.asarray(u), viv.Params())
+        np.testing.assert_allclose(np.asarray(f(x, u)).ravel(), ours, rtol=1e-12, atol=1e-12)
