@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._linearize import lagrangian_weights, linearize, metric_weights
+from ._linearize import linearize
 from ._projection import projection
 from ._pronto import Regulator, _descent, _dh_zeta, _regulator_gains
 from ._search import Armijo
@@ -40,13 +40,9 @@ def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hess
     gammas = jnp.asarray(gammas)
     lin = linearize(problem, trajectory)
     gains = _regulator_gains(problem, trajectory, lin, regulator)
-    desc, tau = _descent(problem, trajectory, lin, order, metric, hessian, gains)
-    W1, WP1 = metric_weights(problem, trajectory, metric)
-    if order == 2:
-        W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian, gains)
-        W1, WP1 = W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1)
+    desc, tau, (W, WP) = _descent(problem, trajectory, lin, order, metric, hessian, gains)
     zv = jnp.concatenate([desc.z[:-1], desc.v], axis=-1)
-    curvature = jnp.einsum("ki,kij,kj->", zv, W1, zv) + desc.z[-1] @ WP1 @ desc.z[-1]
+    curvature = jnp.einsum("ki,kij,kj->", zv, W, zv) + desc.z[-1] @ WP @ desc.z[-1]
     dh = _dh_zeta(lin, desc)
     h0 = problem.cost_of(trajectory)
     vs = jnp.concatenate([desc.v, desc.v[-1:]])

@@ -92,7 +92,8 @@ NEWTON_DAMPING = (1.0, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
 def _descent(problem, trajectory, lin, order, metric, hessian, gains):
-    """The descent direction (an LQSolution) and the curvature fraction tau it used.
+    """The descent direction (an LQSolution), the curvature fraction tau it used, and the
+    model's weights (W_k, W_P) at that tau.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
     tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
@@ -101,13 +102,16 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains):
     """
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
-        return lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p), jnp.zeros((), W1.dtype)
+        desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
+        return desc, jnp.zeros((), W1.dtype), (W1, WP1)
     W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian, gains)
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
+    def model(tau):
+        return W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1)
+
     def solve(i):
-        tau = taus[i]
-        desc = lq_solve(lin.A, lin.B, W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1), lin.q, lin.r, lin.p)
+        desc = lq_solve(lin.A, lin.B, *model(taus[i]), lin.q, lin.r, lin.p)
         dh = _dh_zeta(lin, desc)
         return i, desc, desc.ok & jnp.isfinite(dh) & (dh < 0)
 
@@ -117,7 +121,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains):
 
     i, desc, _ = eqxi.while_loop(cond, lambda c: solve(c[0] + 1), solve(0),
                                  max_steps=len(NEWTON_DAMPING), kind="lax")
-    return desc, taus[i]
+    return desc, taus[i], model(taus[i])
 
 
 def _dh_zeta(lin, desc):
@@ -204,13 +208,13 @@ def pronto(
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
         if order == 2 and first_order_steps > 0:
-            desc, tau = jax.lax.cond(
+            desc, tau, _ = jax.lax.cond(
                 s.step < first_order_steps,
                 lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains),
                 lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains),
             )
         else:
-            desc, tau = _descent(problem, s.trajectory, lin, order, metric, hessian, gains)
+            desc, tau, _ = _descent(problem, s.trajectory, lin, order, metric, hessian, gains)
         dh = _dh_zeta(lin, desc)
         converged = -dh < tol
 
