@@ -1,21 +1,28 @@
-"""Riccati recursions: the LQ subproblems of PRONTO and time-varying LQR gains.
+"""Riccati recursions: the LQ subproblems of PRONTO, time-varying LQR gains, and the tangent
+problem of implicit differentiation.
 
 The discrete LQ problem on the grid (the exact discretization of the continuous one, see
 `_linearize`) is
 
     minimize   sum_k [ q_k' z_k + r_k' v_k + 1/2 [z_k; v_k]' W_k [z_k; v_k] ]
                + p' z_{N-1} + 1/2 z_{N-1}' W_P z_{N-1}
-    subject to z_{k+1} = A_k z_k + B_k v_k,  z_0 = 0.
+    subject to z_{k+1} = A_k z_k + B_k v_k + e_k,  z_0 = z0
 
-Its solution is v_k = K_k z_k + kappa_k, with the backward Riccati recursion (P_{N-1} = W_P,
-s_{N-1} = p)
+(PRONTO's descent direction has e = 0 and z0 = 0). Its solution is v_k = K_k z_k + kappa_k,
+with the cost-to-go 1/2 z' P_k z + s_k' z + const. The quadratic part does not depend on the
+data (q, r, p, e, z0): the backward Riccati recursion (P_{N-1} = W_P)
 
-    H_uu = W_uu + B' P B,   H_ux = W_ux + B' P A,   h_u = r + B' s,
-    K = -H_uu^{-1} H_ux,    kappa = -H_uu^{-1} h_u,
-    P <- W_xx + A' P A + H_ux' K,   s <- q + A' s + H_ux' kappa,
+    H_uu = W_uu + B' P B,   H_ux = W_ux + B' P A,   K = -H_uu^{-1} H_ux,
+    P <- W_xx + A' P A + H_ux' K,
 
-solved with a Cholesky factor of H_uu (positive definite exactly when the LQ problem is convex in
-v along the recursion; a failed factor is reported, not hidden). With q = r = p = 0 and
+and the affine recursion (s_{N-1} = p), linear in the data,
+
+    h_u = r + B' (s + P e),   kappa = -H_uu^{-1} h_u,   s <- q + A' (s + P e) + H_ux' kappa,
+
+are separate passes (`riccati`, `affine`), so that the map from the data to (z, v) is linear
+in the eyes of JAX too, and can be transposed for reverse-mode implicit differentiation.
+H_uu is factored by Cholesky (positive definite exactly when the LQ problem is convex in v along
+the recursion; a failed factor is reported, not hidden). With q = r = p = 0 and
 W = blkdiag(Q dt, R dt), W_P = P this is the time-varying LQR of `tvlqr`.
 """
 
@@ -37,38 +44,59 @@ class LQSolution(eqx.Module):
     ok: Bool[Array, ""]
 
 
-def riccati(A, B, W, WP, q=None, r=None, p=None):
-    """The backward recursion of the module docstring: returns (K, kappa, ok)."""
-    n, m = B.shape[-2:]
-    q = jnp.zeros(A.shape[:-1], A.dtype) if q is None else q
-    r = jnp.zeros(B.shape[:1] + (m,), B.dtype) if r is None else r
-    p = jnp.zeros(n, A.dtype) if p is None else p
-
-    def back(carry, stage):
-        P, s = carry
-        A, B, W, q, r = stage
-        PA, PB = P @ A, P @ B
-        H_uu = W[n:, n:] + B.T @ PB
-        H_ux = W[n:, :n] + PB.T @ A
-        h_u = r + B.T @ s
-        sol, ok = cholesky_solve(0.5 * (H_uu + H_uu.T), jnp.concatenate([H_ux, h_u[:, None]], axis=1))
-        K, kappa = -sol[:, :n], -sol[:, n]
-        P = W[:n, :n] + A.T @ PA + H_ux.T @ K
-        s = q + A.T @ s + H_ux.T @ kappa
-        return (0.5 * (P + P.T), s), (K, kappa, ok)
-
-    _, (K, kappa, ok) = jax.lax.scan(back, (WP, p), (A, B, W, q, r), reverse=True)
-    return K, kappa, jnp.all(ok)
+def _stage_hessians(A, B, W, P):
+    n = A.shape[-1]
+    PB = P @ B
+    H_uu = W[n:, n:] + B.T @ PB
+    return 0.5 * (H_uu + H_uu.T), W[n:, :n] + PB.T @ A
 
 
-def lq_solve(A, B, W, WP, q, r, p) -> LQSolution:
-    """Solve the discrete LQ problem of the module docstring (backward Riccati, forward z)."""
-    K, kappa, ok = riccati(A, B, W, WP, q, r, p)
+def riccati(A, B, W, WP):
+    """The Riccati recursion of the module docstring.
+
+    **Returns:** `(K, P_next, ok)`: the gains K_k, the cost-to-go Hessians P_{k+1} that each
+    stage used, and whether every H_uu was positive definite.
+    """
+    n = A.shape[-1]
+
+    def back(P, stage):
+        A, B, W = stage
+        H_uu, H_ux = _stage_hessians(A, B, W, P)
+        sol, ok = cholesky_solve(H_uu, H_ux)
+        K = -sol
+        P_prev = W[:n, :n] + A.T @ P @ A + H_ux.T @ K
+        return 0.5 * (P_prev + P_prev.T), (K, P, ok)
+
+    _, (K, P_next, ok) = jax.lax.scan(back, WP, (A, B, W), reverse=True)
+    return K, P_next, jnp.all(ok)
+
+
+def affine(A, B, W, P_next, q, r, p, e=None):
+    """The affine recursion of the module docstring: the feedforward terms kappa_k."""
+    e = jnp.zeros(A.shape[:-1], A.dtype) if e is None else e
+
+    def back(s, stage):
+        A, B, W, P, q, r, e = stage
+        H_uu, H_ux = _stage_hessians(A, B, W, P)
+        s_e = s + P @ e
+        kappa = -cholesky_solve(H_uu, r + B.T @ s_e)[0]
+        return q + A.T @ s_e + H_ux.T @ kappa, kappa
+
+    _, kappa = jax.lax.scan(back, p, (A, B, W, P_next, q, r, e), reverse=True)
+    return kappa
+
+
+def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:
+    """Solve the discrete LQ problem of the module docstring (backward passes, forward z)."""
+    K, P_next, ok = riccati(A, B, W, WP)
+    kappa = affine(A, B, W, P_next, q, r, p, e)
+    e = jnp.zeros(A.shape[:-1], A.dtype) if e is None else e
+    z0 = jnp.zeros_like(p) if z0 is None else z0
 
     def forward(z, stage):
-        A, B, K, kappa = stage
+        A, B, K, kappa, e = stage
         v = K @ z + kappa
-        return A @ z + B @ v, (z, v)
+        return A @ z + B @ v + e, (z, v)
 
-    zN, (z, v) = jax.lax.scan(forward, jnp.zeros_like(p), (A, B, K, kappa))
+    zN, (z, v) = jax.lax.scan(forward, z0, (A, B, K, kappa, e))
     return LQSolution(K=K, kappa=kappa, z=jnp.concatenate([z, zN[None]]), v=v, ok=ok)
