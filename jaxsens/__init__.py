@@ -1,5 +1,10 @@
 """jaxsens: sensitivity-aware trajectory optimization (PRONTO) in JAX."""
 
+from ._adjoint import (
+    AbstractAdjoint as AbstractAdjoint,
+    ImplicitAdjoint as ImplicitAdjoint,
+    UnrolledAdjoint as UnrolledAdjoint,
+)
 from ._cost import AbstractCost as AbstractCost, QuadraticCost as QuadraticCost
 from ._diagnostics import DescentProfile as DescentProfile, descent_profile as descent_profile
 from ._integrate import RK4 as RK4

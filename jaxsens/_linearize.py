@@ -71,7 +71,8 @@ def costate(lin: Linearization, gains=None) -> Float[Array, "N n"]:
     the cost picks up through the projection: the Hessian of h o P, not just of h.
     """
     if gains is None:
-        gains = jnp.zeros(lin.B.shape[:1] + lin.B.shape[-1:] + lin.A.shape[-1:], lin.A.dtype)
+        K, n, m = lin.B.shape
+        gains = jnp.zeros((K + 1, m, n), lin.A.dtype)
 
     def back(lam, stage):
         A, B, q, r, K = stage

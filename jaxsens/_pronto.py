@@ -18,7 +18,9 @@ import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+import jax.tree_util as jtu
 
+from ._adjoint import AbstractAdjoint, ImplicitAdjoint
 from ._linearize import lagrangian_weights, linearize, metric_weights
 from ._problem import Problem
 from ._projection import projection
@@ -91,7 +93,7 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
 NEWTON_DAMPING = (1.0, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
-def _descent(problem, trajectory, lin, order, metric, hessian, gains):
+def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax"):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
     model's weights (W_k, W_P) at that tau.
 
@@ -120,7 +122,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains):
         return ~good & (i < len(NEWTON_DAMPING) - 1)
 
     i, desc, _ = eqxi.while_loop(cond, lambda c: solve(c[0] + 1), solve(0),
-                                 max_steps=len(NEWTON_DAMPING), kind="lax")
+                                 max_steps=len(NEWTON_DAMPING), kind=loop_kind)
     return desc, taus[i], model(taus[i])
 
 
@@ -138,58 +140,10 @@ def _regulator_gains(problem, trajectory, lin, regulator):
     return -jnp.concatenate([K, K[-1:]])
 
 
-@eqx.filter_jit
-def pronto(
-    problem: Problem,
-    guess,
-    *,
-    order: int = 1,
-    metric: str = "cost",
-    hessian: str = "sampled",
-    regulator: Regulator = Regulator(),
-    search: Armijo = Armijo(),
-    max_steps: int = 100,
-    first_order_steps: int = 0,
-    tol: float = 1e-8,
-    throw: bool = True,
-    verbose: bool = False,
-) -> Solution:
-    """Solve `problem` with PRONTO from `guess`; every iterate is a feasible trajectory.
-
-    **Arguments:**
-    - `problem`: a `Problem`.
-    - `guess`: a `Trajectory` on the problem's grid (any curve: it is projected first) or a
-      control sequence of shape (N, m) (simulated open loop from x0).
-    - `order`: 1 (the paper's first-order step) or 2 (Newton's step; where its model is not
-      positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
-      the first-order step; `Solution.stats.curvature` records tau).
-    - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
-    - `hessian`: the second-order model: `"sampled"` (continuous PRONTO's Hessian of
-      l + lambda' f at the grid points, cheap) or `"exact"` (the discrete problem's own
-      Hessian: exact Newton steps, quadratic convergence, costlier).
-    - `regulator`: the projection's LQR weights (`Regulator`).
-    - `search`: the line search (`Armijo`).
-    - `max_steps`: the most descent iterations.
-    - `first_order_steps`: with `order=2`, take this many first-order iterations before the
-      Newton ones (a hybrid schedule: cheap steps far from the minimum).
-    - `tol`: stop when -Dh(xi).zeta < tol.
-    - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`).
-    - `verbose`: print each iteration from inside jit.
-
-    **Returns:** a `Solution`.
-
-    **Raises:** `ValueError` for a guess of the wrong shape, dynamics of the wrong output shape,
-    or a bad `order`/`metric`; with `throw=True`, an error naming the `RESULTS` code.
-    """
-    if order not in (1, 2):
-        raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
-    if metric not in ("cost", "identity"):
-        raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
-    if hessian not in ("sampled", "exact"):
-        raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
-    guess = _as_guess(problem, guess)
-    problem.check_controls(guess.m)
-
+def _iterate(problem, guess, loop_kind, *, order, metric, hessian, regulator, search, max_steps,
+             first_order_steps, tol, verbose) -> _State:
+    """PRONTO's iterations from `guess` (steps 1-5 of the module docstring), as one bounded
+    `while_loop` of `loop_kind`, "lax" or "bounded" (differentiable in both modes)."""
     lin0 = linearize(problem, guess)
     gains0 = _regulator_gains(problem, guess, lin0, regulator)
     trajectory, cost = projection(problem, guess.xs, guess.us, gains0)
@@ -210,11 +164,11 @@ def pronto(
         if order == 2 and first_order_steps > 0:
             desc, tau, _ = jax.lax.cond(
                 s.step < first_order_steps,
-                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains),
-                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains),
+                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind),
+                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind),
             )
         else:
-            desc, tau, _ = _descent(problem, s.trajectory, lin, order, metric, hessian, gains)
+            desc, tau, _ = _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind)
         dh = _dh_zeta(lin, desc)
         converged = -dh < tol
 
@@ -222,7 +176,7 @@ def pronto(
             vs = jnp.concatenate([desc.v, desc.v[-1:]])
             return projection(problem, s.trajectory.xs + gamma * desc.z, s.trajectory.us + gamma * vs, gains)
 
-        found = search(trial, s.cost, dh)
+        found = search(trial, s.cost, dh, loop_kind)
         take = ~converged & found.accepted
         trajectory = jax.tree.map(lambda a, b: jnp.where(take, a, b), found.trajectory, s.trajectory)
         cost = jnp.where(take, found.cost, s.cost)
@@ -249,7 +203,69 @@ def pronto(
     def cond(s: _State):
         return ~s.done & (s.step < max_steps)
 
-    final = eqxi.while_loop(cond, body, init, max_steps=max_steps, kind="lax")
+    return eqxi.while_loop(cond, body, init, max_steps=max_steps, kind=loop_kind)
+
+
+@eqx.filter_jit
+def pronto(
+    problem: Problem,
+    guess,
+    *,
+    order: int = 1,
+    metric: str = "cost",
+    hessian: str = "sampled",
+    regulator: Regulator = Regulator(),
+    search: Armijo = Armijo(),
+    max_steps: int = 100,
+    first_order_steps: int = 0,
+    tol: float = 1e-8,
+    throw: bool = True,
+    verbose: bool = False,
+    adjoint: AbstractAdjoint = ImplicitAdjoint(),
+) -> Solution:
+    """Solve `problem` with PRONTO from `guess`; every iterate is a feasible trajectory.
+
+    **Arguments:**
+    - `problem`: a `Problem`.
+    - `guess`: a `Trajectory` on the problem's grid (any curve: it is projected first) or a
+      control sequence of shape (N, m) (simulated open loop from x0).
+    - `order`: 1 (the paper's first-order step) or 2 (Newton's step; where its model is not
+      positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
+      the first-order step; `Solution.stats.curvature` records tau).
+    - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
+    - `hessian`: the second-order model: `"sampled"` (continuous PRONTO's Hessian of
+      l + lambda' f at the grid points, cheap) or `"exact"` (the discrete problem's own
+      Hessian: exact Newton steps, quadratic convergence, costlier).
+    - `regulator`: the projection's LQR weights (`Regulator`).
+    - `search`: the line search (`Armijo`).
+    - `max_steps`: the most descent iterations.
+    - `first_order_steps`: with `order=2`, take this many first-order iterations before the
+      Newton ones (a hybrid schedule: cheap steps far from the minimum).
+    - `tol`: stop when -Dh(xi).zeta < tol.
+    - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`).
+    - `verbose`: print each iteration from inside jit.
+    - `adjoint`: how derivatives of the solution are computed: `ImplicitAdjoint()` (the
+      default: the implicit function theorem at the optimum, one LQ solve per direction) or
+      `UnrolledAdjoint()` (through the iterations).
+
+    **Returns:** a `Solution`.
+
+    **Raises:** `ValueError` for a guess of the wrong shape, dynamics of the wrong output shape,
+    or a bad `order`/`metric`; with `throw=True`, an error naming the `RESULTS` code.
+    """
+    if order not in (1, 2):
+        raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
+    if metric not in ("cost", "identity"):
+        raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
+    if hessian not in ("sampled", "exact"):
+        raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
+    guess = _as_guess(problem, guess)
+    problem.check_controls(guess.m)
+
+    solve = jtu.Partial(_iterate, order=order, metric=metric, hessian=hessian, regulator=regulator,
+                        search=search, max_steps=max_steps, first_order_steps=first_order_steps,
+                        tol=tol, verbose=verbose)
+    final = adjoint.apply(solve, problem, guess)
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
     lin = linearize(problem, final.trajectory)
     gains = _regulator_gains(problem, final.trajectory, lin, regulator)

@@ -40,8 +40,10 @@ class Armijo(eqx.Module):
         if not 0 < self.beta < 1:
             raise ValueError(f"`Armijo(beta=...)` must lie in (0, 1), got {self.beta}.")
 
-    def __call__(self, trial, cost, dh_zeta) -> SearchResult:
-        """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost`."""
+    def __call__(self, trial, cost, dh_zeta, loop_kind="lax") -> SearchResult:
+        """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost`
+        (`loop_kind`: the `equinox.internal.while_loop` kind, "bounded" to differentiate through
+        it in reverse mode)."""
 
         def accepted(gamma, c):
             return jnp.isfinite(c) & (c <= cost + self.alpha * gamma * dh_zeta)
@@ -57,5 +59,5 @@ class Armijo(eqx.Module):
 
         gamma0 = jnp.ones_like(cost)
         init = (gamma0, jnp.array(0), *trial(gamma0))
-        gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks, kind="lax")
+        gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks, kind=loop_kind)
         return SearchResult(traj, c, gamma, i, accepted(gamma, c))

@@ -111,20 +111,3 @@ def test_continuous_regulator_projection_reaches_the_same_optimum():
     np.testing.assert_allclose(float(sol.cost), float(ref.cost), rtol=1e-9)
     K = js.tvlqr(linear, sol.trajectory, Q, R, P, method="continuous")
     np.testing.assert_allclose(sol.gains, K, rtol=1e-10)
-
-
-def test_forward_mode_gradient_through_pronto_equals_riccati():
-    """d J*/d x0 = P(0) x0 + s(0), by `jax.jacfwd` through the solver's loop (forward mode)."""
-    import equinox as eqx
-    import jax
-
-    _, ref = exact_optimum()
-    P0, s0 = ref.sol(0.0)[:4].reshape(2, 2), ref.sol(0.0)[4:6]
-    prob = problem(2001)
-
-    def optimal_cost(x0):
-        p = eqx.tree_at(lambda p: p.x0, prob, x0)
-        return js.pronto(p, jnp.zeros((2001, 1)), order=2, hessian="exact", throw=False).cost
-
-    grad = jax.jacfwd(optimal_cost)(jnp.asarray(X0))
-    np.testing.assert_allclose(grad, P0 @ X0 + s0, rtol=2e-6)

@@ -1,0 +1,113 @@
+"""How `pronto` is differentiated: implicitly at the optimum, or through its iterations.
+
+At a local minimum xi* of the discrete problem (the one `pronto` solves, see `_linearize`)
+with parameters theta (everything in the `Problem` that is a floating-point array: dynamics
+parameters, x0, cost weights, the reference), the conditions of optimality
+
+    x_{k+1} = Phi_k(x_k, u_k; theta),   x_0 = x0(theta),
+    d/d(x_k, u_k) [c_k + lambda_{k+1}' Phi_k] = (lambda_k, 0),   lambda_{N-1} = grad m(x_{N-1})
+
+hold. Differentiating them in a direction dtheta gives the tangent (z, v) = dxi*/dtheta dtheta as
+the solution of an LQ problem of the form of `_riccati`:
+
+    minimize   sum_k [ w_k' [z_k; v_k] + 1/2 [z_k; v_k]' W_k [z_k; v_k] ]
+               + w_P' z_{N-1} + 1/2 z_{N-1}' W_P z_{N-1}
+    subject to z_{k+1} = A_k z_k + B_k v_k + e_k,   z_0 = dx0,
+
+with W_k the Hessian of the discrete Lagrangian (Newton's `hessian="exact"` model), and the
+data w_k, w_P, e_k, dx0 the derivatives along dtheta of the conditions above at fixed (xi*,
+lambda): one `jax.jvp`. The tangent is linear in the data, so JAX transposes it for reverse
+mode: `jax.grad`, `jax.jacfwd` and `jax.vjp` of any function of the `Solution` all work, at
+the cost of one LQ solve per direction (no iterations are stored). It is the derivative of
+the local minimum that was found: exact up to the solve's tolerance if it converged, and
+meaningless if it did not (check `Solution.result`).
+"""
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+
+from ._linearize import costate, lagrangian_weights, linearize
+from ._riccati import lq_solve
+from ._trajectory import Trajectory
+
+
+class AbstractAdjoint(eqx.Module):
+    """How to differentiate `pronto` (the `adjoint` argument)."""
+
+    @abc.abstractmethod
+    def apply(self, solve, problem, guess):
+        """Run `solve(problem, guess, loop_kind)`, differentiably in `problem`."""
+
+
+class ImplicitAdjoint(AbstractAdjoint):
+    """Differentiate the optimum by the implicit function theorem (the module docstring): the
+    default. Memory and time of one LQ solve per tangent, whatever the number of iterations;
+    the guess gets no derivative."""
+
+    def apply(self, solve, problem, guess):
+        return _implicit(problem, guess, solve=solve)
+
+
+class UnrolledAdjoint(AbstractAdjoint):
+    """Differentiate through every iteration of the solver, forward or reverse mode (the loops
+    become `equinox.internal.while_loop(kind="bounded")`, so reverse mode stores every
+    iteration: memory and compile time grow with `max_steps`). The derivative of what the
+    iterations computed, converged or not: useful to study the solver itself."""
+
+    def apply(self, solve, problem, guess):
+        return solve(problem, guess, "bounded")
+
+
+@eqx.filter_custom_jvp
+def _implicit(problem, guess, *, solve):
+    return solve(problem, guess, "lax")
+
+
+@_implicit.def_jvp
+def _implicit_jvp(primals, tangents, *, solve):
+    problem, guess = primals
+    t_problem, _ = tangents
+    final = solve(problem, guess, "lax")
+    xs, us, cost = optimum_tangent(problem, final.trajectory, t_problem)
+    t_final = jtu.tree_map(lambda _: None, final)
+    t_final = eqx.tree_at(lambda s: (s.trajectory.xs, s.trajectory.us, s.cost), t_final,
+                          (xs, us, cost), is_leaf=lambda x: x is None)
+    return final, t_final
+
+
+def optimum_tangent(problem, trajectory: Trajectory, t_problem):
+    """The tangent (dxs, dus, dcost) of the optimal `trajectory` along the tangent `t_problem`
+    of the problem's floating-point arrays (None for a zero tangent), by the LQ problem of the
+    module docstring."""
+    dyn, static = eqx.partition(problem, eqx.is_inexact_array)
+    t_dyn = jtu.tree_map(lambda x, t: jnp.zeros_like(x) if t is None else t, dyn, t_problem)
+    n = trajectory.n
+    lin = linearize(problem, trajectory)
+    lam = jax.lax.stop_gradient(costate(lin)[1:])
+    k = jnp.arange(trajectory.ts.shape[0] - 1)
+    xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
+
+    def conditions(dyn):
+        pb = eqx.combine(dyn, static)
+
+        def lagrangian(k, xu, lam_next):
+            x_next, c = pb.interval(k, xu[:n], xu[n:])
+            return c + lam_next @ x_next, x_next
+
+        grad, x_next = jax.vmap(jax.grad(lagrangian, argnums=1, has_aux=True))(k, xu, lam)
+        return grad, jax.grad(pb.cost.terminal)(trajectory.xs[-1]), x_next, pb.x0
+
+    _, (w, w_P, e, z0) = jax.jvp(conditions, (dyn,), (t_dyn,))
+    W, WP = lagrangian_weights(problem, trajectory, lin, "exact")
+    tangent = lq_solve(lin.A, lin.B, W, WP, w[:, :n], w[:, n:], w_P, e, z0)
+    z, v = tangent.z, jnp.concatenate([tangent.v, tangent.v[-1:]])
+
+    def cost(dyn, xs, us):
+        return eqx.combine(dyn, static).cost_of(Trajectory(trajectory.ts, xs, us))
+
+    _, dcost = jax.jvp(cost, (dyn, trajectory.xs, trajectory.us), (t_dyn, z, v))
+    return z, v, dcost

@@ -1,0 +1,80 @@
+"""pronto as a differentiable module: implicit and unrolled derivatives, batched solves."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from systems import pendulum_problem
+from test_lq import X0, exact_optimum, problem
+
+import jaxsens as js
+
+
+@pytest.mark.parametrize("adjoint, mode", [
+    (js.ImplicitAdjoint(), jax.grad), (js.ImplicitAdjoint(), jax.jacfwd),
+    (js.UnrolledAdjoint(), jax.grad), (js.UnrolledAdjoint(), jax.jacfwd),
+])
+def test_gradient_of_lq_optimal_cost_equals_riccati(adjoint, mode):
+    """d J*/d x0 = P(0) x0 + s(0), the exact Riccati and affine solutions at t = 0."""
+    _, ref = exact_optimum()
+    P0, s0 = ref.sol(0.0)[:4].reshape(2, 2), ref.sol(0.0)[4:6]
+    prob = problem(2001)
+
+    def optimal_cost(x0):
+        p = eqx.tree_at(lambda p: p.x0, prob, x0)
+        return js.pronto(p, jnp.zeros((2001, 1)), order=2, hessian="exact", adjoint=adjoint).cost
+
+    np.testing.assert_allclose(mode(optimal_cost)(jnp.asarray(X0)), P0 @ X0 + s0, rtol=2e-6)
+
+
+def _swing_up(theta, guess):
+    """The pendulum swing-up with theta = (g, c, Q[0, 0], theta'(0)): a functional of the
+    optimal controls (so the trajectory's tangent is tested, not only the cost's) and the cost."""
+    prob = pendulum_problem(201)
+    prob = eqx.tree_at(
+        lambda p: (p.params["g"], p.params["c"], p.cost.Q, p.x0), prob,
+        (theta[0], theta[1], prob.cost.Q.at[0, 0].set(theta[2]), prob.x0.at[1].set(theta[3])),
+    )
+    sol = js.pronto(prob, guess, order=2, hessian="exact", tol=1e-22, max_steps=30, throw=False)
+    weights = jnp.linspace(0.0, 1.0, 201)
+    return jnp.stack([weights @ sol.trajectory.us[:, 0], sol.cost])
+
+
+def test_implicit_gradients_match_finite_differences_of_resolved_problems():
+    """Derivatives in a dynamics parameter, a cost weight and x0, by `jax.jacrev` through the
+    implicit adjoint, equal central differences of problems solved again (relative 1e-4)."""
+    guess = js.pronto(pendulum_problem(201), jnp.zeros((201, 1)), order=2).trajectory
+    theta = jnp.array([9.81, 0.1, 1.0, 0.2])
+    F = jax.jit(_swing_up)
+    J = jax.jacrev(_swing_up)(theta, guess)
+    h = 1e-3 * jnp.maximum(jnp.abs(theta), 1.0)
+    for i in range(theta.size):
+        step = jnp.zeros_like(theta).at[i].set(h[i])
+        fd = (F(theta + step, guess) - F(theta - step, guess)) / (2 * h[i])
+        np.testing.assert_allclose(J[:, i], fd, rtol=1e-4, err_msg=f"theta[{i}]")
+
+
+def test_vmap_over_problems_equals_loop_with_one_trace():
+    """`jax.vmap(pronto)` over 8 problems (x0, parameters and reference weights differ) equals
+    solving them one by one, and traces once."""
+    base = pendulum_problem(101)
+    g = jnp.linspace(8.0, 11.0, 8)
+    x0 = jnp.stack([jnp.zeros(8), jnp.linspace(-0.3, 0.3, 8)], axis=1)
+    q = jnp.linspace(0.5, 2.0, 8)
+
+    def make(g, x0, q):
+        return eqx.tree_at(lambda p: (p.params["g"], p.x0, p.cost.Q), base,
+                           (g, x0, base.cost.Q.at[0, 0].set(q)))
+
+    @eqx.debug.assert_max_traces(max_traces=1)
+    def solve(prob):
+        return js.pronto(prob, jnp.zeros((101, 1)), order=2, throw=False)
+
+    batch = jax.vmap(make)(g, x0, q)
+    batched = eqx.filter_jit(eqx.filter_vmap(solve))(batch)
+    for i in range(8):
+        one = js.pronto(make(g[i], x0[i], q[i]), jnp.zeros((101, 1)), order=2)
+        np.testing.assert_allclose(batched.cost[i], one.cost, rtol=1e-10)
+        np.testing.assert_allclose(batched.trajectory.us[i], one.trajectory.us, atol=1e-8)
+    assert bool(jnp.all(batched.converged))
