@@ -19,6 +19,7 @@ from ._sensitivity import (
 )
 from ._simulate import l2_error as l2_error, rollout as rollout
 from ._solution import RESULTS as RESULTS, Solution as Solution, Stats as Stats
+from ._sweep import sweep as sweep
 from ._trajectory import Trajectory as Trajectory
 from ._tvlqr import tvlqr as tvlqr
 

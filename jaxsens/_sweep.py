@@ -1,0 +1,76 @@
+"""Sweeps over large batches: a map sharded across all JAX devices, chunked on each.
+
+    out[i] = fn(batch[i], *args)   for i = 0 .. B-1
+
+The batch (any pytree whose leaves share a leading axis of size B) is padded to a multiple of
+the number of devices, placed across a one-axis `jax.sharding.Mesh` with a `NamedSharding`,
+and each device maps `fn` over its share with `jax.lax.map(..., batch_size=chunk_size)`: a
+vmap over `chunk_size` elements at a time, so memory is bounded by the chunk, not by B. `args`
+are replicated. The same call runs on one CPU, on several GPUs, and on several hosts after
+`jax.distributed.initialize()` (the mesh then spans every process's devices; each process
+passes the same batch and gets a global array back).
+"""
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+
+def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = None):
+    """Map `fn` over the leading axis of `batch`, sharded across devices and chunked.
+
+    **Arguments:**
+    - `fn`: `fn(element, *args) -> pytree of arrays`, a JAX-traceable function of one batch
+      element (reduce each element to what you need: a rollout's L2 error, not its trajectory,
+      keeps the output small).
+    - `batch`: a pytree of arrays with a common leading axis B (e.g. `Params` with each field
+      of shape (B,), or an array of friction ratios).
+    - `args`: a tuple of pytrees passed to every call unchanged (the nominal trajectory, gains).
+    - `chunk_size`: how many elements each device evaluates at once (vmapped).
+    - `mesh`: a one-axis `Mesh` to shard over (default: all of `jax.devices()`).
+
+    **Returns:** the outputs, stacked on a leading axis of size B, sharded over `mesh`.
+
+    **Example** (the friction sweep of Figure 3 over 100,000 ratios):
+
+        def error(r, trajectory, gains):
+            p = eqx.tree_at(lambda p: p.mu, params, r * params.mu)
+            return jaxsens.l2_error(jaxsens.rollout(viv.dynamics, trajectory, gains, p),
+                                    trajectory, states=(0, 1))
+
+        E = jaxsens.sweep(error, jnp.linspace(0.55, 1.75, 100_000), (sol.trajectory, K))
+    """
+    leaves = jax.tree.leaves(batch)
+    if not leaves or any(jnp.ndim(x) == 0 for x in leaves):
+        raise ValueError("`batch` must be a pytree of arrays with a common leading (batch) axis.")
+    B = jnp.shape(leaves[0])[0]
+    if any(jnp.shape(x)[0] != B for x in leaves):
+        shapes = [jnp.shape(x) for x in leaves]
+        raise ValueError(f"every leaf of `batch` must have the same leading size; got shapes {shapes}.")
+    if int(chunk_size) < 1:
+        raise ValueError(f"`chunk_size` must be a positive integer, got {chunk_size}.")
+    if mesh is None:
+        mesh = Mesh(np.asarray(jax.devices()), ("batch",))
+    if len(mesh.axis_names) != 1:
+        raise ValueError(f"`mesh` must have one axis, got axes {mesh.axis_names}.")
+    D = mesh.devices.size
+    padded = D * math.ceil(B / D)
+    batch = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - B, axis=0)]), batch)
+    batch = jax.device_put(batch, NamedSharding(mesh, PartitionSpec(mesh.axis_names[0])))
+    out = _sharded_map(fn, batch, args, mesh, min(int(chunk_size), padded // D))
+    return jax.tree.map(lambda x: x[:B], out)
+
+
+@eqx.filter_jit
+def _sharded_map(fn, batch, args, mesh, chunk_size):
+    spec = PartitionSpec(mesh.axis_names[0])
+
+    def local(batch, args):
+        return jax.lax.map(lambda x: fn(x, *args), batch, batch_size=chunk_size)
+
+    return jax.shard_map(local, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=spec,
+                         check_vma=False)(batch, args)

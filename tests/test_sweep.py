@@ -1,0 +1,49 @@
+"""`jaxsens.sweep`: sharded across (forced) host devices, chunked, and equal to a plain vmap."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+import sweep_worker
+
+import jaxsens as js
+
+HERE = pathlib.Path(__file__).parent
+
+
+def run_worker(B, devices, out):
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
+               PYTHONPATH=str(HERE))
+    proc = subprocess.run([sys.executable, str(HERE / "sweep_worker.py"), str(B), str(out)],
+                          env=env, capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_sweep_equals_vmap_and_rejects_bad_batches():
+    nominal = sweep_worker.nominal()
+    c = sweep_worker.damping(37)  # not a multiple of the chunk: padding and remainder
+    E = js.sweep(sweep_worker.error, c, nominal, chunk_size=8)
+    ref = jax.vmap(lambda c: sweep_worker.error(c, *nominal))(c)
+    np.testing.assert_allclose(E, ref, rtol=1e-12)
+    with pytest.raises(ValueError, match="same leading size"):
+        js.sweep(lambda b: b["a"], {"a": c, "b": c[:3]})
+    with pytest.raises(ValueError, match="chunk_size"):
+        js.sweep(sweep_worker.error, c, nominal, chunk_size=0)
+
+
+def test_sharded_sweep_on_four_devices_matches_and_memory_is_bounded(tmp_path):
+    """100,000 rollouts on 4 forced host devices give the single-device numbers, and the peak
+    memory of 100,000 is that of 10,000 (all trajectories at once would need > 300 MB more)."""
+    big = run_worker(100_000, 4, tmp_path / "big.npy")
+    small = run_worker(10_000, 4, tmp_path / "small.npy")
+    assert big["devices"] == 4
+    E = js.sweep(sweep_worker.error, sweep_worker.damping(100_000), sweep_worker.nominal(),
+                 chunk_size=1000)
+    np.testing.assert_allclose(np.load(tmp_path / "big.npy"), E, rtol=1e-12)
+    materialized_mb = 90_000 * 201 * 2 * 8 / 2**20
+    assert big["peak_rss_mb"] - small["peak_rss_mb"] < 0.2 * materialized_mb, (big, small)
