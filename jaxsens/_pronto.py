@@ -21,6 +21,7 @@ import jax.scipy.linalg as jsl
 import jax.tree_util as jtu
 
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint
+from ._continuous_descent import continuous_descent
 from ._linearize import lagrangian_weights, linearize, metric_weights
 from ._problem import Problem
 from ._projection import projection
@@ -93,7 +94,8 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
 NEWTON_DAMPING = (1.0, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
-def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax"):
+def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax",
+             descent="discrete"):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
     model's weights (W_k, W_P) at that tau.
 
@@ -104,7 +106,10 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
     """
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
-        desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
+        if descent == "continuous":
+            desc = continuous_descent(problem, trajectory, metric)
+        else:
+            desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
         return desc, jnp.zeros((), W1.dtype), (W1, WP1)
     W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian, gains)
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
@@ -140,8 +145,8 @@ def _regulator_gains(problem, trajectory, lin, regulator):
     return -jnp.concatenate([K, K[-1:]])
 
 
-def _iterate(problem, guess, loop_kind, *, order, metric, hessian, regulator, search, max_steps,
-             first_order_steps, tol, verbose) -> _State:
+def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regulator, search,
+             max_steps, first_order_steps, tol, verbose) -> _State:
     """PRONTO's iterations from `guess` (steps 1-5 of the module docstring), as one bounded
     `while_loop` of `loop_kind`, "lax" or "bounded" (differentiable in both modes)."""
     lin0 = linearize(problem, guess)
@@ -168,7 +173,8 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, regulator, se
                 lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind),
             )
         else:
-            desc, tau, _ = _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind)
+            desc, tau, _ = _descent(problem, s.trajectory, lin, order, metric, hessian, gains,
+                                    loop_kind, descent)
         dh = _dh_zeta(lin, desc)
         converged = -dh < tol
 
@@ -214,6 +220,7 @@ def pronto(
     order: int = 1,
     metric: str = "cost",
     hessian: str = "sampled",
+    descent: str = "discrete",
     regulator: Regulator = Regulator(),
     search: Armijo = Armijo(),
     max_steps: int = 100,
@@ -236,6 +243,9 @@ def pronto(
     - `hessian`: the second-order model: `"sampled"` (continuous PRONTO's Hessian of
       l + lambda' f at the grid points, cheap) or `"exact"` (the discrete problem's own
       Hessian: exact Newton steps, quadratic convergence, costlier).
+    - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
+      discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
+      affine and z ODEs integrated by diffrax; `order=1` only).
     - `regulator`: the projection's LQR weights (`Regulator`).
     - `search`: the line search (`Armijo`).
     - `max_steps`: the most descent iterations.
@@ -257,14 +267,18 @@ def pronto(
         raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
     if metric not in ("cost", "identity"):
         raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
+    if descent not in ("discrete", "continuous"):
+        raise ValueError(f"`descent` must be 'discrete' or 'continuous', got {descent!r}.")
+    if descent == "continuous" and order != 1:
+        raise ValueError("`descent='continuous'` is a first-order method: pass `order=1`.")
     if hessian not in ("sampled", "exact"):
         raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
     guess = _as_guess(problem, guess)
     problem.check_controls(guess.m)
 
-    solve = jtu.Partial(_iterate, order=order, metric=metric, hessian=hessian, regulator=regulator,
-                        search=search, max_steps=max_steps, first_order_steps=first_order_steps,
-                        tol=tol, verbose=verbose)
+    solve = jtu.Partial(_iterate, order=order, metric=metric, hessian=hessian, descent=descent,
+                        regulator=regulator, search=search, max_steps=max_steps,
+                        first_order_steps=first_order_steps, tol=tol, verbose=verbose)
     final = adjoint.apply(solve, problem, guess)
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
     lin = linearize(problem, final.trajectory)

@@ -11,7 +11,7 @@ NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["quickstart.ipynb", "vehicle_sensitivity.ipynb"])
+@pytest.mark.parametrize("name", ["quickstart.ipynb", "vehicle_sensitivity.ipynb", "tuning.ipynb"])
 def test_notebook_runs(name, monkeypatch):
     monkeypatch.setenv("JAXSENS_QUICK", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")

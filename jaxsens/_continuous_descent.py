@@ -1,0 +1,88 @@
+"""PRONTO's first-order descent direction in continuous time, integrated by diffrax.
+
+The variant `pronto(descent="continuous")` of the LQ problem of `_pronto` (DESIGN.md, step 3):
+
+    minimize   integral [ a' z + b' v + 1/2 [z; v]' W(t) [z; v] ] dt + p' z(T) + 1/2 z(T)' W_P z(T)
+    subject to z' = A(t) z + B(t) v,  z(T0) = 0,
+
+with A = f_x, B = f_u, a = l_x, b = l_u and the metric W = [[Q, N], [N', R]] (the cost's
+Hessian of l, or the identity) along the trajectory (state interpolated linearly between the
+grid points, control held). It is solved by the backward Riccati and affine ODEs
+
+    -P' = A' P + P A + Q - (P B + N) R^{-1} (B' P + N'),             P(T) = W_P,
+    -s' = A' s + a - (P B + N) R^{-1} (B' s + b),                      s(T) = p,
+
+then v = -R^{-1} [(B' P + N') z + B' s + b] and the forward z ODE, all with diffrax (Tsit5, PID,
+stepping onto the grid, where the held control jumps). The direction is sampled at the grid
+(v_k = v(t_k)): it is the continuous problem's, so it differs from the exact discretization's
+(`descent="discrete"`) by O(dt). Dh(xi).zeta is still the discrete problem's, so the iteration
+stops where the continuous direction no longer predicts a decrease of the discrete cost: within
+the discretization error of the discrete optimum, not at it (see the README's numerics).
+"""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+
+from ._linalg import cholesky_solve
+from ._riccati import LQSolution
+
+
+def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, atol: float = 1e-8):
+    """The descent direction of the module docstring, as an `LQSolution` on the grid."""
+    n, m = trajectory.n, trajectory.m
+    ts = trajectory.ts
+    dynamics, cost, params = problem.dynamics, problem.cost, problem.params
+
+    def data(t):
+        """A, B, the metric blocks Q, N, R and the gradients a, b at time t."""
+        x, u = trajectory.evaluate(t)
+        A, B = jax.jacfwd(dynamics, argnums=(1, 2))(t, x, u, params)
+        xu = jnp.concatenate([x, u])
+        l = lambda xu: cost.running(t, xu[:n], xu[n:])
+        g = jax.grad(l)(xu)
+        W = jnp.eye(n + m, dtype=x.dtype) if metric == "identity" else jax.hessian(l)(xu)
+        return A, B, W[:n, :n], W[:n, n:], W[n:, n:], g[:n], g[n:]
+
+    def feedback(t, P, s):
+        """(gain K, feedforward kappa, ok) of v = K z + kappa at time t."""
+        A, B, Q, N, R, a, b = data(t)
+        sol, ok = cholesky_solve(0.5 * (R + R.T), jnp.concatenate([B.T @ P + N.T, (B.T @ s + b)[:, None]], 1))
+        return -sol[:, :n], -sol[:, n], ok
+
+    def backward(t, y, args):
+        P, s = y
+        A, B, Q, N, R, a, b = data(t)
+        K, kappa, _ = feedback(t, P, s)
+        PBN = P @ B + N
+        dP = -(A.T @ P + P @ A + Q + PBN @ K)
+        ds = -(A.T @ s + a + PBN @ kappa)
+        return 0.5 * (dP + dP.T), ds
+
+    xT = trajectory.xs[-1]
+    WP = jnp.eye(n, dtype=xT.dtype) if metric == "identity" else jax.hessian(cost.terminal)(xT)
+    controller = diffrax.ClipStepSizeController(diffrax.PIDController(rtol=rtol, atol=atol), jump_ts=ts)
+    max_steps = 100 * ts.shape[0]
+    back = diffrax.diffeqsolve(
+        diffrax.ODETerm(backward), diffrax.Tsit5(), t0=ts[-1], t1=ts[0], dt0=-(ts[-1] - ts[-2]),
+        y0=(WP, jax.grad(cost.terminal)(xT)), saveat=diffrax.SaveAt(dense=True),
+        stepsize_controller=controller, max_steps=max_steps, throw=False,
+    )
+
+    def law(t, z):
+        K, kappa, ok = feedback(t, *back.evaluate(t))
+        return K @ z + kappa, K, kappa, ok
+
+    def forward(t, z, args):
+        A, B = data(t)[:2]
+        return A @ z + B @ law(t, z)[0]
+
+    fwd = diffrax.diffeqsolve(
+        diffrax.ODETerm(forward), diffrax.Tsit5(), t0=ts[0], t1=ts[-1], dt0=ts[1] - ts[0],
+        y0=jnp.zeros(n, xT.dtype), saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller,
+        max_steps=max_steps, throw=False,
+    )
+    z = fwd.ys
+    v, K, kappa, ok = jax.vmap(law)(ts[:-1], z[:-1])
+    ok = jnp.all(ok) & (back.result == diffrax.RESULTS.successful) & (fwd.result == diffrax.RESULTS.successful)
+    return LQSolution(K=K, kappa=kappa, z=z, v=v, ok=ok)
