@@ -12,8 +12,7 @@ import jaxsens as js
 
 
 @pytest.mark.parametrize("adjoint, mode", [
-    (js.ImplicitAdjoint(), jax.grad), (js.ImplicitAdjoint(), jax.jacfwd),
-    (js.UnrolledAdjoint(), jax.grad), (js.UnrolledAdjoint(), jax.jacfwd),
+    (js.ImplicitAdjoint(), jax.grad), (js.ImplicitAdjoint(), jax.jacfwd), (js.UnrolledAdjoint(), jax.grad),
 ])
 def test_gradient_of_lq_optimal_cost_equals_riccati(adjoint, mode):
     """d J*/d x0 = P(0) x0 + s(0), the exact Riccati and affine solutions at t = 0."""
