@@ -44,16 +44,18 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
         W = jnp.eye(n + m, dtype=x.dtype) if metric == "identity" else jax.hessian(l)(xu)
         return A, B, W[:n, :n], W[:n, n:], W[n:, n:], g[:n], g[n:]
 
-    def feedback(t, P, s):
-        """(gain K, feedforward kappa, ok) of v = K z + kappa at time t."""
-        A, B, Q, N, R, a, b = data(t)
-        sol, ok = cholesky_solve(0.5 * (R + R.T), jnp.concatenate([B.T @ P + N.T, (B.T @ s + b)[:, None]], 1))
+    def feedback(d, P, s):
+        """(gain K, feedforward kappa, ok) of v = K z + kappa, from the data d at one time."""
+        A, B, Q, N, R, a, b = d
+        rhs = jnp.concatenate([B.T @ P + N.T, (B.T @ s + b)[:, None]], axis=1)
+        sol, ok = cholesky_solve(0.5 * (R + R.T), rhs)
         return -sol[:, :n], -sol[:, n], ok
 
     def backward(t, y, args):
         P, s = y
-        A, B, Q, N, R, a, b = data(t)
-        K, kappa, _ = feedback(t, P, s)
+        d = data(t)
+        A, B, Q, N, R, a, b = d
+        K, kappa, _ = feedback(d, P, s)
         PBN = P @ B + N
         dP = -(A.T @ P + P @ A + Q + PBN @ K)
         ds = -(A.T @ s + a + PBN @ kappa)
@@ -70,12 +72,13 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
     )
 
     def law(t, z):
-        K, kappa, ok = feedback(t, *back.evaluate(t))
-        return K @ z + kappa, K, kappa, ok
+        d = data(t)
+        K, kappa, ok = feedback(d, *back.evaluate(t))
+        return d, K @ z + kappa, K, kappa, ok
 
     def forward(t, z, args):
-        A, B = data(t)[:2]
-        return A @ z + B @ law(t, z)[0]
+        (A, B, *_), v, *_ = law(t, z)
+        return A @ z + B @ v
 
     fwd = diffrax.diffeqsolve(
         diffrax.ODETerm(forward), diffrax.Tsit5(), t0=ts[0], t1=ts[-1], dt0=ts[1] - ts[0],
@@ -83,6 +86,6 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
         max_steps=max_steps, throw=False,
     )
     z = fwd.ys
-    v, K, kappa, ok = jax.vmap(law)(ts[:-1], z[:-1])
+    _, v, K, kappa, ok = jax.vmap(law)(ts[:-1], z[:-1])
     ok = jnp.all(ok) & (back.result == diffrax.RESULTS.successful) & (fwd.result == diffrax.RESULTS.successful)
     return LQSolution(K=K, kappa=kappa, z=z, v=v, ok=ok)

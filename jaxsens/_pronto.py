@@ -10,7 +10,9 @@ Each iteration, from the feasible trajectory xi_i (DESIGN.md, steps 2-5):
    fraction tau of its curvature for which the Riccati recursion is positive definite;
 4. stop if -Dh(xi).zeta < tol;
 5. Armijo backtracking on h(P(xi + gamma zeta)), P the projection with K_r.
-The loop is one bounded `while_loop`, so `pronto` is jittable, vmappable and pure.
+The loop is one bounded `while_loop`, so `pronto` is jittable, vmappable and pure. The
+first-order step has a continuous-time variant (`descent="continuous"`, `_continuous_descent`);
+derivatives of the solution come from `_adjoint` (implicit at the optimum, or unrolled).
 """
 
 import equinox as eqx

@@ -51,6 +51,9 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     if any(jnp.shape(x)[0] != B for x in leaves):
         shapes = [jnp.shape(x) for x in leaves]
         raise ValueError(f"every leaf of `batch` must have the same leading size; got shapes {shapes}.")
+    if not isinstance(args, tuple):
+        raise ValueError(f"`args` must be a tuple of the extra arguments of `fn`, got {type(args).__name__}: "
+                         f"pass `args=(x,)` for one.")
     if int(chunk_size) < 1:
         raise ValueError(f"`chunk_size` must be a positive integer, got {chunk_size}.")
     if mesh is None:

@@ -9,12 +9,15 @@ jax.config.update("jax_enable_x64", True)
 # One persistent compilation cache for the test session, shared with the notebook kernels and
 # the `jaxsens reproduce` subprocess (they compile the same vehicle problems).
 CACHE = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="jaxsens-cache-"))
+# Where `jaxsens reproduce --quick` writes; the vehicle notebook then loads its solutions.eqx.
+REPRODUCE_OUT = os.environ.setdefault("JAXSENS_TEST_REPRODUCE_OUT", tempfile.mkdtemp(prefix="jaxsens-reproduce-"))
 
 
 def pytest_collection_modifyitems(items):
     """Run the end-to-end reproduction first and the vehicle notebook after it, on one worker
-    (the "vehicle" xdist group): the notebook then finds the reproduction's compiled solves in
-    the shared persistent cache instead of compiling them again."""
+    (the "vehicle" xdist group): the notebook then loads the reproduction's optima
+    (REPRODUCE_OUT/solutions.eqx) and finds its compiled sweeps in the shared persistent cache,
+    instead of solving and compiling again."""
     order = {"test_reproduce.py": 0, "vehicle_sensitivity.ipynb": 1}
 
     def rank(item):

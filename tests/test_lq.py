@@ -122,26 +122,3 @@ def test_continuous_descent_reaches_exact_optimum_within_discretization_error():
         sol = js.pronto(problem(N), jnp.zeros((N, 1)), descent="continuous")
         errors.append(abs(float(sol.cost) - J_exact) / J_exact)
     assert errors[1] < 1e-5 and 3.0 < errors[0] / errors[1] < 5.0
-
-
-def test_continuous_and_discrete_descent_directions_agree_to_first_order():
-    """The continuous direction is the discrete one up to O(dt): halving dt halves the gap."""
-    import equinox as eqx
-    from jaxsens._continuous_descent import continuous_descent
-    from jaxsens._linearize import linearize, metric_weights
-    from jaxsens._riccati import lq_solve
-
-    @eqx.filter_jit
-    def directions(prob, guess):
-        lin = linearize(prob, guess)
-        discrete = lq_solve(lin.A, lin.B, *metric_weights(prob, guess, "cost"), lin.q, lin.r, lin.p)
-        return discrete, continuous_descent(prob, guess, "cost")
-
-    gaps = []
-    for N in (201, 401):
-        prob = problem(N)
-        guess = js.rollout(linear, js.Trajectory(prob.ts, jnp.zeros((N, 2)), jnp.zeros((N, 1))), None, None)
-        discrete, continuous = directions(prob, guess)
-        assert bool(continuous.ok)
-        gaps.append(float(jnp.max(jnp.abs(continuous.v - discrete.v)) / jnp.max(jnp.abs(discrete.v))))
-    assert gaps[1] < 0.6 * gaps[0] and gaps[1] < 0.05

@@ -15,5 +15,8 @@ NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
 def test_notebook_runs(name, monkeypatch):
     monkeypatch.setenv("JAXSENS_QUICK", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
+    solutions = Path(os.environ["JAXSENS_TEST_REPRODUCE_OUT"]) / "solutions.eqx"
+    if name == "vehicle_sensitivity.ipynb" and solutions.exists():  # written by test_reproduce
+        monkeypatch.setenv("JAXSENS_SOLUTIONS", str(solutions))
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
     NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()

@@ -2,6 +2,7 @@
 
 import json
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -9,10 +10,11 @@ import pytest
 
 
 @pytest.mark.slow
-def test_reproduce_quick(tmp_path):
+def test_reproduce_quick():
+    tmp_path = pathlib.Path(os.environ["JAXSENS_TEST_REPRODUCE_OUT"])
     subprocess.run([sys.executable, "-m", "jaxsens", "reproduce", "--quick", "--out", str(tmp_path),
                     "--cache", os.environ["JAX_COMPILATION_CACHE_DIR"]], check=True)
-    for name in ("fig1.png", "fig3.png", "fig4.png", "results.json"):
+    for name in ("fig1.png", "fig3.png", "fig4.png", "results.json", "solutions.eqx"):
         assert (tmp_path / name).stat().st_size > 0
     rec = json.loads((tmp_path / "results.json").read_text())
     assert set(rec["solves"]) == {"standard", "sensitivity"}

@@ -109,6 +109,27 @@ def solve(quick: bool = False, progress=print) -> dict:
     return out
 
 
+SOLUTIONS_FILE = "solutions.eqx"
+
+
+def save_solutions(path, solutions: dict):
+    """Write the standard and sensitivity `Solution`s of `solve` to `path` (equinox leaves)."""
+    eqx.tree_serialise_leaves(path, tuple(solutions[m][0] for m in METHODS))
+
+
+def load_solutions(path, quick: bool = False) -> dict:
+    """The `Solution`s that `save_solutions` wrote (e.g. `jaxsens reproduce`'s
+    `solutions.eqx`), as `solve` returns them (without timings or the screen's record)."""
+    cfg = config(quick)
+    problems = {"standard": viv.problem(n_intervals=cfg["n_intervals"]),
+                "sensitivity": viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])}
+    N = problems["standard"].ts.shape[0]
+    like = tuple(eqx.filter_eval_shape(_solve, problems[m], jnp.zeros((N, 3)), cfg["max_steps"])
+                 for m in METHODS)
+    loaded = eqx.tree_deserialise_leaves(path, like)
+    return {"problems": problems, **{m: (sol, None, None) for m, sol in zip(METHODS, loaded)}}
+
+
 def nominal(solution) -> Trajectory:
     """The optimal trajectory on the vehicle's own 8 states (drops dX/dmu)."""
     tr = solution.trajectory
@@ -232,7 +253,8 @@ def _jsonable(x):
 
 
 def run(out_dir, quick: bool = False, progress=print) -> dict:
-    """The whole reproduction: solves, sweeps, `fig1.png`, `fig3.png`, `fig4.png`, `results.json`."""
+    """The whole reproduction: solves, sweeps, `fig1.png`, `fig3.png`, `fig4.png`, `results.json`,
+    and the optimal `Solution`s in `solutions.eqx` (read back with `load_solutions`)."""
     import json
     import os
     import platform
@@ -242,6 +264,7 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
     t_start = time.perf_counter()
     os.makedirs(out_dir, exist_ok=True)
     solutions = solve(quick, progress)
+    save_solutions(os.path.join(out_dir, SOLUTIONS_FILE), solutions)
     progress("friction sweeps")
     results = evaluate(solutions, quick, progress)
     problems = solutions["problems"]
@@ -275,5 +298,5 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
                  f"{s['sensitivity']:.6f}), {s['iterations']} iterations, {s['result']}, {s['run_s']:.2f} s")
     progress("\nposition error E(r), mean over r != 1:\n" + table)
     progress(f"\ntotal {record['wall_s']:.1f} s; wrote {out_dir}/fig1.png, fig3.png, fig4.png, "
-             f"convergence.png, results.json")
+             f"convergence.png, results.json, {SOLUTIONS_FILE}")
     return record
