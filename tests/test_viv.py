@@ -1,10 +1,8 @@
 """The variable-inertia vehicle and the Lagrangian helper."""
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import jaxsens as js
 import viv_closed_form

@@ -280,7 +280,6 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
         "claims": checked,
     }
     progress("figures")
-    ts = problems["standard"].ts
     desired = np.asarray(viv.desired_state(jnp.linspace(0.0, viv.T_FINAL, 2001)))[:, :2]
     nominal_xy = {m: np.asarray(nominal(solutions[m][0]).xs[:, :2]) for m in METHODS}
     plotting.figure1(os.path.join(out_dir, "fig1.png"), desired, nominal_xy, results["paths"], RATIOS_FIG1)
