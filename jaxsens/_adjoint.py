@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 
-from ._linearize import costate, lagrangian_weights, linearize
+from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize
 from ._riccati import lq_solve
 from ._trajectory import Trajectory
 
@@ -93,11 +93,7 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem):
 
     def conditions(dyn):
         pb = eqx.combine(dyn, static)
-
-        def lagrangian(k, xu, lam_next):
-            x_next, c = pb.interval(k, xu[:n], xu[n:])
-            return c + lam_next @ x_next, x_next
-
+        lagrangian = discrete_lagrangian(pb, n)
         grad, x_next = jax.vmap(jax.grad(lagrangian, argnums=1, has_aux=True))(k, xu, lam)
         return grad, jax.grad(pb.cost.terminal)(trajectory.xs[-1]), x_next, pb.x0
 

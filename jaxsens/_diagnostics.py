@@ -18,8 +18,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._linearize import linearize
-from ._projection import projection
-from ._pronto import Regulator, _descent, _dh_zeta, _regulator_gains
+from ._pronto import Regulator, _descent, _dh_zeta, _regulator_gains, _trial
 from ._search import Armijo
 
 
@@ -45,10 +44,9 @@ def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hess
     curvature = jnp.einsum("ki,kij,kj->", zv, W, zv) + desc.z[-1] @ WP @ desc.z[-1]
     dh = _dh_zeta(lin, desc)
     h0 = problem.cost_of(trajectory)
-    vs = jnp.concatenate([desc.v, desc.v[-1:]])
 
     def true_cost(gamma):
-        return projection(problem, trajectory.xs + gamma * desc.z, trajectory.us + gamma * vs, gains)[1]
+        return _trial(problem, trajectory, desc, gains, gamma)[1]
 
     return DescentProfile(
         gammas=gammas, cost=jax.vmap(true_cost)(gammas),

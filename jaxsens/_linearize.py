@@ -51,6 +51,17 @@ def _joint(problem: Problem, n: int):
     return phi
 
 
+def discrete_lagrangian(problem: Problem, n: int):
+    """(k, xu, lambda_{k+1}) -> (c_k + lambda_{k+1}' x_{k+1}, x_{k+1}): interval k's term of the
+    discrete Lagrangian, with the next state as auxiliary output."""
+
+    def lagrangian(k, xu, lam_next):
+        x_next, c = problem.interval(k, xu[:n], xu[n:])
+        return c + lam_next @ x_next, x_next
+
+    return lagrangian
+
+
 def linearize(problem: Problem, trajectory: Trajectory) -> Linearization:
     """A_k, B_k and the cost gradients along `trajectory`, from `jax.jacfwd` of Phi_k."""
     n = trajectory.n
@@ -111,12 +122,9 @@ def lagrangian_weights(problem: Problem, trajectory: Trajectory, lin: Linearizat
     xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
     WP = jax.hessian(problem.cost.terminal)(trajectory.xs[-1])
     if hessian == "exact":
-        phi = _joint(problem, n)
-
-        def lagrangian(k, xu, lam_next):
-            return phi(k, xu) @ jnp.concatenate([lam_next, jnp.ones((1,), lam_next.dtype)])
-
-        return jax.vmap(jax.hessian(lagrangian, argnums=1))(k, xu, lam), WP
+        discrete = discrete_lagrangian(problem, n)
+        value = lambda k, xu, lam_next: discrete(k, xu, lam_next)[0]
+        return jax.vmap(jax.hessian(value, argnums=1))(k, xu, lam), WP
     if hessian == "sampled":
 
         def lagrangian(t, xu, lam_next):

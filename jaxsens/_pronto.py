@@ -138,6 +138,12 @@ def _dh_zeta(lin, desc):
     return jnp.sum(lin.q * desc.z[:-1]) + jnp.sum(lin.r * desc.v) + lin.p @ desc.z[-1]
 
 
+def _trial(problem, trajectory, desc, gains, gamma):
+    """P(xi + gamma zeta): the projected trajectory and cost a step gamma along `desc`."""
+    vs = jnp.concatenate([desc.v, desc.v[-1:]])
+    return projection(problem, trajectory.xs + gamma * desc.z, trajectory.us + gamma * vs, gains)
+
+
 def _regulator_gains(problem, trajectory, lin, regulator):
     if regulator.method == "continuous":
         return tvlqr(problem.dynamics, trajectory, regulator.Q, regulator.R, regulator.P,
@@ -180,11 +186,8 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         dh = _dh_zeta(lin, desc)
         converged = -dh < tol
 
-        def trial(gamma):
-            vs = jnp.concatenate([desc.v, desc.v[-1:]])
-            return projection(problem, s.trajectory.xs + gamma * desc.z, s.trajectory.us + gamma * vs, gains)
-
-        found = search(trial, s.cost, dh, loop_kind)
+        found = search(lambda gamma: _trial(problem, s.trajectory, desc, gains, gamma), s.cost, dh,
+                       loop_kind)
         take = ~converged & found.accepted
         trajectory = jax.tree.map(lambda a, b: jnp.where(take, a, b), found.trajectory, s.trajectory)
         cost = jnp.where(take, found.cost, s.cost)
