@@ -71,6 +71,12 @@ def guesses(N: int, count: int, seed: int = 0):
     return jnp.asarray(np.concatenate([np.zeros((1, N, 3)), noise]))
 
 
+def _problems(cfg) -> dict:
+    """The standard and the sensitivity problem on the run's grid."""
+    return {"standard": viv.problem(n_intervals=cfg["n_intervals"]),
+            "sensitivity": viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])}
+
+
 def solve(quick: bool = False, progress=print) -> dict:
     """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
 
@@ -81,10 +87,10 @@ def solve(quick: bool = False, progress=print) -> dict:
     the standard optimum's controls.
     """
     cfg = config(quick)
-    standard = viv.problem(n_intervals=cfg["n_intervals"])
-    sensitive = viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])
+    problems = _problems(cfg)
+    standard, sensitive = problems["standard"], problems["sensitivity"]
     N = standard.ts.shape[0]
-    out = {"problems": {"standard": standard, "sensitivity": sensitive}}
+    out = {"problems": problems}
     progress(f"screening {cfg['screen_guesses']} guesses x {SCREEN_STEPS} Newton iterations ({N} grid points)")
     t0 = time.perf_counter()
     screened = [_solve(standard, g, SCREEN_STEPS) for g in guesses(N, cfg["screen_guesses"])]
@@ -121,8 +127,7 @@ def load_solutions(path, quick: bool = False) -> dict:
     """The `Solution`s that `save_solutions` wrote (e.g. `jaxsens reproduce`'s
     `solutions.eqx`), as `solve` returns them (without timings or the screen's record)."""
     cfg = config(quick)
-    problems = {"standard": viv.problem(n_intervals=cfg["n_intervals"]),
-                "sensitivity": viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])}
+    problems = _problems(cfg)
     N = problems["standard"].ts.shape[0]
     like = tuple(eqx.filter_eval_shape(_solve, problems[m], jnp.zeros((N, 3)), cfg["max_steps"])
                  for m in METHODS)
