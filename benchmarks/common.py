@@ -1,7 +1,8 @@
 """What every benchmark shares: timing, isolation in a subprocess, and the result records.
 
-- Timing: `timed` runs a function several times (wall clock, `time.perf_counter`); a record's
-  `run_s` is the median, `repeats` how many runs it is the median of.
+- Timing: `timed` runs a function several times (wall clock, `time.perf_counter`; fewer when a
+  time budget is spent); a record's `run_s` is the median, `repeats` how many runs it is the
+  median of.
 - Memory: each implementation runs in its own Python process (`isolated` starts `worker.py`),
   which reports its peak resident set size (VmHWM, see `worker.py`) when it is done: the whole
   process's peak, interpreter, imports, compilation and data included. The child's environment
@@ -24,10 +25,11 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def timed(fn, repeats):
-    """Call `fn()` `repeats` times: (the wall times in seconds, the last result)."""
+def timed(fn, repeats, budget_s=None):
+    """Call `fn()` `repeats` times, or fewer (at least once) once the runs so far took more than
+    `budget_s` seconds: (the wall times in seconds, the last result)."""
     times = []
-    for _ in range(repeats):
+    while len(times) < repeats and (budget_s is None or not times or sum(times) < budget_s):
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
@@ -40,9 +42,10 @@ def max_error(xs, reference):
     return float(np.max(err)) if np.all(np.isfinite(err)) else float("nan")
 
 
-def isolated(module, function, **kwargs):
-    """Run `module.function(**kwargs)` in a fresh Python process (`worker.py`): its result dict."""
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+def isolated(module, function, env=None, **kwargs):
+    """Run `module.function(**kwargs)` in a fresh Python process (`worker.py`), with the extra
+    environment variables `env`: its result dict."""
+    env = {**{k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}, **(env or {})}
     with tempfile.NamedTemporaryFile(suffix=".json") as out:
         cmd = [sys.executable, os.path.join(HERE, "worker.py"), module, function,
                json.dumps(kwargs), out.name]

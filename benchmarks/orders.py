@@ -1,51 +1,141 @@
-"""First- against second-order PRONTO on the vehicle's standard problem: the same optimum?
+"""Benchmark 4, first against second order: the same optimum from a common basin, and the cost.
 
-    python benchmarks/orders.py [N_INTERVALS]     (default 350: the quick grid; about 3 minutes)
+From zero controls the two orders take different paths and can end in different local minima
+of the vehicle's problems (measured on the 351-point grid: 45.6924193 with order 2, 45.6805399
+with order 1, each a minimum: started from the other's optimum, neither moves). So both start
+here from one common point in one basin: Newton PRONTO from the problem's usual start (zero
+controls for the standard problem; the standard optimum's controls for the sensitivity problem)
+stopped at the loose tolerance -Dh.zeta < `START_TOL` (exact Newton steps). From there, to
+-Dh.zeta < `TOL`, each variant of `VARIANTS`:
 
-Solves from zero controls with `order=2` and `order=1` (tol 1e-10), then starts each order from
-the other's optimum. If each cross-start stays where it started, the two orders found two
-distinct local minima (and did not merely stop early). Prints costs, iterations, the last
-Dh.zeta and the wall time (compilation included) of each solve.
+- `order 2, exact Hessian`: `pronto(order=2, hessian="exact")`, Newton's step of the discrete
+  problem; the same compiled solve made the start (the tolerance is an argument of it);
+- `order 2, sampled Hessian`: `pronto(order=2, hessian="sampled")`, continuous PRONTO's
+  Hessian sampled at the nodes (cheaper per step, not the discrete problem's own);
+- `order 1`: `pronto(order=1)`, the paper's step.
+
+Each record has the cost, iterations, `compile_s`, `run_s` (median of `repeats`), `peak_mem_mb`
+and, for the second-order variants, `rel_cost_gap` = |cost / order 1's cost - 1| and
+`iteration_ratio` = order 1's iterations / this one's. `report.targets` checks issue 6's claim
+for exact Newton: the gap <= 1e-6 and several (>= 3) times fewer iterations.
+
+    python benchmarks/orders.py [--quick]    (this benchmark alone; run_all.py runs it too)
 """
 
-import sys
-import time
+import os
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
-import jaxsens as js  # noqa: E402
+import common  # noqa: E402
+import jaxsens  # noqa: E402
+import solve  # noqa: E402
+from jaxsens.experiments.paper import _result_name  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
+START_TOL = 1.0
+TOL = 1e-10
+VARIANTS = {"order 2, exact Hessian": dict(order=2, hessian="exact", max_steps=300),
+            "order 2, sampled Hessian": dict(order=2, hessian="sampled", max_steps=300),
+            "order 1": dict(order=1, max_steps=3000)}
+MAKES_START = "order 2, exact Hessian"
+PROBLEMS = ("standard", "sensitivity")
 
-def main(n_intervals=350):
-    problem = viv.problem(n_intervals=n_intervals)
 
-    def run(order, guess, max_steps):
-        t0 = time.perf_counter()
-        sol = jax.block_until_ready(js.pronto(problem, guess, order=order, max_steps=max_steps,
-                                              tol=1e-10, throw=False))
-        return sol, time.perf_counter() - t0
+def config(quick):
+    """The grid (141 points with --quick, else 351: the grid of `jaxsens reproduce --quick`),
+    the repeats, and the time after which no further repeat starts."""
+    return {"n_intervals": 140 if quick else 350, "repeats": 1 if quick else 3, "budget_s": 120}
 
-    zero = jnp.zeros((n_intervals + 1, 3))
-    second, t2 = run(2, zero, 300)
-    first, t1 = run(1, zero, 2000)
-    first_from_second, t12 = run(1, second.trajectory, 2000)
-    second_from_first, t21 = run(2, first.trajectory, 300)
-    rows = {"order 2 from zero": (second, t2), "order 1 from zero": (first, t1),
-            "order 1 from order 2's optimum": (first_from_second, t12),
-            "order 2 from order 1's optimum": (second_from_first, t21)}
-    for name, (sol, seconds) in rows.items():
-        i = int(sol.stats.iterations)
-        print(f"{name:32s} cost {float(sol.cost):.10f}  {i:4d} iterations  "
-              f"last Dh.zeta {float(sol.stats.dh_zeta[max(i - 1, 0)]):.1e}  converged "
-              f"{bool(sol.converged)}  {seconds:.1f} s")
-    gap = float(jnp.max(jnp.abs(second.trajectory.us - first.trajectory.us)))
-    print(f"max |u(order 2) - u(order 1)| = {gap:.3g}")
+
+def _compiled_solve(problem, guess, variant):
+    """PRONTO `variant` compiled for `problem`, the tolerance an argument: (fn, compile_s)."""
+    fn = eqx.filter_jit(lambda problem, guess, tol: jaxsens.pronto(
+        problem, guess, tol=tol, throw=False, **VARIANTS[variant]))
+    times, compiled = common.timed(lambda: fn.lower(problem, guess, jnp.asarray(TOL)).compile(), 1)
+    return compiled, times[0]
+
+
+def _save(path, trajectory):
+    np.savez(path, ts=trajectory.ts, xs=trajectory.xs, us=trajectory.us)
+
+
+def _load(path):
+    f = np.load(path)
+    return jaxsens.Trajectory(jnp.asarray(f["ts"]), jnp.asarray(f["xs"]), jnp.asarray(f["us"]))
+
+
+def jaxsens_orders(n_intervals, sensitivity, variant, repeats, budget_s, start_file, standard_file=None):
+    """Worker. `MAKES_START` first makes the common start (and saves it to `start_file`), the
+    others read it; then `repeats` timed solves from the start to `TOL`."""
+    problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
+    N = n_intervals + 1
+    if variant == MAKES_START:
+        us = jnp.zeros((N, 3)) if standard_file is None else jnp.asarray(np.load(standard_file)["us"])
+        usual = jaxsens.Trajectory(problem.ts, jnp.broadcast_to(problem.x0, (N, problem.n)), us)
+        compiled, compile_s = _compiled_solve(problem, usual, variant)
+        loose = compiled(problem, usual, jnp.asarray(START_TOL))
+        _save(start_file, loose.trajectory)
+        extra = {"start_cost": float(loose.cost), "start_iterations": int(loose.stats.iterations)}
+    else:
+        compiled, compile_s = _compiled_solve(problem, _load(start_file), variant)
+        extra = {}
+    start = _load(start_file)
+    times, sol = common.timed(
+        lambda: jax.block_until_ready(compiled(problem, start, jnp.asarray(TOL))), repeats, budget_s)
+    return {"compile_s": compile_s, "run_times": times, "cost": float(sol.cost),
+            "iterations": int(sol.stats.iterations), "status": _result_name(sol.result), **extra}
+
+
+def compare_orders(records):
+    """Add `rel_cost_gap` and `iteration_ratio` (against order 1 on the same problem) to the
+    second-order records."""
+    for r in records:
+        if r["implementation"] != "jaxsens order 1":
+            first = next(p for p in records if p["benchmark"] == r["benchmark"]
+                         and p["implementation"] == "jaxsens order 1")
+            r["rel_cost_gap"] = abs(r["cost"] / first["cost"] - 1)
+            r["iteration_ratio"] = first["iterations"] / max(r["iterations"], 1)
+    return records
+
+
+def run(quick, workdir, progress=print):
+    """Both orders on both problems from their common start: records "orders/standard", "orders/sensitivity"."""
+    cfg = config(quick)
+    n = cfg["n_intervals"]
+    records = []
+    for name in PROBLEMS:
+        sensitivity = name == "sensitivity"
+        start_file = os.path.join(workdir, f"orders_start_{name}_{n}.npz")
+        standard = solve.standard_optimum(workdir, n) if sensitivity else None
+        for variant in VARIANTS:  # MAKES_START first
+            progress(f"orders/{name}: jaxsens {variant} from the common start ({n + 1}-point grid)")
+            result = common.isolated("orders", "jaxsens_orders", n_intervals=n, sensitivity=sensitivity,
+                                     variant=variant, repeats=cfg["repeats"], budget_s=cfg["budget_s"],
+                                     start_file=start_file,
+                                     standard_file=standard)
+            records.append(common.record(f"orders/{name}", f"jaxsens {variant}", result, n_intervals=n))
+            r = records[-1]
+            start = (f" (start: {r['start_iterations']} Newton iterations, cost {r['start_cost']:.6f})"
+                     if variant == MAKES_START else "")
+            progress(f"  cost {r['cost']:.10f} in {r['iterations']} iterations ({r['status']}), run {r['run_s']:.2f} s, "
+                     f"compile {r['compile_s']:.1f} s, {r['peak_mem_mb']:.0f} MB{start}")
+    return compare_orders(records)
 
 
 if __name__ == "__main__":
-    main(*(int(a) for a in sys.argv[1:]))
+    import argparse
+    import tempfile
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the 141-point grid, one repeat")
+    with tempfile.TemporaryDirectory(prefix="jaxsens-orders-") as workdir:
+        for r in run(parser.parse_args().quick, workdir):
+            if "rel_cost_gap" in r:
+                print(f"{r['benchmark']}, {r['implementation']}: relative cost gap {r['rel_cost_gap']:.2e}, "
+                      f"order 1 / order 2 iterations {r['iteration_ratio']:.1f}")

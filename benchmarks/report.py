@@ -5,11 +5,14 @@ Targets (from the issue; 1 GB is read as 1024 MiB, the unit of `peak_mem_mb`):
   >= 5x faster than numpy batched on the same integrator;
 - the standard solve >= 20x faster than IPOPT, at a cost at most 1% above IPOPT's;
 - the sensitivity solve >= 20x faster than IPOPT, in <= 1 GB peak memory;
-- compilation <= 20 s for any solve, cold.
-Every jaxsens solver variant (order 2 and order 1) is checked on its own.
+- compilation <= 20 s for any solve, cold;
+- issue 6: from a common start, exact Newton PRONTO reaches first order's optimum (cost within
+  1e-6 relative) in several (>= 3) times fewer iterations, on both problems.
+Every jaxsens solver variant (order 2 and order 1) and sweep path is checked on its own.
 """
 
 SWEEP_TARGET_INTEGRATOR = "RK4, 2 steps per interval"
+ORDERS_CLAIM = "jaxsens order 2, exact Hessian"
 
 
 def _find(records, benchmark, implementation, **fields):
@@ -31,17 +34,20 @@ def _target(name, value, limit, at_most, unit):
     else:
         factor = limit / value if at_most else value / limit
         margin = f"{factor:.1f}x to spare" if met else f"missed by {1 / factor:.1f}x"
-        shown = {"s": f"{value:.3g} s", "x": f"{value:.2f}x", "MiB": f"{value:.0f} MiB"}[unit]
+        shown = {"s": f"{value:.3g} s", "x": f"{value:.2f}x", "MiB": f"{value:.0f} MiB", "rel": f"{value:.1e}"}[unit]
     return {"target": name, "measured": shown, "met": met, "margin": margin}
 
 
 def targets(records):
     """The issue's targets, each with its measured value, met or not, and the margin."""
-    jx = _find(records, "sweep", "jaxsens", integrator=SWEEP_TARGET_INTEGRATOR)
     npb = _find(records, "sweep", "numpy batched", integrator=SWEEP_TARGET_INTEGRATOR)
-    rows = [_target(f"sweep of {jx['n_rollouts']} rollouts, dt = 1/{round(1 / jx['dt'])} s, <= 0.2 s",
-                    jx["run_s"], 0.2, True, "s"),
-            _target("sweep >= 5x faster than numpy batched", npb["run_s"] / jx["run_s"], 5, False, "x")]
+    rows = []
+    for jx in (r for r in records if r["benchmark"] == "sweep" and r["implementation"].startswith("jaxsens")
+               and r["integrator"] == SWEEP_TARGET_INTEGRATOR):
+        who = jx["implementation"]
+        rows += [_target(f"sweep of {jx['n_rollouts']} rollouts, dt = 1/{round(1 / jx['dt'])} s, <= 0.2 s ({who})",
+                         jx["run_s"], 0.2, True, "s"),
+                 _target(f"sweep >= 5x faster than numpy batched ({who})", npb["run_s"] / jx["run_s"], 5, False, "x")]
     for r in _jaxsens_solves(records):
         problem, who = r["benchmark"].split("/")[1], r["implementation"]
         rows.append(_target(f"{problem} solve ({who}) >= 20x faster than IPOPT", r["ipopt_speedup"], 20, False, "x"))
@@ -52,6 +58,13 @@ def targets(records):
     slowest = max(_jaxsens_solves(records), key=lambda r: r["compile_s"])
     rows.append(_target(f"compile <= 20 s for any solve, cold (slowest: {slowest['benchmark']}, "
                         f"{slowest['implementation']})", slowest["compile_s"], 20, True, "s"))
+    for r in records:
+        if r["benchmark"].startswith("orders/") and r["implementation"] == ORDERS_CLAIM:
+            problem = r["benchmark"].split("/")[1]
+            rows.append(_target(f"{problem}: exact Newton's optimum within 1e-6 of order 1's (relative)",
+                                r["rel_cost_gap"], 1e-6, True, "rel"))
+            rows.append(_target(f"{problem}: exact Newton in >= 3x fewer iterations than order 1",
+                                r["iteration_ratio"], 3, False, "x"))
     return rows
 
 
@@ -82,6 +95,19 @@ def _solve_table(records):
             for r in records if r["benchmark"].startswith("solve/")]
     return _table(["problem", "implementation", "cost", "cost vs IPOPT", "iterations", "status", "run (s)",
                    "compile (s)", "repeats", "peak (MiB)", "IPOPT time / this"], rows)
+
+
+def _orders_table(records):
+    rows = []
+    for r in (r for r in records if r["benchmark"].startswith("orders/")):
+        gap = f"{r['rel_cost_gap']:.1e}" if "rel_cost_gap" in r else ""
+        ratio = f"{r['iteration_ratio']:.1f}x" if "iteration_ratio" in r else ""
+        start = f"{r['start_cost']:.6f} ({r['start_iterations']} its)" if "start_cost" in r else ""
+        rows.append([r["benchmark"].split("/")[1], r["implementation"], start, f"{r['cost']:.10f}", gap,
+                     r["iterations"], ratio, r["status"], f"{r['run_s']:.3g}", f"{r['compile_s']:.1f}",
+                     r["repeats"], f"{r['peak_mem_mb']:.0f}"])
+    return _table(["problem", "implementation", "common start: cost", "cost", "gap to order 1", "iterations",
+                   "order 1 iterations / these", "status", "run (s)", "compile (s)", "repeats", "peak (MiB)"], rows)
 
 
 def _iteration_table(records):
@@ -121,10 +147,12 @@ def _machine(records):
 def markdown(records, quick=False):
     """Every table, and the machine they were measured on."""
     n = next(r["n_intervals"] for r in records if r["benchmark"] == "sweep")
+    m = next(r["n_intervals"] for r in records if r["benchmark"].startswith("orders/"))
     sections = [
         ("Targets" + (" (quick run: smaller sizes than the targets assume)" if quick else ""), _targets_table),
         (f"Friction sweep ({n + 1}-point grid, 1000 rollouts)", _sweep_table),
         ("Optimization", _solve_table),
+        (f"First against second order from a common start ({m + 1}-point grid)", _orders_table),
         ("Scaling: time per first-order PRONTO iteration against the grid", _iteration_table),
         ("Scaling: sweep time against the number of rollouts (RK4, dt = 1/140 s)", _batch_table),
     ]

@@ -1,7 +1,7 @@
 """Run every benchmark: `python benchmarks/run_all.py [--quick]`.
 
-Runs `solve.py`, `sweep.py` and `scaling.py` (in that order: the sweep reuses the standard
-optimum that the solve benchmark computes), writes the records to `benchmarks/results.json`,
+Runs `solve.py`, `sweep.py`, `scaling.py` and `orders.py` (in that order: the sweep reuses the
+standard optimum that the solve benchmark computes), writes the records to `benchmarks/results.json`,
 prints the tables of `report.py` and writes them into `benchmarks/README.md` between the
 results markers. `--quick` (a 141-point grid, fewer sizes and repeats: a smoke test of about 9
 minutes, against about 25 for the full run) writes `benchmarks/results_quick.json` and leaves the
@@ -15,6 +15,7 @@ import tempfile
 import time
 
 import common
+import orders
 import report
 import scaling
 import solve
@@ -45,7 +46,7 @@ def main():
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="jaxsens-bench-") as workdir:
         records = []
-        for benchmark in (solve, sweep, scaling):
+        for benchmark in (solve, sweep, scaling, orders):
             records += benchmark.run(args.quick, workdir, progress)
     out = os.path.join(common.HERE, "results_quick.json" if args.quick else "results.json")
     with open(out, "w") as f:

@@ -34,7 +34,7 @@ MAX_STEPS = 1000
 
 def config(quick):
     """The grid (141 points with --quick, else 701) and the jaxsens repeats."""
-    return {"n_intervals": 140 if quick else 700, "repeats": 3}
+    return {"n_intervals": 140 if quick else 700, "repeats": 3, "budget_s": 120}
 
 
 def standard_file(workdir, n_intervals):
@@ -50,9 +50,10 @@ def standard_optimum(workdir, n_intervals):
     return path
 
 
-def jaxsens_solve(n_intervals, sensitivity, order, repeats, guess_file=None, save_file=None,
+def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess_file=None, save_file=None,
                   max_steps=MAX_STEPS, tol=1e-8):
-    """Worker: compile the PRONTO solve, then time `repeats` runs of it."""
+    """Worker: compile the PRONTO solve, then time `repeats` runs of it (fewer once they took
+    `budget_s` seconds)."""
     problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
     if guess_file is None:
         guess = jnp.zeros((n_intervals + 1, 3))
@@ -61,7 +62,7 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, guess_file=None, sav
     solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
         problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False))
     compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)
-    times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats)
+    times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats, budget_s)
     if save_file is not None:
         tr = sol.trajectory
         np.savez(save_file, ts=tr.ts, xs=tr.xs[:, :8], us=tr.us)
@@ -69,11 +70,11 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, guess_file=None, sav
             "iterations": int(sol.stats.iterations), "status": _result_name(sol.result)}
 
 
-def plan(workdir, n, repeats):
+def plan(workdir, n, repeats, budget_s):
     """(benchmark, implementation, module, function, kwargs), in an order that warm starts work."""
     standard = standard_file(workdir, n)
     ipopt_standard = os.path.join(workdir, f"ipopt_standard_{n}.npz")
-    jx = dict(n_intervals=n, repeats=repeats)
+    jx = dict(n_intervals=n, repeats=repeats, budget_s=budget_s)
     return [
         ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve",
          dict(jx, sensitivity=False, order=2, save_file=standard)),
@@ -103,7 +104,7 @@ def run(quick, workdir, progress=print):
     cfg = config(quick)
     n = cfg["n_intervals"]
     records = []
-    for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"]):
+    for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"], cfg["budget_s"]):
         progress(f"{benchmark}: {name} ({n + 1}-point grid)")
         result = common.isolated(module, function, **kwargs)
         records.append(common.record(benchmark, name, result, n_intervals=n))

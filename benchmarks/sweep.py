@@ -8,6 +8,9 @@ U = u*_k + K_k (x*_k - x_k) for r in linspace(0.55, 1.75, 1000) and returns all 
 
 - `jaxsens`: `jax.jit(jax.vmap(jaxsens.rollout))` over the frictions, one compiled call
   (`compile_s` is the time to trace and compile it, `run_s` the compiled call's);
+- `jaxsens.sweep, 2 devices`: the same rollouts through `jaxsens.sweep`, sharded over two host
+  devices (`--xla_force_host_platform_device_count=2`: one per core of this machine; XLA runs
+  a single vmapped call on one core; `compile_s` is its first call's time less `run_s`);
 - `numpy batched`, `numpy loop`, `scipy solve_ivp`: see `numpy_viv.py` (the per-rollout ones
   time the 5 reference rollouts and extrapolate to 1000: `extrapolated_from`).
 
@@ -19,6 +22,7 @@ Each implementation runs in its own process (`common.isolated`).
 """
 
 import os
+import statistics
 
 import jax
 
@@ -90,6 +94,29 @@ def jaxsens_sweep(nominal_file, reference_file, substeps, repeats):
             "max_state_error": common.max_error(np.asarray(xs)[ref["index"]], ref["xs"])}
 
 
+SHARDED_DEVICES = 2
+
+
+def jaxsens_sharded(nominal_file, reference_file, substeps, repeats):
+    """Worker: every rollout through `jaxsens.sweep`, sharded over the host devices."""
+    nominal, ref = np.load(nominal_file), np.load(reference_file)
+    traj = jaxsens.Trajectory(nominal["ts"], nominal["xs"], nominal["us"])
+    K, mus = jnp.asarray(nominal["K"]), jnp.asarray(ref["mus"])
+    base = viv.Params()
+    assert len(jax.devices()) == SHARDED_DEVICES, jax.devices()
+
+    def simulate(mu, traj, K):
+        params = eqx.tree_at(lambda p: p.mu, base, mu)
+        return jaxsens.rollout(viv.dynamics, traj, K, params, substeps=substeps).xs
+
+    chunk = len(mus) // SHARDED_DEVICES
+    run = lambda: jax.block_until_ready(jaxsens.sweep(simulate, mus, (traj, K), chunk_size=chunk))
+    first, _ = common.timed(run, 1)  # traces and compiles, then runs
+    times, xs = common.timed(run, repeats)
+    return {"compile_s": first[0] - statistics.median(times), "run_times": times,
+            "max_state_error": common.max_error(np.asarray(xs)[ref["index"]], ref["xs"])}
+
+
 def implementations(nominal, reference, repeats):
     """(implementation, integrator, module, function, kwargs) of every sweep to run."""
     paths = {"nominal_file": nominal, "reference_file": reference}
@@ -97,6 +124,9 @@ def implementations(nominal, reference, repeats):
     for substeps, integrator in INTEGRATORS.items():
         rk4 = dict(paths, substeps=substeps)
         out += [("jaxsens", integrator, "sweep", "jaxsens_sweep", dict(rk4, repeats=repeats["jaxsens"])),
+                ("jaxsens.sweep, 2 devices", integrator, "sweep", "jaxsens_sharded",
+                 dict(rk4, repeats=repeats["jaxsens"],
+                      env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"})),
                 ("numpy batched", integrator, "numpy_viv", "batched", dict(rk4, repeats=repeats["numpy"])),
                 ("numpy loop", integrator, "numpy_viv", "looped", dict(rk4, repeats=repeats["numpy"]))]
     out.append(("scipy solve_ivp", "RK45 adaptive, rtol = atol = 1e-8", "numpy_viv", "scipy_ivp",

@@ -33,7 +33,7 @@ class DescentProfile(eqx.Module):
     curvature: Float[Array, ""]
 
 
-def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hessian="sampled",
+def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hessian="exact",
                     regulator=Regulator(), search=Armijo()) -> DescentProfile:
     """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`."""
     gammas = jnp.asarray(gammas)

@@ -18,8 +18,10 @@ The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weig
   closed loop (see `costate`), either `"exact"`: W_k = d^2/d(x, u)^2 [c_k +
   lambda_{k+1}' Phi_k], the discrete problem's own (the LQ step is then exactly Newton's step),
   or `"sampled"`: W_k = dt_k d^2/d(x, u)^2 [l + lambda_{k+1}' f] at (t_k, x_k, u_k), continuous
-  PRONTO's Hessian of l + lambda' f sampled at the nodes, equal to the exact one up to O(dt^2)
-  and several times cheaper (no second derivatives through the Runge-Kutta stages).
+  PRONTO's Hessian of l + lambda' f sampled at the nodes, which differs from the exact one by
+  O(dt) and needs no second derivatives through the Runge-Kutta stages. Its steps are not the
+  discrete problem's Newton steps, so they converge only linearly; on the vehicle
+  (`benchmarks/orders.py`) they also cost about as much per iteration as the exact ones.
 """
 
 import equinox as eqx

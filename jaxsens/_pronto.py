@@ -224,7 +224,7 @@ def pronto(
     *,
     order: int = 1,
     metric: str = "cost",
-    hessian: str = "sampled",
+    hessian: str = "exact",
     descent: str = "discrete",
     regulator: Regulator = Regulator(),
     search: Armijo = Armijo(),
@@ -245,9 +245,10 @@ def pronto(
       positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
       the first-order step; `Solution.stats.curvature` records tau).
     - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
-    - `hessian`: the second-order model: `"sampled"` (continuous PRONTO's Hessian of
-      l + lambda' f at the grid points, cheap) or `"exact"` (the discrete problem's own
-      Hessian: exact Newton steps, quadratic convergence, costlier).
+    - `hessian`: the second-order model: `"exact"` (the default: the discrete problem's own
+      Hessian, exact Newton steps, quadratic convergence) or `"sampled"` (continuous PRONTO's
+      Hessian of l + lambda' f at the grid points: no second derivatives through the
+      integrator's stages, but only linear convergence).
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
       affine and z ODEs integrated by diffrax; `order=1` only).
