@@ -87,18 +87,19 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem):
     t_dyn = jtu.tree_map(lambda x, t: jnp.zeros_like(x) if t is None else t, dyn, t_problem)
     n = trajectory.n
     lin = linearize(problem, trajectory)
-    lam = jax.lax.stop_gradient(costate(lin)[1:])
+    lam = costate(lin)[1:]
     k = jnp.arange(trajectory.ts.shape[0] - 1)
     xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
 
     def conditions(dyn):
         pb = eqx.combine(dyn, static)
         lagrangian = discrete_lagrangian(pb, n)
-        grad, x_next = jax.vmap(jax.grad(lagrangian, argnums=1, has_aux=True))(k, xu, lam)
+        grad, x_next = jax.vmap(jax.grad(lagrangian, argnums=1, has_aux=True))(
+            k, xu, jax.lax.stop_gradient(lam))
         return grad, jax.grad(pb.cost.terminal)(trajectory.xs[-1]), x_next, pb.x0
 
     _, (w, w_P, e, z0) = jax.jvp(conditions, (dyn,), (t_dyn,))
-    W, WP = lagrangian_weights(problem, trajectory, lin, "exact")
+    W, WP = lagrangian_weights(problem, trajectory, lam, "exact")
     tangent = lq_solve(lin.A, lin.B, W, WP, w[:, :n], w[:, n:], w_P, e, z0)
     z, v = tangent.z, jnp.concatenate([tangent.v, tangent.v[-1:]])
 

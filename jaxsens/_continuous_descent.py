@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from ._linalg import cholesky_solve
+from ._linearize import running_metric, terminal_metric
 from ._riccati import LQSolution
 
 
@@ -33,6 +34,7 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
     n, m = trajectory.n, trajectory.m
     ts = trajectory.ts
     dynamics, cost, params = problem.dynamics, problem.cost, problem.params
+    metric_at = running_metric(problem, metric, n, m)
 
     def data(t):
         """A, B, the metric blocks Q, N, R and the gradients a, b at time t."""
@@ -41,7 +43,7 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
         xu = jnp.concatenate([x, u])
         l = lambda xu: cost.running(t, xu[:n], xu[n:])
         g = jax.grad(l)(xu)
-        W = jnp.eye(n + m, dtype=x.dtype) if metric == "identity" else jax.hessian(l)(xu)
+        W = metric_at(t, xu)
         return A, B, W[:n, :n], W[:n, n:], W[n:, n:], g[:n], g[n:]
 
     def feedback(d, P, s):
@@ -62,7 +64,7 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
         return 0.5 * (dP + dP.T), ds
 
     xT = trajectory.xs[-1]
-    WP = jnp.eye(n, dtype=xT.dtype) if metric == "identity" else jax.hessian(cost.terminal)(xT)
+    WP = terminal_metric(problem, metric, xT)
     controller = diffrax.ClipStepSizeController(diffrax.PIDController(rtol=rtol, atol=atol), jump_ts=ts)
     max_steps = 100 * ts.shape[0]
     back = diffrax.diffeqsolve(

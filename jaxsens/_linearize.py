@@ -96,30 +96,34 @@ def costate(lin: Linearization, gains=None) -> Float[Array, "N n"]:
     return jnp.concatenate([lams, lin.p[None]])
 
 
-def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):
-    """The first-order model's weights (W_k stacked on (x, u), and W_P); see the module docstring."""
-    n, m = trajectory.n, trajectory.m
-    dt = jnp.diff(trajectory.ts)
+def running_metric(problem: Problem, metric: str, n: int, m: int):
+    """(t, xu) -> the first-order model's running weight per unit time on the stacked (x, u):
+    the identity, or d^2 l / d(x, u)^2 for `metric="cost"`."""
     if metric == "identity":
-        W = dt[:, None, None] * jnp.eye(n + m, dtype=dt.dtype)
-        return W, jnp.eye(n, dtype=dt.dtype)
+        return lambda t, xu: jnp.eye(n + m, dtype=xu.dtype)
     if metric == "cost":
-
-        def l(t, xu):
-            return problem.cost.running(t, xu[:n], xu[n:])
-
-        xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
-        W = dt[:, None, None] * jax.vmap(jax.hessian(l, argnums=1))(trajectory.ts[:-1], xu)
-        return W, jax.hessian(problem.cost.terminal)(trajectory.xs[-1])
+        return jax.hessian(lambda t, xu: problem.cost.running(t, xu[:n], xu[n:]), argnums=1)
     raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
 
 
-def lagrangian_weights(problem: Problem, trajectory: Trajectory, lin: Linearization, hessian: str,
-                       gains=None):
+def terminal_metric(problem: Problem, metric: str, xT):
+    """The first-order model's terminal weight W_P at x_{N-1}: the identity, or d^2 m / dx^2."""
+    return jnp.eye(xT.shape[0], dtype=xT.dtype) if metric == "identity" else jax.hessian(problem.cost.terminal)(xT)
+
+
+def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):
+    """The first-order model's weights (W_k stacked on (x, u), and W_P); see the module docstring."""
+    W = jax.vmap(running_metric(problem, metric, trajectory.n, trajectory.m))(
+        trajectory.ts[:-1], jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1))
+    dt = jnp.diff(trajectory.ts)[:, None, None]
+    return dt * W, terminal_metric(problem, metric, trajectory.xs[-1])
+
+
+def lagrangian_weights(problem: Problem, trajectory: Trajectory, lam, hessian: str):
     """The second-order model's weights (`hessian` "exact" or "sampled"; see the module docstring),
-    with the costate of the projection's closed loop (`gains`, see `costate`)."""
+    with the costate lambda_1 .. lambda_{N-1} (`costate(...)[1:]`: the projection's closed loop
+    for PRONTO's model)."""
     n = trajectory.n
-    lam = costate(lin, gains)[1:]
     k = jnp.arange(trajectory.ts.shape[0] - 1)
     xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
     WP = jax.hessian(problem.cost.terminal)(trajectory.xs[-1])

@@ -24,7 +24,7 @@ import jax.tree_util as jtu
 
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint
 from ._continuous_descent import continuous_descent
-from ._linearize import lagrangian_weights, linearize, metric_weights
+from ._linearize import costate, lagrangian_weights, linearize, metric_weights
 from ._problem import Problem
 from ._projection import projection
 from ._riccati import lq_solve, riccati
@@ -113,7 +113,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
         else:
             desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
         return desc, jnp.zeros((), W1.dtype), (W1, WP1)
-    W2, WP2 = lagrangian_weights(problem, trajectory, lin, hessian, gains)
+    W2, WP2 = lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
     def model(tau):
