@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import _pronto
 from .._simulate import l2_error, rollout
+from .._solution import RESULTS
 from .._trajectory import Trajectory
 from .._tvlqr import tvlqr
 from ..models import viv
@@ -35,10 +36,10 @@ METHODS = ("standard", "sensitivity")
 
 
 def config(quick: bool) -> dict:
-    """The run's size: `quick` halves the grid, screens 4 guesses instead of 8 and sweeps 13
+    """The run's size: `quick` halves the grid, starts from 4 guesses instead of 8 and sweeps 13
     frictions instead of 49."""
     return {"n_intervals": 350 if quick else 700, "n_ratios": 13 if quick else 49,
-            "max_steps": 200 if quick else 300, "screen_guesses": 4 if quick else 8}
+            "max_steps": 200 if quick else 300, "starts": 4 if quick else 8}
 
 
 def _compile(fn, *args):
@@ -55,8 +56,6 @@ def _run(compiled, *args):
     return out, time.perf_counter() - t0
 
 
-SCREEN_STEPS = 15
-SCREEN_FINISH = 3
 GUESS_SCALE = np.array([5.0, 0.1, 0.5])  # N, rad, m/s^2
 
 
@@ -81,31 +80,29 @@ def solve(quick: bool = False, progress=print) -> dict:
     """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
 
     The standard problem has several local minima (IPOPT and PRONTO from zero controls both
-    stop about 1.5% above the best known one), so it is solved by a screened multistart:
-    `config(quick)["screen_guesses"]` guesses, `SCREEN_STEPS` Newton iterations each, then
-    the `SCREEN_FINISH` cheapest are finished and the best optimum is kept. The sensitivity problem starts from
-    the standard optimum's controls.
+    stop 1.5-1.7% above the best known one), so it is solved by a multistart: a Newton solve
+    (exact Hessian) from each of `config(quick)["starts"]` guesses (`guesses`), all by one
+    compiled solve, and the cheapest optimum is kept. The sensitivity problem starts from the
+    standard optimum's controls.
     """
     cfg = config(quick)
     problems = _problems(cfg)
     standard, sensitive = problems["standard"], problems["sensitivity"]
     N = standard.ts.shape[0]
     out = {"problems": problems}
-    progress(f"screening {cfg['screen_guesses']} guesses x {SCREEN_STEPS} Newton iterations ({N} grid points)")
+    progress(f"multistart: {cfg['starts']} Newton solves of the standard problem ({N} grid points)")
     t0 = time.perf_counter()
-    screened = [_solve(standard, g, SCREEN_STEPS) for g in guesses(N, cfg["screen_guesses"])]
-    costs = [float(s.cost) for s in screened]
-    order = [int(i) for i in np.argsort(np.nan_to_num(costs, nan=np.inf))[:SCREEN_FINISH]]
-    progress(f"  costs {np.round(costs, 3).tolist()}: finishing guesses {order}")
-    finish, compile_s = _compile(_solve, standard, screened[order[0]].trajectory, cfg["max_steps"])
-    finished = {i: _run(finish, standard, screened[i].trajectory, cfg["max_steps"]) for i in order}
-    finals = {i: float(f[0].cost) for i, f in finished.items()}
-    best = min(finals, key=finals.get)
-    out["screen"] = {"costs": costs, "finished": finals, "best": best, "wall_s": time.perf_counter() - t0}
-    sol, run_s = finished[best]
+    starts = guesses(N, cfg["starts"])
+    solve_standard, compile_s = _compile(_solve, standard, starts[0], cfg["max_steps"])
+    runs = [_run(solve_standard, standard, g, cfg["max_steps"]) for g in starts]
+    costs = [float(s.cost) if s.result == RESULTS.successful else float("nan") for s, _ in runs]
+    best = int(np.argmin(np.nan_to_num(costs, nan=np.inf)))
+    out["multistart"] = {"costs": costs, "iterations": [int(s.stats.iterations) for s, _ in runs],
+                         "best": best, "wall_s": time.perf_counter() - t0}
+    sol, run_s = runs[best]
     out["standard"] = (sol, compile_s, run_s)
-    progress(f"  finished costs {finals}: best {float(sol.cost):.6f} (guess {best}, "
-             f"{int(sol.stats.iterations)} more iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
+    progress(f"  costs {np.round(costs, 4).tolist()} (nan: not converged): best {float(sol.cost):.6f} "
+             f"(guess {best}, {int(sol.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
     progress("solving the sensitivity problem (warm start: the standard optimum's controls)")
     finish, compile_s = _compile(_solve, sensitive, sol.trajectory.us, cfg["max_steps"])
     sol_s, run_s = _run(finish, sensitive, sol.trajectory.us, cfg["max_steps"])
@@ -125,7 +122,7 @@ def save_solutions(path, solutions: dict):
 
 def load_solutions(path, quick: bool = False) -> dict:
     """The `Solution`s that `save_solutions` wrote (e.g. `jaxsens reproduce`'s
-    `solutions.eqx`), as `solve` returns them (without timings or the screen's record)."""
+    `solutions.eqx`), as `solve` returns them (without timings or the multistart's record)."""
     cfg = config(quick)
     problems = _problems(cfg)
     N = problems["standard"].ts.shape[0]
@@ -208,8 +205,6 @@ def _solve_record(problems, name, entry) -> dict:
 
 
 def _result_name(result) -> str:
-    from .._solution import RESULTS
-
     for name in ("successful", "line_search_failed", "riccati_failed", "pronto_max_steps_reached", "nonfinite"):
         if result == getattr(RESULTS, name):
             return name
@@ -279,7 +274,7 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
                     "cpus": os.cpu_count(), "jax": jax.__version__, "backend": jax.default_backend()},
         "config": {**config(quick), "quick": quick},
         "solves": {m: _solve_record(problems, m, solutions[m]) for m in METHODS},
-        "screen": solutions["screen"],
+        "multistart": solutions["multistart"],
         "ratios": results["ratios"],
         "sweeps": results["sweeps"],
         "claims": checked,

@@ -1,0 +1,76 @@
+"""What the vehicle's automatic derivatives cost (run on its own, not by `run_all.py`).
+
+    python benchmarks/autodiff_costs.py
+
+1. One batched evaluation of the vehicle's dynamics (1000 random states, controls and
+   frictions): `viv.dynamics` (Euler-Lagrange equations by autodiff of the Lagrangian) against
+   the hand-derived closed form `viv_equations.rhs` in jnp, both `jax.jit(jax.vmap(...))`;
+   median of 200 calls.
+2. Compiling the exact Newton weights of the sensitivity problem (141-point grid): the Hessian
+   of the discrete Lagrangian c_k + lambda_{k+1}' Phi_k in (x_k, u_k), vmapped over the grid,
+   as forward-over-reverse (`jax.hessian`, what `_linearize.lagrangian_weights` uses),
+   forward-over-forward and reverse-over-reverse: compile time, then the median run time.
+"""
+
+import statistics
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+import viv_equations  # noqa: E402
+from jaxsens._linearize import discrete_lagrangian  # noqa: E402
+from jaxsens.models import viv  # noqa: E402
+
+
+def _median_time(fn, *args, repeats):
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def dynamics_cost(batch=1000):
+    p = viv.Params()
+    key_x, key_u = jax.random.split(jax.random.PRNGKey(0))
+    x = 0.3 * jax.random.normal(key_x, (batch, 8))
+    u = jax.random.normal(key_u, (batch, 3))
+    mus = jnp.linspace(0.4, 1.2, batch)
+    fields = {k: getattr(p, k) for k in ("m_b", "J_b", "m_m", "a", "b", "g", "c_lat", "c_lon")}
+    autodiff = lambda x, u, mu: viv.dynamics(0.0, x, u, eqx.tree_at(lambda q: q.mu, p, mu))
+    closed = lambda x, u, mu: jnp.stack(viv_equations.rhs(list(x), list(u), dict(fields, mu=mu), jnp.sin, jnp.cos))
+    f_auto, f_closed = jax.jit(jax.vmap(autodiff)), jax.jit(jax.vmap(closed))
+    gap = float(jnp.max(jnp.abs(f_auto(x, u, mus) - f_closed(x, u, mus))))
+    t_auto = _median_time(f_auto, x, u, mus, repeats=200)
+    t_closed = _median_time(f_closed, x, u, mus, repeats=200)
+    print(f"dynamics of {batch} states: autodiff {1e6 * t_auto:.0f} us, closed form {1e6 * t_closed:.0f} us "
+          f"({t_auto / t_closed:.1f}x), max difference {gap:.1e}")
+
+
+def hessian_compile(n_intervals=140):
+    problem = viv.problem(sensitivity=True, n_intervals=n_intervals)
+    n = problem.n
+    value = lambda k, xu, lam: discrete_lagrangian(problem, n)(k, xu, lam)[0]
+    k = jnp.arange(n_intervals)
+    xu, lam = jnp.full((n_intervals, n + 3), 0.1), jnp.full((n_intervals, n), 0.01)
+    for name, H in [("forward-over-reverse (jax.hessian)", jax.hessian(value, argnums=1)),
+                    ("forward-over-forward", jax.jacfwd(jax.jacfwd(value, argnums=1), argnums=1)),
+                    ("reverse-over-reverse", jax.jacrev(jax.jacrev(value, argnums=1), argnums=1))]:
+        t0 = time.perf_counter()
+        compiled = jax.jit(jax.vmap(H)).lower(k, xu, lam).compile()
+        compile_s = time.perf_counter() - t0
+        run_s = _median_time(compiled, k, xu, lam, repeats=3)
+        print(f"exact Hessian, sensitivity problem, {n_intervals + 1} points, {name}: "
+              f"compile {compile_s:.0f} s, run {1e3 * run_s:.0f} ms", flush=True)
+
+
+if __name__ == "__main__":
+    dynamics_cost()
+    hessian_compile()
