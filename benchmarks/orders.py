@@ -20,6 +20,8 @@ and, for the second-order variants, `rel_cost_gap` = |cost / order 1's cost - 1|
 for exact Newton: the gap <= 1e-6 and several (>= 3) times fewer iterations.
 
     python benchmarks/orders.py [--quick]    (this benchmark alone; run_all.py runs it too)
+
+Run alone, it exits with status 1 when exact Newton misses the claim on either problem.
 """
 
 import os
@@ -130,12 +132,16 @@ def run(quick, workdir, progress=print):
 
 if __name__ == "__main__":
     import argparse
+    import sys
     import tempfile
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the 141-point grid, one repeat")
     with tempfile.TemporaryDirectory(prefix="jaxsens-orders-") as workdir:
-        for r in run(parser.parse_args().quick, workdir):
-            if "rel_cost_gap" in r:
-                print(f"{r['benchmark']}, {r['implementation']}: relative cost gap {r['rel_cost_gap']:.2e}, "
-                      f"order 1 / order 2 iterations {r['iteration_ratio']:.1f}")
+        records = run(parser.parse_args().quick, workdir)
+    for r in records:
+        if "rel_cost_gap" in r:
+            print(f"{r['benchmark']}, {r['implementation']}: relative cost gap {r['rel_cost_gap']:.2e}, "
+                  f"order 1 iterations / these {r['iteration_ratio']:.1f}")
+    claim = [r for r in records if r["implementation"] == "jaxsens " + MAKES_START]
+    sys.exit(0 if all(r["rel_cost_gap"] <= 1e-6 and r["iteration_ratio"] >= 3 for r in claim) else 1)
