@@ -61,6 +61,10 @@ GUESS_SCALE = np.array([5.0, 0.1, 0.5])  # N, rad, m/s^2
 
 @eqx.filter_jit
 def _solve(problem, guess, max_steps):
+    """Exact Newton PRONTO, the faster order on both problems once compiled (`benchmarks/README.md`,
+    sections 2 and 4: 8.9 s against 42 s for the standard solve, 36 s against 112 s for the
+    sensitivity solve). Compiled cold, first order is faster on the sensitivity problem (58 + 112 s
+    against 300 + 36 s); the CLI keeps compiled solves in JAX's persistent cache."""
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, throw=False)
 
 
