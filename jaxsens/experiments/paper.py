@@ -36,10 +36,12 @@ METHODS = ("standard", "sensitivity")
 
 
 def config(quick: bool) -> dict:
-    """The run's size: `quick` halves the grid, starts from 4 guesses instead of 8 and sweeps 13
+    """The run's size: `quick` halves the grid, starts the standard problem from 4 guesses
+    instead of 8 and the sensitivity problem from 2 standard optima instead of 4, and sweeps 13
     frictions instead of 49."""
     return {"n_intervals": 350 if quick else 700, "n_ratios": 13 if quick else 49,
-            "max_steps": 200 if quick else 300, "starts": 4 if quick else 8}
+            "max_steps": 200 if quick else 300, "starts": 4 if quick else 8,
+            "sensitivity_starts": 2 if quick else 4}
 
 
 def _compile(fn, *args):
@@ -86,8 +88,10 @@ def solve(quick: bool = False, progress=print) -> dict:
     The standard problem has several local minima (IPOPT and PRONTO from zero controls both
     stop 1.5-1.7% above the best known one), so it is solved by a multistart: a Newton solve
     (exact Hessian) from each of `config(quick)["starts"]` guesses (`guesses`), all by one
-    compiled solve, and the cheapest optimum is kept. The sensitivity problem starts from the
-    standard optimum's controls.
+    compiled solve, and the cheapest optimum is kept. The sensitivity problem's minimum depends
+    on its warm start, and the best start is not the best standard optimum, so it is solved from
+    the controls of each of the `config(quick)["sensitivity_starts"]` cheapest standard optima
+    and the cheapest sensitivity optimum is kept.
     """
     cfg = config(quick)
     problems = _problems(cfg)
@@ -107,12 +111,17 @@ def solve(quick: bool = False, progress=print) -> dict:
     out["standard"] = (sol, compile_s, run_s)
     progress(f"  costs {np.round(costs, 4).tolist()} (nan: not converged): best {float(sol.cost):.6f} "
              f"(guess {best}, {int(sol.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
-    progress("solving the sensitivity problem (warm start: the standard optimum's controls)")
-    finish, compile_s = _compile(_solve, sensitive, sol.trajectory.us, cfg["max_steps"])
-    sol_s, run_s = _run(finish, sensitive, sol.trajectory.us, cfg["max_steps"])
+    ranked = [int(i) for i in np.argsort(np.nan_to_num(costs, nan=np.inf))[:cfg["sensitivity_starts"]]]
+    progress(f"sensitivity problem: warm starts from standard optima {ranked}")
+    solve_sensitive, compile_s = _compile(_solve, sensitive, runs[ranked[0]][0].trajectory.us, cfg["max_steps"])
+    warm = {i: _run(solve_sensitive, sensitive, runs[i][0].trajectory.us, cfg["max_steps"]) for i in ranked}
+    finals = {i: float(s.cost) if s.result == RESULTS.successful else float("nan") for i, (s, _) in warm.items()}
+    best_s = min(finals, key=lambda i: np.nan_to_num(finals[i], nan=np.inf))
+    out["multistart"]["sensitivity"] = {"from": ranked, "costs": [finals[i] for i in ranked], "best": best_s}
+    sol_s, run_s = warm[best_s]
     out["sensitivity"] = (sol_s, compile_s, run_s)
-    progress(f"  cost {float(sol_s.cost):.6f} in {int(sol_s.stats.iterations)} iterations, "
-             f"{run_s:.2f} s (compile {compile_s:.1f} s)")
+    progress(f"  costs {[round(finals[i], 4) for i in ranked]}: best {float(sol_s.cost):.6f} (from standard "
+             f"optimum {best_s}, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
     return out
 
 
