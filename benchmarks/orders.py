@@ -37,6 +37,7 @@ import numpy as np  # noqa: E402
 import common  # noqa: E402
 import jaxsens  # noqa: E402
 import solve  # noqa: E402
+from jaxsens._pronto import _as_guess  # noqa: E402
 from jaxsens.experiments.paper import _result_name  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
@@ -76,18 +77,19 @@ def jaxsens_orders(n_intervals, sensitivity, variant, repeats, budget_s, start_f
     """Worker. `MAKES_START` first makes the common start (and saves it to `start_file`), the
     others read it; then `repeats` timed solves from the start to `TOL`."""
     problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
-    N = n_intervals + 1
     if variant == MAKES_START:
+        N = n_intervals + 1
         us = jnp.zeros((N, 3)) if standard_file is None else jnp.asarray(np.load(standard_file)["us"])
-        usual = jaxsens.Trajectory(problem.ts, jnp.broadcast_to(problem.x0, (N, problem.n)), us)
+        usual = _as_guess(problem, us)  # the curve pronto makes of a control guess
         compiled, compile_s = _compiled_solve(problem, usual, variant)
         loose = compiled(problem, usual, jnp.asarray(START_TOL))
         _save(start_file, loose.trajectory)
+        start = loose.trajectory
         extra = {"start_cost": float(loose.cost), "start_iterations": int(loose.stats.iterations)}
     else:
-        compiled, compile_s = _compiled_solve(problem, _load(start_file), variant)
+        start = _load(start_file)
+        compiled, compile_s = _compiled_solve(problem, start, variant)
         extra = {}
-    start = _load(start_file)
     times, sol = common.timed(
         lambda: jax.block_until_ready(compiled(problem, start, jnp.asarray(TOL))), repeats, budget_s)
     return {"compile_s": compile_s, "run_times": times, "cost": float(sol.cost),

@@ -76,20 +76,26 @@ def reference_file(workdir, nominal_path, n_rollouts):
     return path
 
 
-def jaxsens_sweep(nominal_file, reference_file, substeps, repeats):
-    """Worker: every rollout in one `jax.jit(jax.vmap(rollout))` call."""
+def _rollouts(nominal_file, reference_file, substeps):
+    """What both jaxsens workers share: the nominal, its gains, the frictions, the reference
+    and `simulate(mu, trajectory, K)`, one rollout's states."""
     nominal, ref = np.load(nominal_file), np.load(reference_file)
     traj = jaxsens.Trajectory(nominal["ts"], nominal["xs"], nominal["us"])
-    K, mus = jnp.asarray(nominal["K"]), jnp.asarray(ref["mus"])
     base = viv.Params()
 
-    def simulate(traj, K, mu):
+    def simulate(mu, traj, K):
         params = eqx.tree_at(lambda p: p.mu, base, mu)
         return jaxsens.rollout(viv.dynamics, traj, K, params, substeps=substeps).xs
 
+    return traj, jnp.asarray(nominal["K"]), jnp.asarray(ref["mus"]), ref, simulate
+
+
+def jaxsens_sweep(nominal_file, reference_file, substeps, repeats):
+    """Worker: every rollout in one `jax.jit(jax.vmap(rollout))` call."""
+    traj, K, mus, ref, simulate = _rollouts(nominal_file, reference_file, substeps)
     compile_times, compiled = common.timed(
-        lambda: jax.jit(jax.vmap(simulate, in_axes=(None, None, 0))).lower(traj, K, mus).compile(), 1)
-    times, xs = common.timed(lambda: compiled(traj, K, mus).block_until_ready(), repeats)
+        lambda: jax.jit(jax.vmap(simulate, in_axes=(0, None, None))).lower(mus, traj, K).compile(), 1)
+    times, xs = common.timed(lambda: compiled(mus, traj, K).block_until_ready(), repeats)
     return {"compile_s": compile_times[0], "run_times": times,
             "max_state_error": common.max_error(np.asarray(xs)[ref["index"]], ref["xs"])}
 
@@ -99,16 +105,8 @@ SHARDED_DEVICES = 2
 
 def jaxsens_sharded(nominal_file, reference_file, substeps, repeats):
     """Worker: every rollout through `jaxsens.sweep`, sharded over the host devices."""
-    nominal, ref = np.load(nominal_file), np.load(reference_file)
-    traj = jaxsens.Trajectory(nominal["ts"], nominal["xs"], nominal["us"])
-    K, mus = jnp.asarray(nominal["K"]), jnp.asarray(ref["mus"])
-    base = viv.Params()
+    traj, K, mus, ref, simulate = _rollouts(nominal_file, reference_file, substeps)
     assert len(jax.devices()) == SHARDED_DEVICES, jax.devices()
-
-    def simulate(mu, traj, K):
-        params = eqx.tree_at(lambda p: p.mu, base, mu)
-        return jaxsens.rollout(viv.dynamics, traj, K, params, substeps=substeps).xs
-
     chunk = len(mus) // SHARDED_DEVICES
     run = lambda: jax.block_until_ready(jaxsens.sweep(simulate, mus, (traj, K), chunk_size=chunk))
     first, _ = common.timed(run, 1)  # traces and compiles, then runs

@@ -70,6 +70,17 @@ def _solve(problem, guess, max_steps):
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, throw=False)
 
 
+def _cheapest_first(solutions) -> list[int]:
+    """Indices of `solutions` by cost, the solves that did not succeed last."""
+    costs = [float(s.cost) if s.result == RESULTS.successful else np.inf for s in solutions]
+    return [int(i) for i in np.argsort(costs, kind="stable")]
+
+
+def _converged_costs(solutions) -> list[float]:
+    """Each solve's cost, NaN where it did not succeed."""
+    return [float(s.cost) if s.result == RESULTS.successful else float("nan") for s in solutions]
+
+
 def guesses(N: int, count: int, seed: int = 0):
     """Zero controls, then `count - 1` white-noise control sequences of scale `GUESS_SCALE`."""
     noise = np.random.default_rng(seed).normal(size=(count - 1, N, 3)) * GUESS_SCALE
@@ -103,24 +114,25 @@ def solve(quick: bool = False, progress=print) -> dict:
     starts = guesses(N, cfg["starts"])
     solve_standard, compile_s = _compile(_solve, standard, starts[0], cfg["max_steps"])
     runs = [_run(solve_standard, standard, g, cfg["max_steps"]) for g in starts]
-    costs = [float(s.cost) if s.result == RESULTS.successful else float("nan") for s, _ in runs]
-    best = int(np.argmin(np.nan_to_num(costs, nan=np.inf)))
+    costs = _converged_costs([s for s, _ in runs])
+    ranked = _cheapest_first([s for s, _ in runs])
+    best = ranked[0]
     out["multistart"] = {"costs": costs, "iterations": [int(s.stats.iterations) for s, _ in runs],
                          "best": best, "wall_s": time.perf_counter() - t0}
     sol, run_s = runs[best]
     out["standard"] = (sol, compile_s, run_s)
     progress(f"  costs {np.round(costs, 4).tolist()} (nan: not converged): best {float(sol.cost):.6f} "
              f"(guess {best}, {int(sol.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
-    ranked = [int(i) for i in np.argsort(np.nan_to_num(costs, nan=np.inf))[:cfg["sensitivity_starts"]]]
+    ranked = ranked[:cfg["sensitivity_starts"]]
     progress(f"sensitivity problem: warm starts from standard optima {ranked}")
     solve_sensitive, compile_s = _compile(_solve, sensitive, runs[ranked[0]][0].trajectory.us, cfg["max_steps"])
     warm = {i: _run(solve_sensitive, sensitive, runs[i][0].trajectory.us, cfg["max_steps"]) for i in ranked}
-    finals = {i: float(s.cost) if s.result == RESULTS.successful else float("nan") for i, (s, _) in warm.items()}
-    best_s = min(finals, key=lambda i: np.nan_to_num(finals[i], nan=np.inf))
-    out["multistart"]["sensitivity"] = {"from": ranked, "costs": [finals[i] for i in ranked], "best": best_s}
+    finals = _converged_costs([warm[i][0] for i in ranked])
+    best_s = ranked[_cheapest_first([warm[i][0] for i in ranked])[0]]
+    out["multistart"]["sensitivity"] = {"from": ranked, "costs": finals, "best": best_s}
     sol_s, run_s = warm[best_s]
     out["sensitivity"] = (sol_s, compile_s, run_s)
-    progress(f"  costs {[round(finals[i], 4) for i in ranked]}: best {float(sol_s.cost):.6f} (from standard "
+    progress(f"  costs {np.round(finals, 4).tolist()}: best {float(sol_s.cost):.6f} (from standard "
              f"optimum {best_s}, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
     return out
 
