@@ -22,7 +22,8 @@ Euler-Lagrange equations solved in closed form) so that it cross-checks the libr
 autodiff-derived model; `solve_viv` poses MODEL.md's standard and sensitivity problems.
 
 Run `python benchmarks/casadi_reference.py [--sensitivity]` to solve the VIV problem on the
-default grid from zero controls.
+default grid from zero controls, or add `--from-solutions out/solutions.eqx` to start IPOPT
+from the controls of the optimum that `jaxsens reproduce --out out` found for that problem.
 """
 
 import argparse
@@ -208,14 +209,31 @@ def solve_viv(ts=VIV_TS, sensitivity=False, u_guess=None, substeps=1, ipopt_opti
     return solve_ms(f, l, m, x0, ts, u_guess, substeps=substeps, ipopt_options=ipopt_options)
 
 
+def jaxsens_controls(path, method):
+    """The controls u_0..u_{N-1} of jaxsens's `method` optimum in a full run's `solutions.eqx`."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxsens.experiments import paper
+
+    sol = paper.load_solutions(path)[method][0]
+    return np.asarray(sol.trajectory.us)[:-1]
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sensitivity", action="store_true", help="the augmented problem")
     parser.add_argument("--limited-memory", action="store_true", help="L-BFGS Hessian")
+    parser.add_argument("--from-solutions", metavar="FILE",
+                        help="start from the controls of jaxsens's optimum in FILE (solutions.eqx of a full reproduce)")
     args = parser.parse_args()
     options = {"print_level": 5}
     if args.limited_memory:
         options["hessian_approximation"] = "limited-memory"
-    result = solve_viv(sensitivity=args.sensitivity, ipopt_options=options)
+    u_guess = None
+    if args.from_solutions:
+        u_guess = jaxsens_controls(args.from_solutions, "sensitivity" if args.sensitivity else "standard")
+        print(f"start: jaxsens's {'sensitivity' if args.sensitivity else 'standard'} optimum from {args.from_solutions}")
+    result = solve_viv(sensitivity=args.sensitivity, u_guess=u_guess, ipopt_options=options)
     for key in ("cost", "defect", "status", "iterations", "build_s", "solve_s", "hessian"):
         print(f"{key}: {result[key]}")

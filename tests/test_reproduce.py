@@ -21,6 +21,16 @@ def test_reproduce_quick():
     for s in rec["solves"].values():
         assert s["result"] == "successful"
         assert abs(s["tracking"] + s["sensitivity"] - s["cost"]) < 1e-9 * s["cost"]
+    # the guided multistart reaches the manoeuvre (mass to the back at both hairpins) whose
+    # minimum is more than 1% below the one zero controls end in
+    ms = rec["multistart"]
+    assert ms["starts"] == ["zero controls", "front, front", "front, back", "back, front", "back, back"]
+    best = ms["starts"].index(ms["best"])
+    assert ms["best"] == "back, back" and max(ms["mass_at_hairpins"][best]) < -0.2
+    assert ms["costs"][best] < 0.99 * ms["costs"][0]
+    assert rec["solves"]["standard"]["cost"] == ms["costs"][best]
+    assert len(ms["sensitivity"]["from"]) == 2 and ms["sensitivity"]["from"][0] == "back, back"
+    assert rec["solves"]["sensitivity"]["cost"] == min(c for c in ms["sensitivity"]["costs"] if c is not None)
     assert len(rec["ratios"]) == 13
     for protocol in ("shared", "own"):
         for fb in ("none", "medium", "high", "partial"):

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxsens as js
 import viv_closed_form
@@ -137,3 +138,19 @@ def test_problem_builder():
     np.testing.assert_allclose(sen.cost.terminal_weight, np.zeros((8, 8)))
     np.testing.assert_allclose(std.cost.Q, viv.Q)
     assert np.allclose(np.min(np.abs(np.asarray(std.ts)[:, None] - np.asarray(viv.CORNERS)), axis=0), 0)
+
+
+def test_reference_is_the_desired_path_plus_the_mass_guide():
+    ts = jnp.linspace(0.0, viv.T_FINAL, 1401)
+    np.testing.assert_array_equal(jax.vmap(viv.Reference())(ts), viv.desired_state(ts))
+    guide = viv.Reference((0.3, -0.2))
+    xs, plain = jax.vmap(guide)(ts), viv.desired_state(ts)
+    others = np.array([0, 1, 2, 4, 5, 6])
+    np.testing.assert_array_equal(xs[:, others], plain[:, others])
+    for t, shift in zip(viv.HAIRPIN_TIMES, (0.3, -0.2)):
+        np.testing.assert_allclose(guide(t)[3], shift, rtol=1e-12)
+        np.testing.assert_allclose(guide(t)[7], 0.0, atol=1e-12)
+    np.testing.assert_allclose(xs[:, 7], jax.vmap(jax.grad(lambda t: guide(t)[3]))(ts), atol=1e-12)
+    assert abs(float(guide(0.0)[3])) < 1e-12 and abs(float(guide(viv.T_FINAL)[3])) < 1e-12
+    with pytest.raises(ValueError, match="mass_shift"):
+        viv.Reference((0.3,))

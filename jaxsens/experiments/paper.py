@@ -36,12 +36,11 @@ METHODS = ("standard", "sensitivity")
 
 
 def config(quick: bool) -> dict:
-    """The run's size: `quick` halves the grid, starts the standard problem from 4 guesses
-    instead of 8 and the sensitivity problem from 2 standard optima instead of 4, and sweeps 13
-    frictions instead of 49."""
+    """The run's size: `quick` halves the grid, warm-starts the sensitivity problem from the
+    standard optima of the 2 cheapest manoeuvres instead of all 4, and sweeps 13 frictions
+    instead of 49."""
     return {"n_intervals": 350 if quick else 700, "n_ratios": 13 if quick else 49,
-            "max_steps": 200 if quick else 300, "starts": 4 if quick else 8,
-            "sensitivity_starts": 2 if quick else 4}
+            "max_steps": 200 if quick else 300, "sensitivity_starts": 2 if quick else len(MANOEUVRES)}
 
 
 def _compile(fn, *args):
@@ -58,7 +57,8 @@ def _run(compiled, *args):
     return out, time.perf_counter() - t0
 
 
-GUESS_SCALE = np.array([5.0, 0.1, 0.5])  # N, rad, m/s^2
+MASS_SHIFT = 0.45  # m, the guides' shift (the optima move the mass about 0.35 m; at 0.33 one guide lost its manoeuvre)
+MANOEUVRES = {"front, front": (1, 1), "front, back": (1, -1), "back, front": (-1, 1), "back, back": (-1, -1)}
 
 
 @eqx.filter_jit
@@ -81,59 +81,76 @@ def _converged_costs(solutions) -> list[float]:
     return [float(s.cost) if s.result == RESULTS.successful else float("nan") for s in solutions]
 
 
-def guesses(N: int, count: int, seed: int = 0):
-    """Zero controls, then `count - 1` white-noise control sequences of scale `GUESS_SCALE`."""
-    noise = np.random.default_rng(seed).normal(size=(count - 1, N, 3)) * GUESS_SCALE
-    return jnp.asarray(np.concatenate([np.zeros((1, N, 3)), noise]))
-
-
 def _problems(cfg) -> dict:
     """The standard and the sensitivity problem on the run's grid."""
     return {"standard": viv.problem(n_intervals=cfg["n_intervals"]),
             "sensitivity": viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])}
 
 
+def _mass_at_hairpins(solution) -> list[float]:
+    """Mc (m) at the middle of each hairpin: which manoeuvre a solve ended in."""
+    tr = solution.trajectory
+    return [float(tr.evaluate(t)[0][3]) for t in viv.HAIRPIN_TIMES]
+
+
 def solve(quick: bool = False, progress=print) -> dict:
     """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
 
-    The standard problem has several local minima (IPOPT and PRONTO from zero controls both
-    stop 1.5-1.7% above the best known one), so it is solved by a multistart: a Newton solve
-    (exact Hessian) from each of `config(quick)["starts"]` guesses (`guesses`), all by one
-    compiled solve, and the cheapest optimum is kept. The sensitivity problem's minimum depends
-    on its warm start, and the best start is not the best standard optimum, so it is solved from
-    the controls of each of the `config(quick)["sensitivity_starts"]` cheapest standard optima
-    and the cheapest sensitivity optimum is kept.
+    Both problems have several local minima, one per manoeuvre of the movable mass at the two
+    hairpins (to the front or to the back at each, `MANOEUVRES`): from zero controls PRONTO and
+    IPOPT both stop in one that is 1.5-1.7% above the best, and white-noise guesses reach the
+    best one rarely (2 of 24 on the 351-point grid). So the standard problem is solved from
+    zero controls and from each manoeuvre: first the guide problem whose reference asks for it
+    (`viv.Reference`, mass shifted by `MASS_SHIFT` at each hairpin) from zero controls, then the
+    real problem from the guide's optimum; all by one compiled Newton solve (exact Hessian),
+    the cheapest optimum kept. The sensitivity problem's best manoeuvre is not the standard
+    problem's, so it is solved from each manoeuvre's standard optimum (the
+    `config(quick)["sensitivity_starts"]` cheapest manoeuvres), the cheapest kept.
     """
     cfg = config(quick)
     problems = _problems(cfg)
     standard, sensitive = problems["standard"], problems["sensitivity"]
     N = standard.ts.shape[0]
     out = {"problems": problems}
-    progress(f"multistart: {cfg['starts']} Newton solves of the standard problem ({N} grid points)")
+    zeros = jnp.zeros((N, 3), standard.x0.dtype)
+    progress(f"standard problem ({N} grid points): Newton solves from zero controls and from "
+             f"{len(MANOEUVRES)} manoeuvres of the mass (guide problem, then the real one)")
     t0 = time.perf_counter()
-    starts = guesses(N, cfg["starts"])
-    solve_standard, compile_s = _compile(_solve, standard, starts[0], cfg["max_steps"])
-    runs = [_run(solve_standard, standard, g, cfg["max_steps"]) for g in starts]
-    costs = _converged_costs([s for s, _ in runs])
-    ranked = _cheapest_first([s for s, _ in runs])
-    best = ranked[0]
-    out["multistart"] = {"costs": costs, "iterations": [int(s.stats.iterations) for s, _ in runs],
-                         "best": best, "wall_s": time.perf_counter() - t0}
+    solve_standard, compile_s = _compile(_solve, standard, zeros, cfg["max_steps"])
+    runs, guides = {"zero controls": _run(solve_standard, standard, zeros, cfg["max_steps"])}, {}
+    for name, signs in MANOEUVRES.items():
+        guide = eqx.tree_at(lambda p: p.cost.x_ref, standard, viv.Reference(MASS_SHIFT * np.asarray(signs)))
+        guides[name], guide_s = _run(solve_standard, guide, zeros, cfg["max_steps"])
+        sol, run_s = _run(solve_standard, standard, guides[name].trajectory.us, cfg["max_steps"])
+        runs[name] = (sol, guide_s + run_s)
+    names = list(runs)
+    best = names[_cheapest_first([runs[k][0] for k in names])[0]]
+    out["multistart"] = {
+        "starts": names, "costs": _converged_costs([runs[k][0] for k in names]),
+        "iterations": [int(runs[k][0].stats.iterations) for k in names],
+        "guide_costs": _converged_costs([guides[k] for k in MANOEUVRES]),
+        "mass_at_hairpins": [_mass_at_hairpins(runs[k][0]) for k in names],
+        "best": best, "wall_s": time.perf_counter() - t0}
+    for k, c, mc in zip(names, out["multistart"]["costs"], out["multistart"]["mass_at_hairpins"]):
+        cost = f"{c:.6f}" if np.isfinite(c) else "not converged"
+        progress(f"  {k:13s}: {cost}, mass at the hairpins {np.round(mc, 2).tolist()} m")
     sol, run_s = runs[best]
     out["standard"] = (sol, compile_s, run_s)
-    progress(f"  costs {np.round(costs, 4).tolist()} (nan: not converged): best {float(sol.cost):.6f} "
-             f"(guess {best}, {int(sol.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
-    ranked = ranked[:cfg["sensitivity_starts"]]
-    progress(f"sensitivity problem: warm starts from standard optima {ranked}")
-    solve_sensitive, compile_s = _compile(_solve, sensitive, runs[ranked[0]][0].trajectory.us, cfg["max_steps"])
-    warm = {i: _run(solve_sensitive, sensitive, runs[i][0].trajectory.us, cfg["max_steps"]) for i in ranked}
-    finals = _converged_costs([warm[i][0] for i in ranked])
-    best_s = ranked[_cheapest_first([warm[i][0] for i in ranked])[0]]
-    out["multistart"]["sensitivity"] = {"from": ranked, "costs": finals, "best": best_s}
+    progress(f"  best: {best}, {float(sol.cost):.6f} ({int(sol.stats.iterations)} iterations, "
+             f"{run_s:.2f} s with its guide, compile {compile_s:.1f} s)")
+    manoeuvres = list(MANOEUVRES)
+    starts = [manoeuvres[i] for i in _cheapest_first([runs[k][0] for k in manoeuvres])][:cfg["sensitivity_starts"]]
+    progress(f"sensitivity problem: warm starts from the standard optima of {starts}")
+    solve_sensitive, compile_s = _compile(_solve, sensitive, zeros, cfg["max_steps"])
+    warm = {k: _run(solve_sensitive, sensitive, runs[k][0].trajectory.us, cfg["max_steps"]) for k in starts}
+    finals = _converged_costs([warm[k][0] for k in starts])
+    best_s = starts[_cheapest_first([warm[k][0] for k in starts])[0]]
+    out["multistart"]["sensitivity"] = {"from": starts, "costs": finals, "best": best_s,
+                                        "mass_at_hairpins": [_mass_at_hairpins(warm[k][0]) for k in starts]}
     sol_s, run_s = warm[best_s]
     out["sensitivity"] = (sol_s, compile_s, run_s)
-    progress(f"  costs {np.round(finals, 4).tolist()}: best {float(sol_s.cost):.6f} (from standard "
-             f"optimum {best_s}, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
+    progress(f"  costs {np.round(finals, 4).tolist()}: best {float(sol_s.cost):.6f} (from the {best_s} "
+             f"optimum, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
     return out
 
 

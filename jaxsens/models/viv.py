@@ -104,13 +104,43 @@ def desired_state(t):
     )
 
 
+HAIRPIN_TIMES = ((CORNERS[0] + CORNERS[1]) / 2, (CORNERS[2] + CORNERS[3]) / 2)  # mid-connector
+MASS_SHIFT_WIDTH = 0.5  # s
+
+
+class Reference(eqx.Module):
+    """The desired state X_d(t) (`desired_state`), with the movable mass's reference shifted
+    by a bump at each hairpin:
+
+        Mc_ref(t) = sum_i mass_shift_i exp(-((t - t_i) / w)^2),  Mc'_ref its derivative,
+
+    t_i = `HAIRPIN_TIMES`, w = `MASS_SHIFT_WIDTH`. With `mass_shift = (0, 0)` (the default)
+    this is MODEL.md's desired path exactly. A non-zero shift is a guide: a problem that asks
+    for a given manoeuvre (the mass to the front, > 0, or to the back, < 0, at each hairpin),
+    whose optimum starts the solve of the real problem in that manoeuvre's basin.
+    """
+
+    mass_shift: jnp.ndarray
+
+    def __init__(self, mass_shift=(0.0, 0.0)):
+        self.mass_shift = jnp.asarray(mass_shift, float)
+        if self.mass_shift.shape != (2,):
+            raise ValueError(f"`mass_shift` is one shift (m) per hairpin, shape (2,), got {self.mass_shift.shape}.")
+
+    def __call__(self, t):
+        d = (t - jnp.asarray(HAIRPIN_TIMES)) / MASS_SHIFT_WIDTH
+        bump = self.mass_shift * jnp.exp(-d**2)
+        shift = jnp.sum(bump), jnp.sum(-2 * d / MASS_SHIFT_WIDTH * bump)
+        return desired_state(t).at[3].add(shift[0]).at[7].add(shift[1])
+
+
 def grid(n_intervals: int = 700):
     """The time grid on [0, 10] s; with a multiple of 14 intervals the corners are grid points."""
     return jnp.linspace(0.0, T_FINAL, n_intervals + 1)
 
 
 def problem(*, sensitivity: bool = False, params: Params | None = None, n_intervals: int = 700,
-            substeps: int = 1, sensitivity_weight=1.0) -> Problem:
+            substeps: int = 1, sensitivity_weight=1.0, mass_shift=(0.0, 0.0)) -> Problem:
     """The paper's tracking problem on the VIV (its equations (14)-(16)).
 
     **Arguments:**
@@ -120,9 +150,12 @@ def problem(*, sensitivity: bool = False, params: Params | None = None, n_interv
     - `n_intervals`: grid intervals on [0, 10] s (default 700: dt = 1/70 s).
     - `substeps`: RK4 steps per interval.
     - `sensitivity_weight`: W_S, the weight on dX/dmu (default 1: the paper's identity).
+    - `mass_shift`: the guide shifts of the movable mass's reference at the two hairpins
+      (`Reference`; default (0, 0), the paper's problem). Every such problem has the same
+      structure, so one compiled solve serves them all.
     """
     params = Params() if params is None else params
-    cost = QuadraticCost(Q, R, P, x_ref=desired_state)
+    cost = QuadraticCost(Q, R, P, x_ref=Reference(mass_shift))
     nominal = Problem(dynamics, cost, x0, grid(n_intervals), params, substeps=substeps)
     if not sensitivity:
         return nominal
