@@ -29,7 +29,7 @@ def test_reproduce_quick():
     assert ms["best"] == "back, back" and max(ms["mass_at_hairpins"][best]) < -0.2
     assert ms["costs"][best] < 0.99 * ms["costs"][0]
     assert rec["solves"]["standard"]["cost"] == ms["costs"][best]
-    assert len(ms["sensitivity"]["from"]) == 2 and ms["sensitivity"]["from"][0] == "back, back"
+    assert ms["sensitivity"]["from"] == ["back, back"]
     assert rec["solves"]["sensitivity"]["cost"] == min(c for c in ms["sensitivity"]["costs"] if c is not None)
     assert len(rec["ratios"]) == 13
     for protocol in ("shared", "own"):

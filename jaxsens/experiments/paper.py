@@ -37,10 +37,10 @@ METHODS = ("standard", "sensitivity")
 
 def config(quick: bool) -> dict:
     """The run's size: `quick` halves the grid, warm-starts the sensitivity problem from the
-    standard optima of the 2 cheapest manoeuvres instead of all 4, and sweeps 13 frictions
+    standard optimum of the cheapest manoeuvre only instead of all 4, and sweeps 13 frictions
     instead of 49."""
     return {"n_intervals": 350 if quick else 700, "n_ratios": 13 if quick else 49,
-            "max_steps": 200 if quick else 300, "sensitivity_starts": 2 if quick else len(MANOEUVRES)}
+            "max_steps": 200 if quick else 300, "sensitivity_starts": 1 if quick else len(MANOEUVRES)}
 
 
 def _compile(fn, *args):
@@ -97,9 +97,9 @@ def solve(quick: bool = False, progress=print) -> dict:
     """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
 
     Both problems have several local minima, one per manoeuvre of the movable mass at the two
-    hairpins (to the front or to the back at each, `MANOEUVRES`): from zero controls PRONTO and
-    IPOPT both stop in one that is 1.5-1.7% above the best, and white-noise guesses reach the
-    best one rarely (2 of 24 on the 351-point grid). So the standard problem is solved from
+    hairpins (to the front or to the back at each, `MANOEUVRES`): from zero controls PRONTO
+    stops 1.6% above the best one found and IPOPT 3.3%, and white-noise guesses reach the best
+    one rarely (2 of 24 on the 351-point grid). So the standard problem is solved from
     zero controls and from each manoeuvre: first the guide problem whose reference asks for it
     (`viv.Reference`, mass shifted by `MASS_SHIFT` at each hairpin) from zero controls, then the
     real problem from the guide's optimum; all by one compiled Newton solve (exact Hessian),
@@ -119,7 +119,7 @@ def solve(quick: bool = False, progress=print) -> dict:
     solve_standard, compile_s = _compile(_solve, standard, zeros, cfg["max_steps"])
     runs, guides = {"zero controls": _run(solve_standard, standard, zeros, cfg["max_steps"])}, {}
     for name, signs in MANOEUVRES.items():
-        guide = eqx.tree_at(lambda p: p.cost.x_ref, standard, viv.Reference(MASS_SHIFT * np.asarray(signs)))
+        guide = viv.problem(n_intervals=cfg["n_intervals"], mass_shift=MASS_SHIFT * np.asarray(signs))
         guides[name], guide_s = _run(solve_standard, guide, zeros, cfg["max_steps"])
         sol, run_s = _run(solve_standard, standard, guides[name].trajectory.us, cfg["max_steps"])
         runs[name] = (sol, guide_s + run_s)
