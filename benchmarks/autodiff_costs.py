@@ -10,6 +10,9 @@
    of the discrete Lagrangian c_k + lambda_{k+1}' Phi_k in (x_k, u_k), vmapped over the grid,
    as forward-over-reverse (`jax.hessian`, what `_linearize.lagrangian_weights` uses),
    forward-over-forward and reverse-over-reverse: compile time, then the median run time.
+3. Where a solve's compile time goes: the reproduction's Newton solve (`paper._solve`) of the
+   standard and of the sensitivity problem on the 351-point grid, JAX's tracing and lowering
+   (`.lower`, which JAX's persistent compilation cache cannot skip) apart from XLA's compile.
 """
 
 import statistics
@@ -71,6 +74,22 @@ def hessian_compile(n_intervals=140):
               f"compile {compile_s:.0f} s, run {1e3 * run_s:.0f} ms", flush=True)
 
 
+def trace_and_compile(n_intervals=350):
+    from jaxsens.experiments import paper
+
+    for sensitivity in (False, True):
+        problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
+        guess = jnp.zeros((problem.ts.shape[0], 3))
+        t0 = time.perf_counter()
+        lowered = paper._solve.lower(problem, guess, 200)
+        t1 = time.perf_counter()
+        lowered.compile()
+        t2 = time.perf_counter()
+        print(f"Newton solve, {'sensitivity' if sensitivity else 'standard'} problem, {n_intervals + 1} points: "
+              f"trace and lower {t1 - t0:.0f} s, XLA compile {t2 - t1:.0f} s", flush=True)
+
+
 if __name__ == "__main__":
     dynamics_cost()
     hessian_compile()
+    trace_and_compile()

@@ -99,7 +99,7 @@ def solve(quick: bool = False, progress=print) -> dict:
     Both problems have several local minima, one per manoeuvre of the movable mass at the two
     hairpins (to the front or to the back at each, `MANOEUVRES`): from zero controls PRONTO
     stops 1.6% above the best one found and IPOPT 3.3%, and white-noise guesses reach the best
-    one rarely (2 of 24 on the 351-point grid). So the standard problem is solved from
+    one rarely (2 of 24 on the 351-point grid, `benchmarks/random_starts.py`). So the standard problem is solved from
     zero controls and from each manoeuvre: first the guide problem whose reference asks for it
     (`viv.Reference`, mass shifted by `MASS_SHIFT` at each hairpin) from zero controls, then the
     real problem from the guide's optimum; all by one compiled Newton solve (exact Hessian),
