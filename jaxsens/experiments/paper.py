@@ -57,7 +57,8 @@ def _run(compiled, *args):
     return out, time.perf_counter() - t0
 
 
-MASS_SHIFT = 0.45  # m, the guides' shift (the optima move the mass about 0.35 m; at 0.33 one guide lost its manoeuvre)
+# The guides' shift (m): the optima move the mass about 0.35 m; at 0.33 one guide lost its manoeuvre.
+MASS_SHIFT = 0.45
 MANOEUVRES = {"front, front": (1, 1), "front, back": (1, -1), "back, front": (-1, 1), "back, back": (-1, -1)}
 
 
@@ -96,11 +97,12 @@ def _mass_at_hairpins(solution) -> list[float]:
 def solve(quick: bool = False, progress=print) -> dict:
     """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
 
-    Both problems have several local minima, one per manoeuvre of the movable mass at the two
-    hairpins (to the front or to the back at each, `MANOEUVRES`): from zero controls PRONTO
-    stops 1.6% above the best one found and IPOPT 3.3%, and white-noise guesses reach the best
-    one rarely (2 of 24 on the 351-point grid, `benchmarks/random_starts.py`). So the standard problem is solved from
-    zero controls and from each manoeuvre: first the guide problem whose reference asks for it
+    The local minima found are manoeuvres of the movable mass at the two hairpins (to the front
+    or to the back at each, `MANOEUVRES`), and worse ones that leave it near the centre: from
+    zero controls PRONTO stops 1.6% above the best one found and IPOPT 3.3%, and white-noise
+    guesses reach the best one rarely (2 of 24 on the 351-point grid,
+    `benchmarks/random_starts.py`). So the standard problem is solved from zero controls and
+    from each manoeuvre: first the guide problem whose reference asks for it
     (`viv.Reference`, mass shifted by `MASS_SHIFT` at each hairpin) from zero controls, then the
     real problem from the guide's optimum; all by one compiled Newton solve (exact Hessian),
     the cheapest optimum kept. The sensitivity problem's best manoeuvre is not the standard
@@ -124,7 +126,8 @@ def solve(quick: bool = False, progress=print) -> dict:
         sol, run_s = _run(solve_standard, standard, guides[name].trajectory.us, cfg["max_steps"])
         runs[name] = (sol, guide_s + run_s)
     names = list(runs)
-    best = names[_cheapest_first([runs[k][0] for k in names])[0]]
+    ranked = [names[i] for i in _cheapest_first([runs[k][0] for k in names])]
+    best = ranked[0]
     out["multistart"] = {
         "starts": names, "costs": _converged_costs([runs[k][0] for k in names]),
         "iterations": [int(runs[k][0].stats.iterations) for k in names],
@@ -138,8 +141,7 @@ def solve(quick: bool = False, progress=print) -> dict:
     out["standard"] = (sol, compile_s, run_s)
     progress(f"  best: {best}, {float(sol.cost):.6f} ({int(sol.stats.iterations)} iterations, "
              f"{run_s:.2f} s with its guide, compile {compile_s:.1f} s)")
-    manoeuvres = list(MANOEUVRES)
-    starts = [manoeuvres[i] for i in _cheapest_first([runs[k][0] for k in manoeuvres])][:cfg["sensitivity_starts"]]
+    starts = [k for k in ranked if k in MANOEUVRES][:cfg["sensitivity_starts"]]
     progress(f"sensitivity problem: warm starts from the standard optima of {starts}")
     solve_sensitive, compile_s = _compile(_solve, sensitive, zeros, cfg["max_steps"])
     warm = {k: _run(solve_sensitive, sensitive, runs[k][0].trajectory.us, cfg["max_steps"]) for k in starts}
