@@ -10,14 +10,15 @@ Their rows for q_d are solved for the dynamic accelerations,
 
     M_dd q_d'' = Q - [C q' - dL/dq]_d - M_dk a_k,
 
-with an (unrolled) Cholesky factor of the positive definite block M_dd. Every derivative comes from JAX
+with an (unrolled) Cholesky factor of the positive definite block M_dd (`spd_solve`, whose
+derivative rule re-uses the solve). Every derivative comes from JAX
 (the mass matrix is the Hessian of L in q'), so the result is jit-, vmap- and grad-friendly.
 """
 
 import jax
 import jax.numpy as jnp
 
-from ._linalg import cholesky_solve
+from ._linalg import spd_solve
 
 
 def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0):
@@ -45,7 +46,7 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0):
         _, C_qdot = jax.jvp(lambda q: momentum(q, qdot), (q,), (qdot,))
         a_k = u[u.shape[0] - n_kinematic:]
         rhs = force(t, q, qdot, u, params) - (C_qdot - dL_dq)[:nd] - M[:nd, nd:] @ a_k
-        a_d, _ = cholesky_solve(M[:nd, :nd], rhs)
+        a_d = spd_solve(M[:nd, :nd], rhs)
         return jnp.concatenate([qdot, a_d, a_k])
 
     return dynamics

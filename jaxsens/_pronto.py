@@ -27,7 +27,7 @@ from ._continuous_descent import continuous_descent
 from ._linearize import costate, lagrangian_weights, linearize, metric_weights
 from ._problem import Problem
 from ._projection import projection
-from ._riccati import lq_solve, riccati
+from ._riccati import LQSolution, lq_solve, riccati
 from ._search import Armijo
 from ._solution import RESULTS, Solution, Stats
 from ._trajectory import Trajectory
@@ -74,6 +74,7 @@ class _State(eqx.Module):
     step: jax.Array
     result: RESULTS
     done: jax.Array
+    projected: jax.Array
     stats: Stats
 
 
@@ -153,38 +154,48 @@ def _regulator_gains(problem, trajectory, lin, regulator):
     return -jnp.concatenate([K, K[-1:]])
 
 
+def _zero_descent(lin) -> LQSolution:
+    """The zero direction: a line search along it projects the current curve."""
+    K, n, m = lin.B.shape
+    dtype = lin.A.dtype
+    return LQSolution(K=jnp.zeros((K, m, n), dtype), kappa=jnp.zeros((K, m), dtype),
+                      z=jnp.zeros((K + 1, n), dtype), v=jnp.zeros((K, m), dtype), ok=jnp.array(True))
+
+
 def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regulator, search,
              max_steps, first_order_steps, tol, verbose) -> _State:
     """PRONTO's iterations from `guess` (steps 1-5 of the module docstring), as one bounded
-    `while_loop` of `loop_kind`, "lax" or "bounded" (differentiable in both modes)."""
-    lin0 = linearize(problem, guess)
-    gains0 = _regulator_gains(problem, guess, lin0, regulator)
-    trajectory, cost = projection(problem, guess.xs, guess.us, gains0)
+    `while_loop` of `loop_kind`, "lax" or "bounded" (differentiable in both modes).
 
-    zeros = jnp.zeros(max_steps, cost.dtype)
+    The loop's first pass projects the guess: a line search along the zero direction from
+    an infinite cost, with the regulator linearized along the guess. So the linearization, the
+    regulator and the projection each appear once in the traced loop (they dominate the
+    compile time of a solve)."""
+    zeros = jnp.zeros(max_steps, guess.xs.dtype)
     stats = Stats(
-        iterations=jnp.array(0),
-        cost=jnp.full(max_steps + 1, jnp.nan, cost.dtype).at[0].set(cost),
+        iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, guess.xs.dtype),
         dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(max_steps, int), curvature=zeros,
     )
-    finite = jnp.isfinite(cost)
-    init = _State(trajectory, cost, jnp.array(0), RESULTS.where(finite, RESULTS.successful, RESULTS.nonfinite),
-                  ~finite, stats)
+    init = _State(guess, jnp.array(jnp.inf, guess.xs.dtype), jnp.array(0), RESULTS.successful,
+                  jnp.array(False), jnp.array(False), stats)
+
+    def newton_or_first(s, lin, gains):
+        if order == 2 and first_order_steps > 0:
+            return jax.lax.cond(
+                s.step < first_order_steps,
+                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2],
+                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind)[:2],
+            )
+        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
+                        descent)[:2]
 
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
-        if order == 2 and first_order_steps > 0:
-            desc, tau, _ = jax.lax.cond(
-                s.step < first_order_steps,
-                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind),
-                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind),
-            )
-        else:
-            desc, tau, _ = _descent(problem, s.trajectory, lin, order, metric, hessian, gains,
-                                    loop_kind, descent)
+        desc, tau = jax.lax.cond(s.projected, lambda: newton_or_first(s, lin, gains),
+                                 lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)))
         dh = _dh_zeta(lin, desc)
-        converged = -dh < tol
+        converged = s.projected & (-dh < tol)
 
         found = search(lambda gamma: _trial(problem, s.trajectory, desc, gains, gamma), s.cost, dh,
                        loop_kind)
@@ -193,28 +204,32 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         cost = jnp.where(take, found.cost, s.cost)
         result = RESULTS.where(converged | take, RESULTS.successful, RESULTS.line_search_failed)
         result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
-        result = RESULTS.where(jnp.isfinite(dh), result, RESULTS.nonfinite)
+        result = RESULTS.where(jnp.isfinite(dh) & (s.projected | take), result, RESULTS.nonfinite)
         i = s.step
+        descended = s.projected & take
+        record = lambda history, value: history.at[i].set(jnp.where(s.projected, value, history[i]))
         stats = Stats(
-            iterations=i + take.astype(int),
-            cost=s.stats.cost.at[i + 1].set(jnp.where(take, cost, jnp.nan)),
-            dh_zeta=s.stats.dh_zeta.at[i].set(dh),
-            step=s.stats.step.at[i].set(jnp.where(take, found.step, 0.0)),
-            backtracks=s.stats.backtracks.at[i].set(found.backtracks),
-            curvature=s.stats.curvature.at[i].set(tau),
+            iterations=i + descended.astype(int),
+            cost=s.stats.cost.at[jnp.where(s.projected, i + 1, 0)].set(jnp.where(take, cost, jnp.nan)),
+            dh_zeta=record(s.stats.dh_zeta, dh),
+            step=record(s.stats.step, jnp.where(take, found.step, 0.0)),
+            backtracks=record(s.stats.backtracks, found.backtracks),
+            curvature=record(s.stats.curvature, tau),
         )
         if verbose:
-            jax.debug.print(
-                "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
-                i=i, c=cost, d=dh, g=found.step, o=tau,
+            jax.lax.cond(
+                s.projected,
+                lambda: jax.debug.print(
+                    "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
+                    i=i, c=cost, d=dh, g=found.step, o=tau),
+                lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=found.cost),
             )
-        done = ~take
-        return _State(trajectory, cost, i + take.astype(int), result, done, stats)
+        return _State(trajectory, cost, i + descended.astype(int), result, ~take, s.projected | take, stats)
 
     def cond(s: _State):
-        return ~s.done & (s.step < max_steps)
+        return ~s.done & ((s.step < max_steps) | ~s.projected)
 
-    return eqxi.while_loop(cond, body, init, max_steps=max_steps, kind=loop_kind)
+    return eqxi.while_loop(cond, body, init, max_steps=max_steps + 1, kind=loop_kind)
 
 
 @eqx.filter_jit

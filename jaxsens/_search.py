@@ -10,6 +10,7 @@ finite (the closed loop blew up) is rejected like any other.
 
 import equinox as eqx
 import equinox.internal as eqxi
+import jax
 import jax.numpy as jnp
 
 
@@ -54,10 +55,13 @@ class Armijo(eqx.Module):
 
         def body(carry):
             gamma, i, _, _ = carry
-            gamma = gamma * self.beta
-            return (gamma, i + 1, *trial(gamma))
+            i = i + 1
+            gamma = jnp.where(i == 0, gamma, gamma * self.beta)
+            return (gamma, i, *trial(gamma))
 
-        gamma0 = jnp.ones_like(cost)
-        init = (gamma0, jnp.array(0), *trial(gamma0))
-        gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks, kind=loop_kind)
+        # The first trial (gamma = 1) runs in the loop too, so `trial` is traced once.
+        untried = jax.tree.map(lambda s: jnp.full(s.shape, jnp.inf, s.dtype), jax.eval_shape(trial, cost))
+        init = (jnp.ones_like(cost), jnp.array(-1), *untried)
+        gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks + 1,
+                                            kind=loop_kind)
         return SearchResult(traj, c, gamma, i, accepted(gamma, c))
