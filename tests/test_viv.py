@@ -154,3 +154,22 @@ def test_reference_is_the_desired_path_plus_the_mass_guide():
     assert abs(float(guide(0.0)[3])) < 1e-12 and abs(float(guide(viv.T_FINAL)[3])) < 1e-12
     with pytest.raises(ValueError, match="mass_shift"):
         viv.Reference((0.3,))
+
+
+def test_spd_solve_derivatives_match_lapack_solve_to_third_order():
+    from jaxsens._linalg import spd_solve
+
+    rng = np.random.default_rng(3)
+    G, H = jnp.asarray(rng.normal(size=(2, 3, 3)))
+    b0, b1 = jnp.asarray(rng.normal(size=(2, 3)))
+
+    def system(theta):  # an SPD matrix and a right-hand side, both nonlinear in theta
+        A = G + jnp.sin(theta[0]) * H
+        return A @ A.T + (1.0 + theta[1] ** 2) * jnp.eye(3), b0 * jnp.cos(theta[1]) + b1 * theta[0] ** 2
+
+    ours = lambda theta: spd_solve(*system(theta))
+    lapack = lambda theta: jnp.linalg.solve(*system(theta))
+    theta = jnp.array([0.3, -0.7])
+    third = lambda f: jax.jacfwd(jax.jacrev(jax.jacfwd(f)))
+    for derivative in (lambda f: f, jax.jacfwd, jax.jacrev, third):
+        np.testing.assert_allclose(derivative(ours)(theta), derivative(lapack)(theta), rtol=1e-10, atol=1e-12)

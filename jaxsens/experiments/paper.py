@@ -13,7 +13,9 @@ A rollout that goes non-finite or leaves the path by more than `DIVERGED_M` is f
 diverged: reported as such, never plotted as a number.
 """
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
@@ -118,13 +120,24 @@ def solve(quick: bool = False, progress=print) -> dict:
     progress(f"standard problem ({N} grid points): Newton solves from zero controls and from "
              f"{len(MANOEUVRES)} manoeuvres of the mass (guide problem, then the real one)")
     t0 = time.perf_counter()
+    # The sensitivity solve is built in a thread while the standard one is built and run, and
+    # independent solves run side by side: XLA compiles and runs outside Python's lock, and a
+    # solve keeps about one core busy.
+    builder, pool = ThreadPoolExecutor(1), ThreadPoolExecutor(os.cpu_count() or 1)
+    building = builder.submit(_compile, _solve, sensitive, zeros, cfg["max_steps"])
     solve_standard, compile_s = _compile(_solve, standard, zeros, cfg["max_steps"])
-    runs, guides = {"zero controls": _run(solve_standard, standard, zeros, cfg["max_steps"])}, {}
-    for name, signs in MANOEUVRES.items():
+
+    def manoeuvre(signs):
+        """The guide problem's optimum from zero controls, then the real problem's from it."""
         guide = viv.problem(n_intervals=cfg["n_intervals"], mass_shift=MASS_SHIFT * np.asarray(signs))
-        guides[name], guide_s = _run(solve_standard, guide, zeros, cfg["max_steps"])
-        sol, run_s = _run(solve_standard, standard, guides[name].trajectory.us, cfg["max_steps"])
-        runs[name] = (sol, guide_s + run_s)
+        found, guide_s = _run(solve_standard, guide, zeros, cfg["max_steps"])
+        sol, run_s = _run(solve_standard, standard, found.trajectory.us, cfg["max_steps"])
+        return found, (sol, guide_s + run_s)
+
+    from_zero = pool.submit(_run, solve_standard, standard, zeros, cfg["max_steps"])
+    guided = {name: pool.submit(manoeuvre, signs) for name, signs in MANOEUVRES.items()}
+    runs = {"zero controls": from_zero.result()} | {name: f.result()[1] for name, f in guided.items()}
+    guides = {name: f.result()[0] for name, f in guided.items()}
     names = list(runs)
     ranked = [names[i] for i in _cheapest_first([runs[k][0] for k in names])]
     best = ranked[0]
@@ -143,8 +156,12 @@ def solve(quick: bool = False, progress=print) -> dict:
              f"{run_s:.2f} s with its guide, compile {compile_s:.1f} s)")
     starts = [k for k in ranked if k in MANOEUVRES][:cfg["sensitivity_starts"]]
     progress(f"sensitivity problem: warm starts from the standard optima of {starts}")
-    solve_sensitive, compile_s = _compile(_solve, sensitive, zeros, cfg["max_steps"])
-    warm = {k: _run(solve_sensitive, sensitive, runs[k][0].trajectory.us, cfg["max_steps"]) for k in starts}
+    solve_sensitive, compile_s = building.result()
+    warm = {k: pool.submit(_run, solve_sensitive, sensitive, runs[k][0].trajectory.us, cfg["max_steps"])
+            for k in starts}
+    warm = {k: f.result() for k, f in warm.items()}
+    builder.shutdown()
+    pool.shutdown()
     finals = _converged_costs([warm[k][0] for k in starts])
     best_s = starts[_cheapest_first([warm[k][0] for k in starts])[0]]
     out["multistart"]["sensitivity"] = {"from": starts, "costs": finals, "best": best_s,
@@ -152,7 +169,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     sol_s, run_s = warm[best_s]
     out["sensitivity"] = (sol_s, compile_s, run_s)
     progress(f"  costs {np.round(finals, 4).tolist()}: best {float(sol_s.cost):.6f} (from the {best_s} "
-             f"optimum, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s, compile {compile_s:.1f} s)")
+             f"optimum, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s; built in {compile_s:.1f} s "
+             f"alongside the standard solves)")
     return out
 
 
