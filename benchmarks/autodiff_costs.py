@@ -12,7 +12,9 @@
    forward-over-forward and reverse-over-reverse: compile time, then the median run time.
 3. Where a solve's compile time goes: the reproduction's Newton solve (`paper._solve`) of the
    standard and of the sensitivity problem on the 351-point grid, JAX's tracing and lowering
-   (`.lower`, which JAX's persistent compilation cache cannot skip) apart from XLA's compile.
+   (`.lower`, which JAX's persistent compilation cache cannot skip) apart from XLA's compile,
+   and the size of the lowered program (lines of StableHLO text: unlike the times, it does not
+   depend on the machine's load).
 """
 
 import statistics
@@ -85,8 +87,10 @@ def trace_and_compile(n_intervals=350):
         t1 = time.perf_counter()
         lowered.compile()
         t2 = time.perf_counter()
+        lines = len(lowered.as_text().splitlines())
         print(f"Newton solve, {'sensitivity' if sensitivity else 'standard'} problem, {n_intervals + 1} points: "
-              f"trace and lower {t1 - t0:.0f} s, XLA compile {t2 - t1:.0f} s", flush=True)
+              f"trace and lower {t1 - t0:.0f} s, XLA compile {t2 - t1:.0f} s, {lines} lines of StableHLO",
+              flush=True)
 
 
 if __name__ == "__main__":
