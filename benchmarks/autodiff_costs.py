@@ -15,6 +15,8 @@
    (`.lower`, which JAX's persistent compilation cache cannot skip) apart from XLA's compile,
    and the size of the lowered program (lines of StableHLO text: unlike the times, it does not
    depend on the machine's load).
+4. The same size for the pieces per grid point: the dynamics f, the sensitivity dynamics
+   fbar, its Jacobian and the Hessian of lambda' fbar (what the exact Newton step needs).
 """
 
 import statistics
@@ -76,6 +78,27 @@ def hessian_compile(n_intervals=140):
               f"compile {compile_s:.0f} s, run {1e3 * run_s:.0f} ms", flush=True)
 
 
+def graph_sizes(batch=560):
+    """Lines of StableHLO of the vehicle's dynamics f, the sensitivity dynamics fbar, its
+    Jacobian, and the Hessian of lambda' fbar in (x, u), each vmapped over `batch` points: how
+    the derivative order, not the grid, sets the size of what XLA compiles."""
+    from jaxsens._sensitivity import augment_sensitivity
+
+    p = viv.Params()
+    fbar = augment_sensitivity(viv.dynamics, lambda q: q.mu)
+    key = jax.random.PRNGKey(0)
+    xb, nu = 0.1 * jax.random.normal(key, (batch, 16)), jax.random.normal(key, (batch, 16))
+    u = jnp.full((batch, 3), 0.1)
+    weighted = lambda w, nu: nu @ fbar(0.0, w[:16], w[16:], p)
+    parts = {"f": lambda xb, u, nu: viv.dynamics(0.0, xb[:8], u, p),
+             "fbar": lambda xb, u, nu: fbar(0.0, xb, u, p),
+             "Jacobian of fbar": lambda xb, u, nu: jax.jacfwd(lambda xb: fbar(0.0, xb, u, p))(xb),
+             "Hessian of lambda' fbar": lambda xb, u, nu: jax.hessian(weighted)(jnp.concatenate([xb, u]), nu)}
+    sizes = {name: len(jax.jit(jax.vmap(fn)).lower(xb, u, nu).as_text().splitlines()) for name, fn in parts.items()}
+    print("lines of StableHLO, per-point functions vmapped over the grid: "
+          + ", ".join(f"{name} {lines}" for name, lines in sizes.items()), flush=True)
+
+
 def trace_and_compile(n_intervals=350):
     from jaxsens.experiments import paper
 
@@ -97,3 +120,4 @@ if __name__ == "__main__":
     dynamics_cost()
     hessian_compile()
     trace_and_compile()
+    graph_sizes()
