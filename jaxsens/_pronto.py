@@ -170,7 +170,8 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
     The loop's first pass projects the guess: a line search along the zero direction from
     an infinite cost, with the regulator linearized along the guess. So the linearization, the
     regulator and the projection each appear once in the traced loop (they dominate the
-    compile time of a solve)."""
+    compile time of a solve). A guess whose projection is not finite costs the search's
+    backtracks before the solve stops with `RESULTS.nonfinite`."""
     zeros = jnp.zeros(max_steps, guess.xs.dtype)
     stats = Stats(
         iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, guess.xs.dtype),
