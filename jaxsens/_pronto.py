@@ -74,7 +74,6 @@ class _State(eqx.Module):
     step: jax.Array
     result: RESULTS
     done: jax.Array
-    projected: jax.Array
     stats: Stats
 
 
@@ -178,9 +177,13 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(max_steps, int), curvature=zeros,
     )
     init = _State(guess, jnp.array(jnp.inf, guess.xs.dtype), jnp.array(0), RESULTS.successful,
-                  jnp.array(False), jnp.array(False), stats)
+                  jnp.array(False), stats)
 
-    def newton_or_first(s, lin, gains):
+    def projected(s: _State):
+        # Only the first pass starts from an infinite cost; every accepted cost is finite.
+        return jnp.isfinite(s.cost)
+
+    def direction(s, lin, gains):
         if order == 2 and first_order_steps > 0:
             return jax.lax.cond(
                 s.step < first_order_steps,
@@ -193,10 +196,11 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
-        desc, tau = jax.lax.cond(s.projected, lambda: newton_or_first(s, lin, gains),
-                                 lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)))
+        first_pass = ~projected(s)
+        desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
+                                 lambda: direction(s, lin, gains))
         dh = _dh_zeta(lin, desc)
-        converged = s.projected & (-dh < tol)
+        converged = ~first_pass & (-dh < tol)
 
         found = search(lambda gamma: _trial(problem, s.trajectory, desc, gains, gamma), s.cost, dh,
                        loop_kind)
@@ -205,13 +209,13 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         cost = jnp.where(take, found.cost, s.cost)
         result = RESULTS.where(converged | take, RESULTS.successful, RESULTS.line_search_failed)
         result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
-        result = RESULTS.where(jnp.isfinite(dh) & (s.projected | take), result, RESULTS.nonfinite)
+        result = RESULTS.where(jnp.isfinite(dh) & (take | ~first_pass), result, RESULTS.nonfinite)
         i = s.step
-        descended = s.projected & take
-        record = lambda history, value: history.at[i].set(jnp.where(s.projected, value, history[i]))
+        step = i + (take & ~first_pass).astype(int)
+        record = lambda history, value: history.at[i].set(jnp.where(first_pass, history[i], value))
         stats = Stats(
-            iterations=i + descended.astype(int),
-            cost=s.stats.cost.at[jnp.where(s.projected, i + 1, 0)].set(jnp.where(take, cost, jnp.nan)),
+            iterations=step,
+            cost=s.stats.cost.at[jnp.where(first_pass, 0, i + 1)].set(jnp.where(take, cost, jnp.nan)),
             dh_zeta=record(s.stats.dh_zeta, dh),
             step=record(s.stats.step, jnp.where(take, found.step, 0.0)),
             backtracks=record(s.stats.backtracks, found.backtracks),
@@ -219,16 +223,16 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         )
         if verbose:
             jax.lax.cond(
-                s.projected,
+                first_pass,
+                lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=found.cost),
                 lambda: jax.debug.print(
                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                     i=i, c=cost, d=dh, g=found.step, o=tau),
-                lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=found.cost),
             )
-        return _State(trajectory, cost, i + descended.astype(int), result, ~take, s.projected | take, stats)
+        return _State(trajectory, cost, step, result, ~take, stats)
 
     def cond(s: _State):
-        return ~s.done & ((s.step < max_steps) | ~s.projected)
+        return ~s.done & ((s.step < max_steps) | ~projected(s))
 
     return eqxi.while_loop(cond, body, init, max_steps=max_steps + 1, kind=loop_kind)
 

@@ -59,7 +59,8 @@ class Armijo(eqx.Module):
             gamma = jnp.where(i == 0, gamma, gamma * self.beta)
             return (gamma, i, *trial(gamma))
 
-        # The first trial (gamma = 1) runs in the loop too, so `trial` is traced once.
+        # The first trial (gamma = 1) runs in the loop too, so `trial` appears once in the compiled
+        # program (`eval_shape` only traces it for the placeholder's shapes).
         untried = jax.tree.map(lambda s: jnp.full(s.shape, jnp.inf, s.dtype), jax.eval_shape(trial, cost))
         init = (jnp.ones_like(cost), jnp.array(-1), *untried)
         gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks + 1,
