@@ -14,32 +14,61 @@ are the discrete linearization that PRONTO's LQ subproblems use.
 from typing import ClassVar
 
 import diffrax
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 
-_rk4_tableau = diffrax.ButcherTableau(
-    c=np.array([0.5, 0.5, 1.0]),
-    b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
-    b_error=np.zeros(4),
-    a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
-)
+class RK4(diffrax.AbstractSolver):
+    """The classical fourth-order Runge-Kutta method, as a diffrax solver (fixed steps only):
 
+        k_i = f(t0 + c_i h, y0 + h sum_{j<i} a_ij k_j),   y1 = y0 + h sum_i b_i k_i,
 
-class RK4(diffrax.AbstractERK):
-    """The classical fourth-order Runge-Kutta method, as a diffrax solver (fixed steps only).
-
-    Its stages run in a `"bounded"` loop, which supports forward- and reverse-mode autodiff
-    (pass `scan_kind="bounded"` to other diffrax Runge-Kutta solvers used with jaxsens).
+    c = (0, 1/2, 1/2, 1), a_21 = a_32 = 1/2, a_43 = 1, b = (1, 2, 2, 1) / 6. Its four stages run
+    in one `jax.lax.scan` over the stage index, which JAX differentiates in both modes and, in
+    forward-over-reverse (`jax.hessian`), traces once per transformation: on the vehicle's
+    sensitivity problem the exact Newton Hessian traces in under half the time it took through
+    diffrax's `AbstractERK` stage loop (a bounded `while_loop`), to a program of about the
+    same size and the same values. Other diffrax Runge-Kutta
+    solvers work with jaxsens too when built with `scan_kind="bounded"` (forward- and
+    reverse-mode autodiff). Dense output is linear between the step's ends.
     """
 
-    scan_kind: str | None = "bounded"
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
 
-    tableau: ClassVar[diffrax.ButcherTableau] = _rk4_tableau
-    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
+    a: ClassVar = np.array([[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]])
+    b: ClassVar = np.array([1, 2, 2, 1]) / 6
+    c: ClassVar = np.array([0, 0.5, 0.5, 1])
 
     def order(self, terms):
         return 4
+
+    def init(self, terms, t0, t1, y0, args):
+        return None
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del solver_state, made_jump
+        control = terms.contr(t0, t1)
+        h = t1 - t0
+
+        def combine(weights, ks):
+            # y0 + sum_j weights_j k_j, leaf by leaf (k_j = h f(...): `vf_prod` with the control)
+            return jax.tree.map(
+                lambda y, k: y + jnp.tensordot(jnp.asarray(weights, k.dtype), k, axes=1), y0, ks)
+
+        def stage(ks, i):
+            y = combine(jnp.asarray(self.a)[i], ks)
+            k = terms.vf_prod(t0 + jnp.asarray(self.c)[i] * h, y, args, control)
+            return jax.tree.map(lambda buf, leaf: buf.at[i].set(leaf), ks, k), None
+
+        ks = jax.tree.map(lambda y: jnp.zeros((4, *jnp.shape(y)), jnp.result_type(y)), y0)
+        ks, _ = jax.lax.scan(stage, ks, jnp.arange(4))
+        y1 = combine(self.b, ks)
+        return y1, None, dict(y0=y0, y1=y1), None, diffrax.RESULTS.successful
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
 
 
 def interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running=None):
