@@ -90,6 +90,15 @@ def _problems(cfg) -> dict:
             "sensitivity": viv.problem(sensitivity=True, n_intervals=cfg["n_intervals"])}
 
 
+def _sensitivity_guess(problem, solution) -> Trajectory:
+    """The standard optimum `solution` as a trajectory of the sensitivity `problem`: its
+    controls simulated open loop with dX/dmu, so the solve's first iterate is that optimum
+    (to rounding) with its own sensitivity."""
+    tr = solution.trajectory
+    curve = Trajectory(tr.ts, jnp.broadcast_to(problem.x0, (tr.ts.shape[0], problem.n)), tr.us)
+    return rollout(problem.dynamics, curve, None, problem.params, x0=problem.x0)
+
+
 def _mass_at_hairpins(solution) -> list[float]:
     """Mc (m) at the middle of each hairpin: which manoeuvre a solve ended in."""
     tr = solution.trajectory
@@ -109,7 +118,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     real problem from the guide's optimum; all by one compiled Newton solve (exact Hessian),
     the cheapest optimum kept. The sensitivity problem's best manoeuvre is not the standard
     problem's, so it is solved from each manoeuvre's standard optimum (the
-    `config(quick)["sensitivity_starts"]` cheapest manoeuvres), the cheapest kept.
+    `config(quick)["sensitivity_starts"]` cheapest manoeuvres) taken whole, states and
+    sensitivity included (`_sensitivity_guess`), the cheapest kept.
     """
     cfg = config(quick)
     problems = _problems(cfg)
@@ -124,7 +134,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     # independent solves run side by side: XLA compiles and runs outside Python's lock, and a
     # solve keeps about one core busy.
     builder, pool = ThreadPoolExecutor(1), ThreadPoolExecutor(os.cpu_count() or 1)
-    building = builder.submit(_compile, _solve, sensitive, zeros, cfg["max_steps"])
+    like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
+    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"])
     solve_standard, compile_s = _compile(_solve, standard, zeros, cfg["max_steps"])
 
     def manoeuvre(signs):
@@ -156,10 +167,17 @@ def solve(quick: bool = False, progress=print) -> dict:
              f"{run_s:.2f} s with its guide, compile {compile_s:.1f} s)")
     starts = [k for k in ranked if k in MANOEUVRES][:cfg["sensitivity_starts"]]
     progress(f"sensitivity problem: warm starts from the standard optima of {starts}")
+    # While the sensitivity solve builds, the sweeps compile on the standard optimum (the
+    # sensitivity optimum's nominal part has the same shapes, so `evaluate` finds them compiled).
+    warming = pool.submit(_compile_evaluation, nominal(sol), cfg)
     solve_sensitive, compile_s = building.result()
-    warm = {k: pool.submit(_run, solve_sensitive, sensitive, runs[k][0].trajectory.us, cfg["max_steps"])
-            for k in starts}
+
+    def warm_start(k):
+        return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"])
+
+    warm = {k: pool.submit(warm_start, k) for k in starts}
     warm = {k: f.result() for k, f in warm.items()}
+    warming.result()
     builder.shutdown()
     pool.shutdown()
     finals = _converged_costs([warm[k][0] for k in starts])
@@ -205,12 +223,13 @@ def gains(trajectory: Trajectory, feedback: str):
     scale = FEEDBACK[feedback]
     if scale is None:
         return jnp.zeros((trajectory.ts.shape[0], 3, 8), trajectory.xs.dtype)
-    K = _tvlqr(trajectory, scale)
+    K = _tvlqr(trajectory, jnp.asarray(scale, trajectory.xs.dtype))
     return K * PARTIAL_MASK if feedback == "partial" else K
 
 
 @eqx.filter_jit
 def _tvlqr(trajectory, scale):
+    # `scale` is an array, so one compiled design serves every gain level
     return tvlqr(viv.dynamics, trajectory, viv.Q, scale * viv.R, viv.P, viv.Params())
 
 
@@ -226,6 +245,13 @@ def sweep(trajectory: Trajectory, K, ratios):
         return l2_error(sim, trajectory, (0, 1)), l2_error(sim, trajectory), diverged, sim.xs[:, :2]
 
     return jax.vmap(one)(ratios)
+
+
+def _compile_evaluation(trajectory: Trajectory, cfg: dict):
+    """Compile `evaluate`'s feedback design and sweeps along `trajectory` (by running them once)."""
+    K = gains(trajectory, "medium")
+    for ratios in (jnp.linspace(0.55, 1.75, cfg["n_ratios"]), jnp.asarray(RATIOS_FIG1)):
+        jax.block_until_ready(sweep(trajectory, K, ratios))
 
 
 def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
