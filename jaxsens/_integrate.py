@@ -25,13 +25,12 @@ class RK4(diffrax.AbstractSolver):
         k_i = f(t0 + c_i h, y0 + h sum_{j<i} a_ij k_j),   y1 = y0 + h sum_i b_i k_i,
 
     c = (0, 1/2, 1/2, 1), a_21 = a_32 = 1/2, a_43 = 1, b = (1, 2, 2, 1) / 6. Its four stages run
-    in one `jax.lax.scan` over the stage index, which JAX differentiates in both modes and, in
-    forward-over-reverse (`jax.hessian`), traces once per transformation: on the vehicle's
-    sensitivity problem the exact Newton Hessian traces in under half the time it took through
-    diffrax's `AbstractERK` stage loop (a bounded `while_loop`), to a program of about the
-    same size and the same values. Other diffrax Runge-Kutta
-    solvers work with jaxsens too when built with `scan_kind="bounded"` (forward- and
-    reverse-mode autodiff). Dense output is linear between the step's ends.
+    in one `jax.lax.scan` over the stage index, which JAX differentiates in both modes: on the
+    vehicle's sensitivity problem the exact Newton Hessian traces in under half the time it took
+    through diffrax's `AbstractERK` stage loop (a bounded `while_loop`), to a program of about
+    the same size and the same values. Other diffrax Runge-Kutta solvers work with jaxsens too
+    when built with `scan_kind="bounded"` (forward- and reverse-mode autodiff). Dense output is
+    linear between the step's ends.
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm

@@ -263,8 +263,8 @@ def pronto(
       feasible one is its own projection) or a control sequence of shape (N, m), which is
       the curve (x0 held at every grid point, the controls) projected: the regulator along
       that curve pulls the state towards x0, so a control guess starts from neither its own
-      open-loop rollout nor, in general, near it. To start from a known feasible trajectory,
-      pass it whole (e.g. `rollout(dynamics, ..., None, params)` of the controls).
+      open-loop rollout nor, in general, near it. To start from that rollout, pass it (the
+      `Trajectory` that `rollout(dynamics, curve, None, params)` returns).
     - `order`: 1 (the paper's first-order step) or 2 (Newton's step; where its model is not
       positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
       the first-order step; `Solution.stats.curvature` records tau).
