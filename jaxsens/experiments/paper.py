@@ -94,8 +94,7 @@ def _sensitivity_guess(problem, solution) -> Trajectory:
     """The standard optimum `solution` as a trajectory of the sensitivity `problem`: its
     controls simulated open loop with dX/dmu, so the solve's first iterate is that optimum
     (to rounding) with its own sensitivity."""
-    tr = solution.trajectory
-    curve = Trajectory(tr.ts, jnp.broadcast_to(problem.x0, (tr.ts.shape[0], problem.n)), tr.us)
+    curve = _pronto._as_guess(problem, solution.trajectory.us)  # x0 held, the controls
     return rollout(problem.dynamics, curve, None, problem.params, x0=problem.x0)
 
 
