@@ -79,12 +79,34 @@ def _implicit_jvp(primals, tangents, *, solve):
     return final, t_final
 
 
+@eqx.filter_custom_jvp
+def carried(value, *args, fn):
+    """`value`, which the solver computed as `fn(*args)` (at its last iterate), with the tangent
+    of `fn(*args)`: the same derivative as calling `fn` again, without tracing it into the primal
+    program."""
+    return value
+
+
+@carried.def_jvp
+def _carried_jvp(primals, tangents, *, fn):
+    value, *args = primals
+    _, *t_args = tangents
+    dyn, static = eqx.partition(args, eqx.is_inexact_array)
+    _, t_value = jax.jvp(lambda dyn: fn(*eqx.combine(dyn, static)), (dyn,), (_zeros_for_none(dyn, t_args),))
+    return value, t_value
+
+
+def _zeros_for_none(primals, tangents):
+    """The tangents with each symbolic zero (None) made an array of zeros."""
+    return jtu.tree_map(lambda x, t: jnp.zeros_like(x) if t is None else t, primals, tangents)
+
+
 def optimum_tangent(problem, trajectory: Trajectory, t_problem):
     """The tangent (dxs, dus, dcost) of the optimal `trajectory` along the tangent `t_problem`
     of the problem's floating-point arrays (None for a zero tangent), by the LQ problem of the
     module docstring."""
     dyn, static = eqx.partition(problem, eqx.is_inexact_array)
-    t_dyn = jtu.tree_map(lambda x, t: jnp.zeros_like(x) if t is None else t, dyn, t_problem)
+    t_dyn = _zeros_for_none(dyn, t_problem)
     n = trajectory.n
     lin = linearize(problem, trajectory)
     lam = costate(lin)[1:]

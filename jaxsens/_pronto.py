@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import jax.tree_util as jtu
 
-from ._adjoint import AbstractAdjoint, ImplicitAdjoint
+from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried
 from ._continuous_descent import continuous_descent
 from ._linearize import costate, lagrangian_weights, linearize, metric_weights
 from ._problem import Problem
@@ -70,6 +70,7 @@ class Regulator(eqx.Module):
 
 class _State(eqx.Module):
     trajectory: Trajectory
+    gains: jax.Array  # the regulator along the last trajectory the loop linearized
     cost: jax.Array
     step: jax.Array
     result: RESULTS
@@ -145,12 +146,18 @@ def _trial(problem, trajectory, desc, gains, gamma):
 
 
 def _regulator_gains(problem, trajectory, lin, regulator):
+    """K_r along `trajectory` (linearized as `lin`), shape (N, m, n)."""
     if regulator.method == "continuous":
         return tvlqr(problem.dynamics, trajectory, regulator.Q, regulator.R, regulator.P,
                      problem.params, method="continuous")
     W, WP = regulator.weights(problem, trajectory)
     K, _, _ = riccati(lin.A, lin.B, W, WP)
     return -jnp.concatenate([K, K[-1:]])
+
+
+def _gains_along(problem, xs, us, *, regulator):
+    trajectory = Trajectory(problem.ts, xs, us)
+    return _regulator_gains(problem, trajectory, linearize(problem, trajectory), regulator)
 
 
 def _zero_descent(lin) -> LQSolution:
@@ -169,15 +176,17 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
     The loop's first pass projects the guess: a line search along the zero direction from
     an infinite cost, with the regulator linearized along the guess. So the linearization, the
     regulator and the projection each appear once in the traced loop (they dominate the
-    compile time of a solve). A guess whose projection is not finite costs the search's
+    compile time of a solve), and once in the solve: the loop carries its last regulator
+    gains out (`Solution.gains`). A guess whose projection is not finite costs the search's
     backtracks before the solve stops with `RESULTS.nonfinite`."""
     zeros = jnp.zeros(max_steps, guess.xs.dtype)
     stats = Stats(
         iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, guess.xs.dtype),
         dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(max_steps, int), curvature=zeros,
     )
-    init = _State(guess, jnp.array(jnp.inf, guess.xs.dtype), jnp.array(0), RESULTS.successful,
-                  jnp.array(False), stats)
+    N, n, m = guess.xs.shape[0], guess.n, guess.m
+    init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
+                  jnp.array(0), RESULTS.successful, jnp.array(False), stats)
 
     def projected(s: _State):
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
@@ -229,7 +238,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                     i=i, c=cost, d=dh, g=found.step, o=tau),
             )
-        return _State(trajectory, cost, step, result, ~take, stats)
+        return _State(trajectory, gains, cost, step, result, ~take, stats)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))
@@ -311,8 +320,10 @@ def pronto(
                         first_order_steps=first_order_steps, tol=tol, verbose=verbose)
     final = adjoint.apply(solve, problem, guess)
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
-    lin = linearize(problem, final.trajectory)
-    gains = _regulator_gains(problem, final.trajectory, lin, regulator)
+    # The loop's last gains, differentiated as the gains along the final trajectory: their
+    # value is that (unless the solve stopped at max_steps), without tracing it again.
+    along = jtu.Partial(_gains_along, regulator=regulator)
+    gains = carried(final.gains, problem, final.trajectory.xs, final.trajectory.us, fn=along)
     sol = Solution(final.trajectory, gains, final.cost, result, final.stats)
     if throw:
         sol = result.error_if(sol, result != RESULTS.successful)

@@ -52,8 +52,11 @@ class Solution(eqx.Module):
 
     **Fields:**
     - `trajectory`: the final iterate, a feasible `Trajectory` of the problem's dynamics.
-    - `gains`: the regulator gains K_r(t_k) of the final projection, shape (N, m, n), so that
-      u = mu + K_r (alpha - x) keeps trajectories near it.
+    - `gains`: the regulator gains K_r(t_k) along `trajectory`, shape (N, m, n), so that
+      u = mu + K_r (alpha - x) keeps trajectories near it. They come from the solver's last
+      linearization: if it stopped at `max_steps`, they are the gains along the iterate before
+      the last (whose projection gave `trajectory`). Their derivatives are those of the gains
+      along `trajectory`.
     - `cost`: h(trajectory).
     - `result`: a `RESULTS` code.
     - `stats`: a `Stats` history.

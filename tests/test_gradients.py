@@ -28,8 +28,9 @@ def test_gradient_of_lq_optimal_cost_equals_riccati(adjoint, mode):
 
 
 def _swing_up(theta, guess):
-    """The pendulum swing-up with theta = (g, c, Q[0, 0], theta'(0)): a functional of the
-    optimal controls (so the trajectory's tangent is tested, not only the cost's) and the cost."""
+    """The pendulum swing-up with theta = (g, c, Q[0, 0], theta'(0)): functionals of the
+    optimal controls and of the regulator gains along the optimum (so the tangents of the
+    trajectory and of `Solution.gains` are tested, not only the cost's), and the cost."""
     prob = pendulum_problem(201)
     prob = eqx.tree_at(
         lambda p: (p.params["g"], p.params["c"], p.cost.Q, p.x0), prob,
@@ -37,11 +38,11 @@ def _swing_up(theta, guess):
     )
     sol = js.pronto(prob, guess, order=2, hessian="exact", tol=1e-22, max_steps=30, throw=False)
     weights = jnp.linspace(0.0, 1.0, 201)
-    return jnp.stack([weights @ sol.trajectory.us[:, 0], sol.cost])
+    return jnp.stack([weights @ sol.trajectory.us[:, 0], weights @ sol.gains[:, 0, 0], sol.cost])
 
 
 def test_implicit_gradients_match_finite_differences_of_resolved_problems():
-    """Derivatives in a dynamics parameter, a cost weight and x0, by `jax.jacrev` through the
+    """Derivatives in dynamics parameters, a cost weight and x0, by `jax.jacrev` through the
     implicit adjoint, equal central differences of problems solved again (relative 1e-4)."""
     guess = js.pronto(pendulum_problem(201), jnp.zeros((201, 1)), order=2).trajectory
     theta = jnp.array([9.81, 0.1, 1.0, 0.2])
