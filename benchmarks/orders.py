@@ -4,7 +4,8 @@ From zero controls the two orders take different paths and can end in different 
 of the vehicle's problems (measured on the 351-point grid: 45.6924193 with order 2, 45.6805399
 with order 1, each a minimum: started from the other's optimum, neither moves). So both start
 here from one common point in one basin: Newton PRONTO from the problem's usual start (zero
-controls for the standard problem; the standard optimum's controls for the sensitivity problem)
+controls for the standard problem; for the sensitivity problem, the standard optimum's controls
+simulated with dX/dmu, `Problem.simulate`, as `jaxsens reproduce` starts it)
 stopped at the loose tolerance -Dh.zeta < `START_TOL` (exact Newton steps). From there, to
 -Dh.zeta < `TOL`, each variant of `VARIANTS`:
 
@@ -37,7 +38,6 @@ import numpy as np  # noqa: E402
 import common  # noqa: E402
 import jaxsens  # noqa: E402
 import solve  # noqa: E402
-from jaxsens._pronto import _as_guess  # noqa: E402
 from jaxsens.experiments.paper import _result_name  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
@@ -79,8 +79,10 @@ def jaxsens_orders(n_intervals, sensitivity, variant, repeats, budget_s, start_f
     problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
     if variant == MAKES_START:
         N = n_intervals + 1
-        us = jnp.zeros((N, 3)) if standard_file is None else jnp.asarray(np.load(standard_file)["us"])
-        usual = _as_guess(problem, us)  # the curve pronto makes of a control guess
+        if standard_file is None:  # zero controls, as the curve pronto makes of a control guess
+            usual = jaxsens.Trajectory(problem.ts, jnp.broadcast_to(problem.x0, (N, problem.n)), jnp.zeros((N, 3)))
+        else:
+            usual = problem.simulate(jnp.asarray(np.load(standard_file)["us"]))
         compiled, compile_s = _compiled_solve(problem, usual, variant)
         loose = compiled(problem, usual, jnp.asarray(START_TOL))
         _save(start_file, loose.trajectory)

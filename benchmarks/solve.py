@@ -3,7 +3,9 @@
 Both solve MODEL.md's problems on the same 701-point grid (141 with --quick) and discretization:
 - "solve/standard": the tracking problem, from zero controls;
 - "solve/sensitivity": the sensitivity-augmented problem (state [X, dX/dmu]), warm-started from
-  the controls of the standard optimum (jaxsens: its order-2 optimum's; IPOPT: its own).
+  the standard optimum's controls simulated open loop with dX/dmu (jaxsens: its order-2
+  optimum's, `Problem.simulate`, as `jaxsens reproduce` does; IPOPT: its own optimum's, states
+  from the same rollout).
 
 Implementations (each in its own process, see `common.isolated`):
 - `jaxsens order 2` / `jaxsens order 1`: `jaxsens.pronto(order=2 | 1, throw=False)` under
@@ -58,7 +60,7 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
     if guess_file is None:
         guess = jnp.zeros((n_intervals + 1, 3))
     else:
-        guess = jnp.asarray(np.load(guess_file)["us"])
+        guess = problem.simulate(jnp.asarray(np.load(guess_file)["us"]))
     solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
         problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False))
     compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)

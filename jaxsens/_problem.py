@@ -9,6 +9,7 @@ from jaxtyping import Array, Float, PyTree
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import RK4, interval_flow
 from ._misc import as_pytree_callable
+from ._projection import closed_loop
 from ._trajectory import Trajectory, check_grid
 
 
@@ -91,6 +92,22 @@ class Problem(eqx.Module):
             self.dynamics, self.solver, self.substeps, self.ts[k], self.ts[k + 1], x, u, params,
             running=self.cost.running,
         )
+
+    def simulate(self, us) -> Trajectory:
+        """The feasible trajectory of the controls `us` (N, m) applied open loop from x0,
+        x_{k+1} = Phi_k(x_k, u_k), by the problem's integrator: a guess that `pronto` starts
+        from as it is (it is its own projection).
+
+        **Raises:** `ValueError` if `us` is not of shape (N, m) on the problem's grid."""
+        us = jnp.asarray(us)
+        N = self.ts.shape[0]
+        if us.ndim != 2 or us.shape[0] != N:
+            raise ValueError(f"`us` must have shape (N, m) = ({N}, m) on the problem's grid, got {us.shape}.")
+        xs = jnp.broadcast_to(self.x0, (N, self.n))
+        gains = jnp.zeros((N, us.shape[1], self.n), us.dtype)
+        trajectory, _ = closed_loop(self.dynamics, self.solver, self.substeps, self.ts, self.x0,
+                                    xs, us, gains, self.params)
+        return trajectory
 
     def cost_of(self, trajectory: Trajectory) -> Float[Array, ""]:
         """h(xi) of a feasible trajectory, by the same quadrature as the solver."""

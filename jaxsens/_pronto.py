@@ -15,6 +15,8 @@ first-order step has a continuous-time variant (`descent="continuous"`, `_contin
 derivatives of the solution come from `_adjoint` (implicit at the optimum, or unrolled).
 """
 
+import numbers
+
 import equinox as eqx
 import equinox.internal as eqxi
 import jax
@@ -179,10 +181,11 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
     compile time of a solve), and once in the solve: the loop carries its last regulator
     gains out (`Solution.gains`). A guess whose projection is not finite costs the search's
     backtracks before the solve stops with `RESULTS.nonfinite`."""
-    zeros = jnp.zeros(max_steps, guess.xs.dtype)
+    slots = max(max_steps, 1)  # the per-iteration records; with max_steps=0 one of padding
+    zeros = jnp.zeros(slots, guess.xs.dtype)
     stats = Stats(
         iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, guess.xs.dtype),
-        dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(max_steps, int), curvature=zeros,
+        dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros,
     )
     N, n, m = guess.xs.shape[0], guess.n, guess.m
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
@@ -272,8 +275,8 @@ def pronto(
       feasible one is its own projection) or a control sequence of shape (N, m), which is
       the curve (x0 held at every grid point, the controls) projected: the regulator along
       that curve pulls the state towards x0, so a control guess starts from neither its own
-      open-loop rollout nor, in general, near it. To start from that rollout, pass it (the
-      `Trajectory` that `rollout(dynamics, curve, None, params)` returns).
+      open-loop rollout nor, in general, near it. To start from that rollout, pass
+      `problem.simulate(us)`.
     - `order`: 1 (the paper's first-order step) or 2 (Newton's step; where its model is not
       positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
       the first-order step; `Solution.stats.curvature` records tau).
@@ -287,7 +290,7 @@ def pronto(
       affine and z ODEs integrated by diffrax; `order=1` only).
     - `regulator`: the projection's LQR weights (`Regulator`).
     - `search`: the line search (`Armijo`).
-    - `max_steps`: the most descent iterations.
+    - `max_steps`: the most descent iterations (0: only project the guess).
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
     - `tol`: stop when -Dh(xi).zeta < tol.
@@ -302,6 +305,8 @@ def pronto(
     **Raises:** `ValueError` for a guess of the wrong shape, dynamics of the wrong output shape,
     or a bad `order`/`metric`; with `throw=True`, an error naming the `RESULTS` code.
     """
+    if not isinstance(max_steps, numbers.Integral) or max_steps < 0:
+        raise ValueError(f"`max_steps` must be a non-negative integer (0 projects the guess), got {max_steps!r}.")
     if order not in (1, 2):
         raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
     if metric not in ("cost", "identity"):

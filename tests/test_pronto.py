@@ -40,6 +40,19 @@ def test_every_iterate_is_feasible(problem, max_steps):
     assert np.max(np.abs(defects)) < 1e-6 * np.max(np.abs(sol.trajectory.xs))
 
 
+def test_simulate_is_feasible_and_pronto_starts_from_it_unchanged(problem):
+    """`Problem.simulate(us)` is the open-loop trajectory of `us` (scipy agrees), and `pronto`
+    projects it onto itself, so its first iterate is that trajectory and its cost."""
+    us = 0.5 * jnp.sin(problem.ts)[:, None]
+    simulated = problem.simulate(us)
+    assert np.max(np.abs(_scipy_defects(problem, simulated))) < 1e-6 * np.max(np.abs(simulated.xs))
+    start = js.pronto(problem, simulated, max_steps=0, throw=False)
+    np.testing.assert_allclose(start.trajectory.xs, simulated.xs, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(start.stats.cost[0], problem.cost_of(simulated), rtol=1e-12)
+    with pytest.raises(ValueError, match="us"):
+        problem.simulate(us[1:])
+
+
 def test_armijo_decrease_and_monotone_cost(problem):
     sol = js.pronto(problem, jnp.zeros((201, 1)))
     n = int(sol.stats.iterations)
@@ -93,6 +106,8 @@ def test_bad_shapes_raise_named_errors(problem):
         js.pronto(bad, jnp.zeros((201, 1)))
     with pytest.raises(ValueError, match="order"):
         js.pronto(problem, jnp.zeros((201, 1)), order=3)
+    with pytest.raises(ValueError, match="max_steps"):
+        js.pronto(problem, jnp.zeros((201, 1)), max_steps=-1)
 
 
 def test_nan_and_blowup_give_result_codes(problem):

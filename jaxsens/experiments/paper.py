@@ -94,8 +94,7 @@ def _sensitivity_guess(problem, solution) -> Trajectory:
     """The standard optimum `solution` as a trajectory of the sensitivity `problem`: its
     controls simulated open loop with dX/dmu, so the solve's first iterate is that optimum
     (to rounding) with its own sensitivity."""
-    curve = _pronto._as_guess(problem, solution.trajectory.us)  # x0 held, the controls
-    return rollout(problem.dynamics, curve, None, problem.params, x0=problem.x0)
+    return problem.simulate(solution.trajectory.us)
 
 
 def _mass_at_hairpins(solution) -> list[float]:
