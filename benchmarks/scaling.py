@@ -3,7 +3,7 @@
 - "scaling/pronto_iteration": the standard problem on n_intervals in (140, 350, 700, 1400), from
   zero controls, first-order PRONTO with `max_steps=5, tol=0` (so it always takes 5 steps);
   `run_s` is the compiled solve's median time divided by its iterations (the initial projection
-  and the final linearization are spread over the 5 steps). Accuracy: the cost after 5 steps.
+  is spread over the 5 steps). Accuracy: the cost after 5 steps.
 - "scaling/sweep": the friction sweep of `sweep.py` at dt = 1/140 s (RK4, 2 steps per
   interval) for 10, 100, 1000 and 10000 rollouts, jaxsens against numpy batched; accuracy as in
   `sweep.py` (5 reference rollouts spread over each batch's frictions).
