@@ -280,7 +280,8 @@ def pronto(
       the curve (x0 held at every grid point, the controls) projected: the regulator along
       that curve pulls the state towards x0, so a control guess starts from neither its own
       open-loop rollout nor, in general, near it. To start from that rollout, pass
-      `problem.simulate(us)`.
+      `problem.simulate(us)`: better where the open loop is stable (the vehicle's sensitivity
+      problem from its standard optimum), far worse where it is not (a pendulum swing-up).
     - `order`: 1 (the paper's first-order step) or 2 (Newton's step; where its model is not
       positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
       the first-order step; `Solution.stats.curvature` records tau).
