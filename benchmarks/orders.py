@@ -38,7 +38,6 @@ import numpy as np  # noqa: E402
 import common  # noqa: E402
 import jaxsens  # noqa: E402
 import solve  # noqa: E402
-from jaxsens.experiments.paper import _result_name  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
 START_TOL = 1.0
@@ -95,7 +94,7 @@ def jaxsens_orders(n_intervals, sensitivity, variant, repeats, budget_s, start_f
     times, sol = common.timed(
         lambda: jax.block_until_ready(compiled(problem, start, jnp.asarray(TOL))), repeats, budget_s)
     return {"compile_s": compile_s, "run_times": times, "cost": float(sol.cost),
-            "iterations": int(sol.stats.iterations), "status": _result_name(sol.result), **extra}
+            "iterations": int(sol.stats.iterations), "status": sol.status, **extra}
 
 
 def compare_orders(records):

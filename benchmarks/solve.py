@@ -28,7 +28,6 @@ import numpy as np  # noqa: E402
 
 import common  # noqa: E402
 import jaxsens  # noqa: E402
-from jaxsens.experiments.paper import _result_name  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
 MAX_STEPS = 1000
@@ -69,7 +68,7 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
         tr = sol.trajectory
         np.savez(save_file, ts=tr.ts, xs=tr.xs[:, :8], us=tr.us)
     return {"compile_s": compile_times[0], "run_times": times, "cost": float(sol.cost),
-            "iterations": int(sol.stats.iterations), "status": _result_name(sol.result)}
+            "iterations": int(sol.stats.iterations), "status": sol.status}
 
 
 def plan(workdir, n, repeats, budget_s):

@@ -60,6 +60,8 @@ class Solution(eqx.Module):
     - `cost`: h(trajectory).
     - `result`: a `RESULTS` code.
     - `stats`: a `Stats` history.
+
+    `converged` is `result == RESULTS.successful`; `status` the name of `result`.
     """
 
     trajectory: Trajectory
@@ -71,3 +73,13 @@ class Solution(eqx.Module):
     @property
     def converged(self) -> Bool[Array, ""]:
         return self.result == RESULTS.successful
+
+    @property
+    def status(self) -> str:
+        """The name of `result` ("successful", "line_search_failed", "riccati_failed",
+        "pronto_max_steps_reached", "nonfinite", else "other"), for a solution outside jit."""
+        for name in ("successful", "line_search_failed", "riccati_failed", "pronto_max_steps_reached",
+                     "nonfinite"):
+            if self.result == getattr(RESULTS, name):
+                return name
+        return "other"

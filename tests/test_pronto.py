@@ -58,7 +58,7 @@ def test_armijo_decrease_and_monotone_cost(problem):
     n = int(sol.stats.iterations)
     c = np.asarray(sol.stats.cost[: n + 1])
     dh, step = np.asarray(sol.stats.dh_zeta[:n]), np.asarray(sol.stats.step[:n])
-    assert n > 2 and np.all(np.diff(c) < 0)
+    assert n > 2 and np.all(np.diff(c) < 0) and sol.status == "successful"
     assert np.all(c[1:] <= c[:-1] + SEARCH.alpha * step * dh)
     assert float(sol.stats.dh_zeta[n]) > -1e-8  # stopped because -Dh.zeta < tol
     np.testing.assert_allclose(float(sol.cost), problem.cost_of(sol.trajectory), rtol=1e-12)
@@ -113,7 +113,7 @@ def test_bad_shapes_raise_named_errors(problem):
 def test_nan_and_blowup_give_result_codes(problem):
     nan_dyn = js.Problem(lambda t, x, u, p: x * jnp.nan, problem.cost, jnp.zeros(2), problem.ts, None)
     sol = js.pronto(nan_dyn, jnp.zeros((201, 1)), throw=False)
-    assert sol.result == js.RESULTS.nonfinite
+    assert sol.result == js.RESULTS.nonfinite and sol.status == "nonfinite"
     with pytest.raises(Exception, match="(?i)nonfinite"):
         js.pronto(nan_dyn, jnp.zeros((201, 1)))
     # Finite-time blow-up past some control level: the search must reject those steps, not hang.
@@ -127,6 +127,7 @@ def test_nan_and_blowup_give_result_codes(problem):
 def test_max_steps_is_reported(problem):
     sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False)
     assert sol.result == js.RESULTS.pronto_max_steps_reached
+    assert sol.status == "pronto_max_steps_reached" and not bool(sol.converged)
     with pytest.raises(Exception, match="max_steps"):
         js.pronto(problem, jnp.zeros((201, 1)), max_steps=3)
 

@@ -281,20 +281,13 @@ def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
 def _solve_record(problems, name, entry) -> dict:
     sol, compile_s, run_s = entry
     record = {"cost": float(sol.cost), "iterations": int(sol.stats.iterations),
-              "result": _result_name(sol.result), "run_s": run_s, "compile_s": compile_s}
+              "result": sol.status, "run_s": run_s, "compile_s": compile_s}
     if name == "sensitivity":
         tracking = problems["standard"].cost_of(nominal(sol))
         record.update(tracking=float(tracking), sensitivity=float(sol.cost - tracking))
     else:
         record.update(tracking=float(sol.cost), sensitivity=0.0)
     return record
-
-
-def _result_name(result) -> str:
-    for name in ("successful", "line_search_failed", "riccati_failed", "pronto_max_steps_reached", "nonfinite"):
-        if result == getattr(RESULTS, name):
-            return name
-    return "other"
 
 
 def claims(results: dict) -> dict:
