@@ -9,7 +9,7 @@ from jaxtyping import Array, Float, PyTree
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import RK4, interval_flow
 from ._misc import as_pytree_callable
-from ._projection import closed_loop
+from ._simulate import rollout
 from ._trajectory import Trajectory, check_grid
 
 
@@ -103,11 +103,9 @@ class Problem(eqx.Module):
         N = self.ts.shape[0]
         if us.ndim != 2 or us.shape[0] != N:
             raise ValueError(f"`us` must have shape (N, m) = ({N}, m) on the problem's grid, got {us.shape}.")
-        xs = jnp.broadcast_to(self.x0, (N, self.n))
-        gains = jnp.zeros((N, us.shape[1], self.n), us.dtype)
-        trajectory, _ = closed_loop(self.dynamics, self.solver, self.substeps, self.ts, self.x0,
-                                    xs, us, gains, self.params)
-        return trajectory
+        curve = Trajectory(self.ts, jnp.broadcast_to(self.x0, (N, self.n)), us)
+        return rollout(self.dynamics, curve, None, self.params, x0=self.x0, solver=self.solver,
+                       substeps=self.substeps)
 
     def cost_of(self, trajectory: Trajectory) -> Float[Array, ""]:
         """h(xi) of a feasible trajectory, by the same quadrature as the solver."""
