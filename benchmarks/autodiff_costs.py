@@ -2,10 +2,11 @@
 
     python benchmarks/autodiff_costs.py
 
-1. One batched evaluation of the vehicle's dynamics (1000 random states, controls and
-   frictions): `viv.dynamics` (Euler-Lagrange equations by autodiff of the Lagrangian) against
-   the hand-derived closed form `viv_equations.rhs` in jnp, both `jax.jit(jax.vmap(...))`;
-   median of 200 calls.
+1. One batched evaluation of the vehicle's dynamics, of its Jacobian and of the Hessian of
+   lambda' f (1000 random states, controls and frictions): `viv.dynamics` (Euler-Lagrange
+   equations by autodiff of the Lagrangian, `lagrangian_dynamics(scalar_coordinates=True)`),
+   the same with array coordinates, and the hand-derived closed form `viv_equations.rhs` in
+   jnp, all `jax.jit(jax.vmap(...))`; median of 100 calls.
 2. Compiling the exact Newton weights of the sensitivity problem (141-point grid): the Hessian
    of the discrete Lagrangian c_k + lambda_{k+1}' Phi_k in (x_k, u_k), vmapped over the grid,
    as forward-over-reverse (`jax.hessian`, what `_linearize.lagrangian_weights` uses),
@@ -29,6 +30,7 @@ jax.config.update("jax_enable_x64", True)
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+import jaxsens  # noqa: E402
 import viv_equations  # noqa: E402
 from jaxsens._linearize import discrete_lagrangian  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
@@ -50,15 +52,24 @@ def dynamics_cost(batch=1000):
     x = 0.3 * jax.random.normal(key_x, (batch, 8))
     u = jax.random.normal(key_u, (batch, 3))
     mus = jnp.linspace(0.4, 1.2, batch)
+    xu = jnp.concatenate([x, u], axis=1)
+    lam = jnp.linspace(-1.0, 1.0, 8)
     fields = {k: getattr(p, k) for k in ("m_b", "J_b", "m_m", "a", "b", "g", "c_lat", "c_lon")}
-    autodiff = lambda x, u, mu: viv.dynamics(0.0, x, u, eqx.tree_at(lambda q: q.mu, p, mu))
-    closed = lambda x, u, mu: jnp.stack(viv_equations.rhs(list(x), list(u), dict(fields, mu=mu), jnp.sin, jnp.cos))
-    f_auto, f_closed = jax.jit(jax.vmap(autodiff)), jax.jit(jax.vmap(closed))
-    gap = float(jnp.max(jnp.abs(f_auto(x, u, mus) - f_closed(x, u, mus))))
-    t_auto = _median_time(f_auto, x, u, mus, repeats=200)
-    t_closed = _median_time(f_closed, x, u, mus, repeats=200)
-    print(f"dynamics of {batch} states: autodiff {1e6 * t_auto:.0f} us, closed form {1e6 * t_closed:.0f} us "
-          f"({t_auto / t_closed:.1f}x), max difference {gap:.1e}")
+    arrays = jaxsens.lagrangian_dynamics(viv.lagrangian, viv.generalized_force, n_kinematic=1)
+    forms = {
+        "autodiff, scalar coordinates (viv.dynamics)": lambda xu, mu: viv.dynamics(
+            0.0, xu[:8], xu[8:], eqx.tree_at(lambda q: q.mu, p, mu)),
+        "autodiff, array coordinates": lambda xu, mu: arrays(0.0, xu[:8], xu[8:], eqx.tree_at(lambda q: q.mu, p, mu)),
+        "closed form (viv_equations)": lambda xu, mu: jnp.stack(viv_equations.rhs(
+            list(xu[:8]), list(xu[8:]), dict(fields, mu=mu), jnp.sin, jnp.cos)),
+    }
+    reference = jax.jit(jax.vmap(forms["closed form (viv_equations)"]))(xu, mus)
+    print(f"per {batch} states (us): f, its Jacobian (jax.jacfwd), the Hessian of lambda' f (jax.hessian)")
+    for name, f in forms.items():
+        gap = float(jnp.max(jnp.abs(jax.jit(jax.vmap(f))(xu, mus) - reference)))
+        pieces = (f, jax.jacfwd(f), jax.hessian(lambda xu, mu, f=f: lam @ f(xu, mu)))
+        times = [_median_time(jax.jit(jax.vmap(g)), xu, mus, repeats=100) for g in pieces]
+        print(f"  {name:44s} " + "  ".join(f"{1e6 * t:8.0f}" for t in times) + f"   (f vs closed form {gap:.1e})")
 
 
 def hessian_compile(n_intervals=140):

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from ._linalg import spd_solve
 
 
-def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0):
+def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coordinates: bool = False):
     """First-order dynamics f(t, x, u, params), x = [q, q'], of a forced Lagrangian system.
 
     **Arguments:**
@@ -30,23 +30,67 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0):
       the dynamic coordinates.
     - `n_kinematic`: how many of the last coordinates are kinematic; their accelerations are
       the last `n_kinematic` controls.
+    - `scalar_coordinates`: False (the default): `lagrangian` gets q and q' as arrays. True: as
+      tuples of scalars, which it may only index or unpack (`th = q[2]`, `x, y, th, s = q`, no
+      array operations such as `q @ q`). Each coordinate is then its own argument of L, so
+      the derivatives that make M, dL/dq and C q' leave out the terms of L that a coordinate
+      does not appear in. On the vehicle (`benchmarks/autodiff_costs.py`) this makes the
+      dynamics' Jacobian and Hessian, and with them PRONTO's iterations, faster, but XLA
+      compiles the sensitivity problem's exact Hessian more slowly (both measured there).
 
     **Returns:** `f(t, x, u, params) -> x' = [q', q_d'', a_k]`.
+
+    **Raises:** `TypeError`, when `f` is first called, if `scalar_coordinates=True` and
+    `lagrangian` does array operations on q or q'.
     """
 
     def dynamics(t, x, u, params):
         nq = x.shape[0] // 2
         nd = nq - n_kinematic
         q, qdot = x[:nq], x[nq:]
-        L = lambda q, qdot: lagrangian(q, qdot, params)
-        # Forward mode throughout (the inputs are few): measured 1.5x faster than jax.hessian.
-        momentum = lambda q, qdot: jax.jacfwd(L, argnums=1)(q, qdot)
-        M = jax.jacfwd(momentum, argnums=1)(q, qdot)
-        dL_dq = jax.jacfwd(L, argnums=0)(q, qdot)
-        _, C_qdot = jax.jvp(lambda q: momentum(q, qdot), (q,), (qdot,))
+        if scalar_coordinates:
+            M, dL_dq, C_qdot = _scalar_terms(lagrangian, params, x)
+        else:
+            L = lambda q, qdot: lagrangian(q, qdot, params)
+            # Forward mode throughout (the inputs are few): measured 1.5x faster than jax.hessian.
+            momentum = lambda q, qdot: jax.jacfwd(L, argnums=1)(q, qdot)
+            M = jax.jacfwd(momentum, argnums=1)(q, qdot)
+            dL_dq = jax.jacfwd(L, argnums=0)(q, qdot)
+            _, C_qdot = jax.jvp(lambda q: momentum(q, qdot), (q,), (qdot,))
         a_k = u[u.shape[0] - n_kinematic:]
         rhs = force(t, q, qdot, u, params) - (C_qdot - dL_dq)[:nd] - M[:nd, nd:] @ a_k
         a_d = spd_solve(M[:nd, :nd], rhs)
         return jnp.concatenate([qdot, a_d, a_k])
 
     return dynamics
+
+
+def _scalar_terms(lagrangian, params, x):
+    """M, dL/dq and C q' with every coordinate its own scalar argument of L.
+
+    One reverse pass gives (dL/dq, dL/dq'); column j of M is its forward derivative along q'_j
+    alone, and C q' the one along (q' on q). Because the other coordinates are constants of
+    each such derivative (JAX's symbolic zeros, which a one-hot tangent vector is not), the
+    terms of L that q'_j does not appear in drop out of the program."""
+    nq = x.shape[0] // 2
+    coords = tuple(x[i] for i in range(2 * nq))
+    L = lambda *c: lagrangian(c[:nq], c[nq:], params)
+    try:
+        jax.eval_shape(L, *coords)
+    except TypeError as error:
+        raise TypeError(
+            "`lagrangian_dynamics(..., scalar_coordinates=True)` passes q and q' to the Lagrangian as "
+            "tuples of scalars, which it may only index or unpack; this one failed on them. Pass "
+            "`scalar_coordinates=False` for a Lagrangian that uses array operations."
+        ) from error
+    grad = jax.grad(L, argnums=tuple(range(2 * nq)))
+    momentum = lambda *c: jnp.stack(grad(*c)[nq:])
+
+    def column(j):
+        along = lambda s: momentum(*coords[:nq + j], s, *coords[nq + j + 1:])
+        return jax.jvp(along, (coords[nq + j],), (jnp.ones_like(coords[nq + j]),))[1]
+
+    M = jnp.stack([column(j) for j in range(nq)], axis=1)
+    dL_dq = jnp.stack(grad(*coords)[:nq])
+    _, C_qdot = jax.jvp(lambda *q: momentum(*q, *coords[nq:]), coords[:nq], coords[nq:])
+    return M, dL_dq, C_qdot

@@ -42,7 +42,8 @@ def test_frictionless_vehicle_conserves_energy_and_momentum():
     assert np.ptp(np.asarray(xs[:, 2])) > 1.0  # it did rotate
 
 
-def test_double_pendulum_matches_textbook_equations():
+@pytest.mark.parametrize("scalar_coordinates", [False, True])
+def test_double_pendulum_matches_textbook_equations(scalar_coordinates):
     m1, m2, l1, l2, g = 1.0, 0.7, 1.2, 0.8, 9.81
 
     def L(q, qd, p):
@@ -52,7 +53,7 @@ def test_double_pendulum_matches_textbook_equations():
         V = -(m1 + m2) * g * l1 * jnp.cos(a) - m2 * g * l2 * jnp.cos(b)
         return T - V
 
-    f = js.lagrangian_dynamics(L, lambda t, q, qd, u, p: jnp.zeros(2))
+    f = js.lagrangian_dynamics(L, lambda t, q, qd, u, p: jnp.zeros(2), scalar_coordinates=scalar_coordinates)
     rng = np.random.default_rng(1)
     for _ in range(10):
         a, b, ad, bd = rng.normal(size=4)
@@ -76,6 +77,24 @@ def test_conservative_system_keeps_energy():
     xs = js.rollout(f, traj, None, jnp.array(2.0), x0=jnp.array([1.0, 0.0, 0.0, 0.7]), substeps=2).xs
     energy = jax.vmap(H)(xs)
     np.testing.assert_allclose(energy, energy[0], rtol=1e-8)
+    with pytest.raises(TypeError, match="scalar_coordinates=False"):
+        js.lagrangian_dynamics(L, lambda t, q, qd, u, p: jnp.zeros(2), scalar_coordinates=True)(
+            0.0, jnp.ones(4), jnp.zeros(0), 2.0)
+
+
+def test_scalar_coordinates_give_the_same_derivatives():
+    """The vehicle's dynamics (scalar coordinates) and the array form, with the Jacobian and
+    the Hessian of lambda' f that PRONTO's steps use."""
+    array_form = js.lagrangian_dynamics(viv.lagrangian, viv.generalized_force, n_kinematic=1)
+    p = viv.Params()
+    lam = jnp.linspace(-1.0, 1.0, 8)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        xu = jnp.asarray(np.concatenate([rng.normal(size=8) * 0.5, rng.normal(size=3)]))
+        forms = [lambda xu, f=f: f(0.0, xu[:8], xu[8:], p) for f in (viv.dynamics, array_form)]
+        for derivative in (lambda F: F, jax.jacfwd, lambda F: jax.hessian(lambda xu: lam @ F(xu))):
+            a, b = (derivative(F)(xu) for F in forms)
+            np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11)
 
 
 def test_desired_path_at_and_between_corners():

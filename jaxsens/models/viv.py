@@ -74,7 +74,7 @@ def generalized_force(t, q, qdot, u, p: Params):
     return Q
 
 
-dynamics = lagrangian_dynamics(lagrangian, generalized_force, n_kinematic=1)
+dynamics = lagrangian_dynamics(lagrangian, generalized_force, n_kinematic=1, scalar_coordinates=True)
 dynamics.__doc__ = "The VIV's dynamics X' = f(t, X, U, params), X = [x, y, th, Mc, x', y', th', Mc']."
 
 SPEED = 0.7
