@@ -1,6 +1,6 @@
 """What the vehicle's automatic derivatives cost (run on its own, not by `run_all.py`).
 
-    python benchmarks/autodiff_costs.py
+    python benchmarks/autodiff_costs.py [STEP ...]   # steps 1-4 below, default all
 
 1. One batched evaluation of the vehicle's dynamics, of its Jacobian and of the Hessian of
    lambda' f (1000 random states, controls and frictions): `viv.dynamics` (Euler-Lagrange
@@ -21,6 +21,7 @@
 """
 
 import statistics
+import sys
 import time
 
 import jax
@@ -127,8 +128,12 @@ def trace_and_compile(n_intervals=350):
               flush=True)
 
 
+STEPS = {"1": dynamics_cost, "2": hessian_compile, "3": trace_and_compile, "4": graph_sizes}
+
 if __name__ == "__main__":
-    dynamics_cost()
-    hessian_compile()
-    trace_and_compile()
-    graph_sizes()
+    chosen = sys.argv[1:] or list(STEPS)
+    unknown = [s for s in chosen if s not in STEPS]
+    if unknown:
+        sys.exit(f"unknown step(s) {unknown}: choose from {list(STEPS)} (default: all)")
+    for step in chosen:
+        STEPS[step]()

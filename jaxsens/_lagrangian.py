@@ -34,9 +34,11 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
       tuples of scalars, which it may only index or unpack (`th = q[2]`, `x, y, th, s = q`, no
       array operations such as `q @ q`). Each coordinate is then its own argument of L, so
       the derivatives that make M, dL/dq and C q' leave out the terms of L that a coordinate
-      does not appear in. On the vehicle (`benchmarks/autodiff_costs.py`) this makes the
-      dynamics' Jacobian and Hessian, and with them PRONTO's iterations, faster, but XLA
-      compiles the sensitivity problem's exact Hessian more slowly (both measured there).
+      does not appear in. The values still come from the array form (a `jax.custom_jvp`
+      whose rule is the scalar form's derivative, at every order), which evaluates faster on
+      its own. On the vehicle (`benchmarks/autodiff_costs.py`) this makes the dynamics'
+      Jacobian and Hessian, and with them PRONTO's iterations, faster, but XLA compiles the
+      sensitivity problem's exact Hessian more slowly (both measured there).
 
     **Returns:** `f(t, x, u, params) -> x' = [q', q_d'', a_k]`.
 
@@ -44,25 +46,63 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
     `lagrangian` does array operations on q or q'.
     """
 
+    def dynamics_from(terms):
+        def dynamics(t, x, u, params):
+            nq = x.shape[0] // 2
+            nd = nq - n_kinematic
+            q, qdot = x[:nq], x[nq:]
+            M, dL_dq, C_qdot = terms(lagrangian, params, x)
+            a_k = u[u.shape[0] - n_kinematic:]
+            rhs = force(t, q, qdot, u, params) - (C_qdot - dL_dq)[:nd] - M[:nd, nd:] @ a_k
+            a_d = spd_solve(M[:nd, :nd], rhs)
+            return jnp.concatenate([qdot, a_d, a_k])
+
+        return dynamics
+
+    array_form = dynamics_from(_array_terms)
+    if not scalar_coordinates:
+        return array_form
+    scalar_form = dynamics_from(_scalar_terms)
+
+    # Values from the array form, which evaluates faster on its own (the friction sweeps);
+    # derivatives of every order from the scalar form.
+    @jax.custom_jvp
     def dynamics(t, x, u, params):
-        nq = x.shape[0] // 2
-        nd = nq - n_kinematic
-        q, qdot = x[:nq], x[nq:]
-        if scalar_coordinates:
-            M, dL_dq, C_qdot = _scalar_terms(lagrangian, params, x)
-        else:
-            L = lambda q, qdot: lagrangian(q, qdot, params)
-            # Forward mode throughout (the inputs are few): measured 1.5x faster than jax.hessian.
-            momentum = lambda q, qdot: jax.jacfwd(L, argnums=1)(q, qdot)
-            M = jax.jacfwd(momentum, argnums=1)(q, qdot)
-            dL_dq = jax.jacfwd(L, argnums=0)(q, qdot)
-            _, C_qdot = jax.jvp(lambda q: momentum(q, qdot), (q,), (qdot,))
-        a_k = u[u.shape[0] - n_kinematic:]
-        rhs = force(t, q, qdot, u, params) - (C_qdot - dL_dq)[:nd] - M[:nd, nd:] @ a_k
-        a_d = spd_solve(M[:nd, :nd], rhs)
-        return jnp.concatenate([qdot, a_d, a_k])
+        _check_scalar(lagrangian, params, x)
+        return array_form(t, x, u, params)
+
+    @dynamics.defjvp
+    def _dynamics_jvp(primals, tangents):
+        return jax.jvp(scalar_form, primals, tangents)
 
     return dynamics
+
+
+def _array_terms(lagrangian, params, x):
+    """M, dL/dq and C q' by forward mode on the arrays q, q' (the inputs are few: measured
+    1.5x faster than `jax.hessian`)."""
+    nq = x.shape[0] // 2
+    q, qdot = x[:nq], x[nq:]
+    L = lambda q, qdot: lagrangian(q, qdot, params)
+    momentum = lambda q, qdot: jax.jacfwd(L, argnums=1)(q, qdot)
+    M = jax.jacfwd(momentum, argnums=1)(q, qdot)
+    dL_dq = jax.jacfwd(L, argnums=0)(q, qdot)
+    _, C_qdot = jax.jvp(lambda q: momentum(q, qdot), (q,), (qdot,))
+    return M, dL_dq, C_qdot
+
+
+def _check_scalar(lagrangian, params, x):
+    """Raise a TypeError that names `scalar_coordinates` if `lagrangian` fails on tuples."""
+    nq = x.shape[0] // 2
+    coords = tuple(x[i] for i in range(2 * nq))
+    try:
+        jax.eval_shape(lambda *c: lagrangian(c[:nq], c[nq:], params), *coords)
+    except TypeError as error:
+        raise TypeError(
+            "`lagrangian_dynamics(..., scalar_coordinates=True)` passes q and q' to the Lagrangian as "
+            "tuples of scalars, which it may only index or unpack; this one failed on them. Pass "
+            "`scalar_coordinates=False` for a Lagrangian that uses array operations."
+        ) from error
 
 
 def _scalar_terms(lagrangian, params, x):
@@ -75,14 +115,6 @@ def _scalar_terms(lagrangian, params, x):
     nq = x.shape[0] // 2
     coords = tuple(x[i] for i in range(2 * nq))
     L = lambda *c: lagrangian(c[:nq], c[nq:], params)
-    try:
-        jax.eval_shape(L, *coords)
-    except TypeError as error:
-        raise TypeError(
-            "`lagrangian_dynamics(..., scalar_coordinates=True)` passes q and q' to the Lagrangian as "
-            "tuples of scalars, which it may only index or unpack; this one failed on them. Pass "
-            "`scalar_coordinates=False` for a Lagrangian that uses array operations."
-        ) from error
     grad = jax.grad(L, argnums=tuple(range(2 * nq)))
     momentum = lambda *c: jnp.stack(grad(*c)[nq:])
 
