@@ -67,9 +67,9 @@ MANOEUVRES = {"front, front": (1, 1), "front, back": (1, -1), "back, front": (-1
 @eqx.filter_jit
 def _solve(problem, guess, max_steps):
     """Exact Newton PRONTO, the faster order on both problems once compiled (`benchmarks/README.md`,
-    section 2, 701 points: 4.6 s against 25 s for the standard solve, 27 s against 74 s for the
-    sensitivity solve). Compiled cold, the two orders cost about the same on the sensitivity
-    problem (56 + 27 s against 12 + 74 s); the CLI keeps compiled solves in JAX's persistent cache."""
+    section 2, 701 points: 3.0 s against 15 s for the standard solve, 13 s against 38 s for the
+    sensitivity solve). Compiled cold, order 1 is the cheaper one on the sensitivity problem
+    (117 + 13 s against 13 + 38 s); the CLI keeps compiled solves in JAX's persistent cache."""
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, throw=False)
 
 
