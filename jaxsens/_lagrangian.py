@@ -13,6 +13,9 @@ Their rows for q_d are solved for the dynamic accelerations,
 with an (unrolled) Cholesky factor of the positive definite block M_dd (`spd_solve`, whose
 derivative rule re-uses the solve). Every derivative comes from JAX
 (the mass matrix is the Hessian of L in q'), so the result is jit-, vmap- and grad-friendly.
+With `scalar_coordinates=True` those derivatives are taken with each coordinate a separate
+scalar (`_scalar_terms`), which keeps the derivatives of f itself (PRONTO's linearization and
+Hessians) small.
 """
 
 import jax
