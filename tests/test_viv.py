@@ -63,7 +63,11 @@ def test_double_pendulum_matches_textbook_equations(scalar_coordinates):
                - 2 * np.sin(d) * m2 * (bd**2 * l2 + ad**2 * l1 * np.cos(d))) / (l1 * den)
         bdd = (2 * np.sin(d) * (ad**2 * l1 * (m1 + m2) + g * (m1 + m2) * np.cos(a)
                + bd**2 * l2 * m2 * np.cos(d))) / (l2 * den)
-        out = f(0.0, jnp.array([a, b, ad, bd]), jnp.zeros(0), None)
+        x = jnp.array([a, b, ad, bd])
+        out = f(0.0, x, jnp.zeros(0), None)
+        np.testing.assert_allclose(out[2:], [add, bdd], rtol=1e-11)
+        # With scalar coordinates a JVP evaluates the scalar form (f's values are the array form's).
+        out, _ = jax.jvp(lambda x: f(0.0, x, jnp.zeros(0), None), (x,), (jnp.ones(4),))
         np.testing.assert_allclose(out[2:], [add, bdd], rtol=1e-11)
 
 
