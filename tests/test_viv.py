@@ -93,12 +93,11 @@ def test_scalar_coordinates_give_the_same_derivatives():
     p = viv.Params()
     lam = jnp.linspace(-1.0, 1.0, 8)
     rng = np.random.default_rng(2)
-    for _ in range(5):
-        xu = jnp.asarray(np.concatenate([rng.normal(size=8) * 0.5, rng.normal(size=3)]))
-        forms = [lambda xu, f=f: f(0.0, xu[:8], xu[8:], p) for f in (viv.dynamics, array_form)]
-        for derivative in (lambda F: F, jax.jacfwd, lambda F: jax.hessian(lambda xu: lam @ F(xu))):
-            a, b = (derivative(F)(xu) for F in forms)
-            np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11)
+    xu = jnp.asarray(np.concatenate([rng.normal(size=(5, 8)) * 0.5, rng.normal(size=(5, 3))], axis=1))
+    forms = [lambda xu, f=f: f(0.0, xu[:8], xu[8:], p) for f in (viv.dynamics, array_form)]
+    for derivative in (lambda F: F, jax.jacfwd, lambda F: jax.hessian(lambda xu: lam @ F(xu))):
+        a, b = (jax.jit(jax.vmap(derivative(F)))(xu) for F in forms)
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11)
 
 
 def test_desired_path_at_and_between_corners():
