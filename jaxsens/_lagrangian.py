@@ -71,7 +71,7 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
     # derivatives of every order from the scalar form.
     @jax.custom_jvp
     def dynamics(t, x, u, params):
-        _check_scalar(lagrangian, params, x)
+        _scalar_lagrangian(lagrangian, params, x)  # the same TypeError as its derivatives
         return array_form(t, x, u, params)
 
     @dynamics.defjvp
@@ -94,18 +94,21 @@ def _array_terms(lagrangian, params, x):
     return M, dL_dq, C_qdot
 
 
-def _check_scalar(lagrangian, params, x):
-    """Raise a TypeError that names `scalar_coordinates` if `lagrangian` fails on tuples."""
+def _scalar_lagrangian(lagrangian, params, x):
+    """L as a function of the 2 n_q scalar coordinates, and their values in x; a TypeError that
+    names `scalar_coordinates` if `lagrangian` fails on tuples of scalars."""
     nq = x.shape[0] // 2
     coords = tuple(x[i] for i in range(2 * nq))
+    L = lambda *c: lagrangian(c[:nq], c[nq:], params)
     try:
-        jax.eval_shape(lambda *c: lagrangian(c[:nq], c[nq:], params), *coords)
+        jax.eval_shape(L, *coords)
     except TypeError as error:
         raise TypeError(
             "`lagrangian_dynamics(..., scalar_coordinates=True)` passes q and q' to the Lagrangian as "
             "tuples of scalars, which it may only index or unpack; this one failed on them. Pass "
             "`scalar_coordinates=False` for a Lagrangian that uses array operations."
         ) from error
+    return L, coords
 
 
 def _scalar_terms(lagrangian, params, x):
@@ -116,8 +119,7 @@ def _scalar_terms(lagrangian, params, x):
     each such derivative (JAX's symbolic zeros, which a one-hot tangent vector is not), the
     terms of L that q'_j does not appear in drop out of the program."""
     nq = x.shape[0] // 2
-    coords = tuple(x[i] for i in range(2 * nq))
-    L = lambda *c: lagrangian(c[:nq], c[nq:], params)
+    L, coords = _scalar_lagrangian(lagrangian, params, x)
     grad = jax.grad(L, argnums=tuple(range(2 * nq)))
     momentum = lambda *c: jnp.stack(grad(*c)[nq:])
 

@@ -81,9 +81,11 @@ def test_conservative_system_keeps_energy():
     xs = js.rollout(f, traj, None, jnp.array(2.0), x0=jnp.array([1.0, 0.0, 0.0, 0.7]), substeps=2).xs
     energy = jax.vmap(H)(xs)
     np.testing.assert_allclose(energy, energy[0], rtol=1e-8)
+    scalar = js.lagrangian_dynamics(L, lambda t, q, qd, u, p: jnp.zeros(2), scalar_coordinates=True)
     with pytest.raises(TypeError, match="scalar_coordinates=False"):
-        js.lagrangian_dynamics(L, lambda t, q, qd, u, p: jnp.zeros(2), scalar_coordinates=True)(
-            0.0, jnp.ones(4), jnp.zeros(0), 2.0)
+        scalar(0.0, jnp.ones(4), jnp.zeros(0), 2.0)
+    with pytest.raises(TypeError, match="scalar_coordinates=False"):  # derivatives only
+        jax.jvp(lambda x: scalar(0.0, x, jnp.zeros(0), 2.0), (jnp.ones(4),), (jnp.ones(4),))
 
 
 def test_scalar_coordinates_give_the_same_derivatives():
