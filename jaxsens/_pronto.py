@@ -104,15 +104,16 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
 NEWTON_DAMPING = (1.0, 0.99, 0.97, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
-def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax",
-             descent="discrete"):
+def _descent(problem, trajectory, lin, order, metric, hessian, gains, descent="discrete"):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
     model's weights (W_k, W_P) at that tau.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
     tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
-    direction: tau = 1 is Newton's step, tau = 0 the first-order step. The candidates are tried
-    in turn, so near a minimum (where Newton's model is convex) one Riccati solve suffices.
+    direction: tau = 1 is Newton's step, tau = 0 the first-order step. Newton's step is tried
+    alone (near a minimum, where its model is convex, one Riccati solve suffices); where it
+    fails, the other candidates are solved at once (`jax.vmap`), which on the vehicle took 17
+    instead of up to 41 ms for nine (701 points, `benchmarks/README.md`, section 5).
     """
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
@@ -127,17 +128,19 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
     def model(tau):
         return W1 + tau * (W2 - W1), WP1 + tau * (WP2 - WP1)
 
-    def solve(i):
-        desc = lq_solve(lin.A, lin.B, *model(taus[i]), lin.q, lin.r, lin.p)
+    def solve(tau):
+        desc = lq_solve(lin.A, lin.B, *model(tau), lin.q, lin.r, lin.p)
         dh = _dh_zeta(lin, desc)
-        return i, desc, desc.ok & jnp.isfinite(dh) & (dh < 0)
+        return desc, desc.ok & jnp.isfinite(dh) & (dh < 0)
 
-    def cond(carry):
-        i, _, good = carry
-        return ~good & (i < len(NEWTON_DAMPING) - 1)
+    def damped():
+        descs, good = jax.vmap(solve)(taus[1:])
+        # the largest good tau; if none is good, the last (tau = 0), whose failure is reported
+        i = jnp.where(jnp.any(good), jnp.argmax(good), len(NEWTON_DAMPING) - 2)
+        return jax.tree.map(lambda x: x[i], descs), i + 1
 
-    i, desc, _ = eqxi.while_loop(cond, lambda c: solve(c[0] + 1), solve(0),
-                                 max_steps=len(NEWTON_DAMPING), kind=loop_kind)
+    newton, good = solve(taus[0])
+    desc, i = jax.lax.cond(good, lambda: (newton, jnp.array(0)), damped)
     return desc, taus[i], model(taus[i])
 
 
@@ -204,11 +207,10 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         if order == 2 and first_order_steps > 0:
             return jax.lax.cond(
                 s.step < first_order_steps,
-                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2],
-                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind)[:2],
+                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains)[:2],
+                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains)[:2],
             )
-        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
-                        descent)[:2]
+        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, descent)[:2]
 
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
