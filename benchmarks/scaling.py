@@ -4,7 +4,7 @@
   zero controls, first-order PRONTO with `max_steps=5, tol=0` (so it always takes 5 steps);
   `run_s` is the compiled solve's median time divided by its iterations (the initial projection
   is spread over the 5 steps). Accuracy: the cost after 5 steps.
-- "scaling/sweep": the friction sweep of `sweep.py` at dt = 1/140 s (RK4, 2 steps per
+- "scaling/sweep": the friction sweep of `sweep.py` at dt = 0.01 s (RK4, one step per
   interval) for 10, 100, 1000 and 10000 rollouts, jaxsens against numpy batched; accuracy as in
   `sweep.py` (5 reference rollouts spread over each batch's frictions).
 Each point runs in its own process (`common.isolated`).
@@ -15,14 +15,14 @@ import solve
 import sweep
 
 STEPS = 5
-SUBSTEPS = 2
+SUBSTEPS = 1
 
 
 def config(quick):
     """The sizes (fewer and smaller with --quick) and the repeats."""
     if quick:
         return {"grids": (140, 350), "batches": (10, 100), "sweep_grid": 140, "repeats": 1}
-    return {"grids": (140, 350, 700, 1400), "batches": (10, 100, 1000, 10000), "sweep_grid": 700,
+    return {"grids": (140, 350, 700, 1400), "batches": (10, 100, 1000, 10000), "sweep_grid": sweep.N_INTERVALS,
             "repeats": 3}
 
 

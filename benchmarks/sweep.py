@@ -1,10 +1,10 @@
 """Benchmark 1, the friction sweep: 1000 closed-loop rollouts of the vehicle, mu = r mu0.
 
-The nominal is the standard problem's optimum (10 s, 701-point grid; Newton PRONTO from zero
-controls) and the feedback the medium-gain time-varying LQR around it (`jaxsens.tvlqr` with
+The nominal is the standard problem's optimum (10 s on a 1001-point grid, so that one RK4 step
+per interval is the issue's dt = 0.01 s; Newton PRONTO from zero controls) and the feedback the medium-gain time-varying LQR around it (`jaxsens.tvlqr` with
 Q, 50 R, P). Every implementation simulates the same sample-and-hold law
 U = u*_k + K_k (x*_k - x_k) for r in linspace(0.55, 1.75, 1000) and returns all the states
-(1000, 701, 8):
+(1000, 1001, 8):
 
 - `jaxsens`: `jax.jit(jax.vmap(jaxsens.rollout))` over the frictions, one compiled call, with
   the vehicle's dynamics scalarized (`jaxsens.scalarize(viv.dynamics)`) and RK4's stages
@@ -16,8 +16,9 @@ U = u*_k + K_k (x*_k - x_k) for r in linspace(0.55, 1.75, 1000) and returns all 
 - `numpy batched`, `numpy loop`, `scipy solve_ivp`: see `numpy_viv.py` (the per-rollout ones
   time the 5 reference rollouts and extrapolate to 1000: `extrapolated_from`).
 
-The RK4 implementations run twice: one step per interval (dt = 1/70 s, the library's default)
-and `substeps=2` (dt = 1/140 s, the issue's "RK4 with dt = 0.01 or better").
+The RK4 implementations run twice: one step per interval (dt = 0.01 s, the issue's "RK4 with
+dt = 0.01 or better", and the library's default of one step per interval) and `substeps=2`
+(dt = 0.005 s).
 Accuracy (`max_state_error`): the largest absolute state error, over every grid point and state
 of 5 rollouts spread over the range (both ends included), against `numpy_viv.reference`.
 Each implementation runs in its own process (`common.isolated`).
@@ -41,13 +42,14 @@ import solve  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
 RATIOS = (0.55, 1.75)
+N_INTERVALS = 1000  # dt = 10 s / 1000 = 0.01 s with one RK4 step per interval
 N_REFERENCE = 5
 INTEGRATORS = {1: "RK4, 1 step per interval", 2: "RK4, 2 steps per interval"}
 
 
 def config(quick):
     """Grid, batch and repeats; --quick uses a 141-point grid and fewer repeats."""
-    return {"n_intervals": 140 if quick else 700, "n_rollouts": 1000,
+    return {"n_intervals": 140 if quick else N_INTERVALS, "n_rollouts": 1000,
             "repeats": {"jaxsens": 3 if quick else 10, "numpy": 1 if quick else 3}}
 
 
