@@ -34,7 +34,9 @@ def _target(name, value, limit, at_most, unit):
         shown = f"{value:+.2f}%"
     else:
         factor = limit / value if at_most else value / limit
-        margin = f"{factor:.1f}x to spare" if met else f"missed by {1 / factor:.1f}x"
+        shown_factor = factor if met else 1 / factor
+        digits = 2 if shown_factor < 1.1 else 1  # "missed by 1.04x", not "1.0x"
+        margin = f"{shown_factor:.{digits}f}x to spare" if met else f"missed by {shown_factor:.{digits}f}x"
         shown = {"s": f"{value:.3g} s", "x": f"{value:.2f}x", "MiB": f"{value:.0f} MiB", "rel": f"{value:.1e}"}[unit]
     return {"target": name, "measured": shown, "met": met, "margin": margin}
 
