@@ -167,3 +167,35 @@ def test_first_order_schedule_before_newton(problem):
     sol = js.pronto(problem, jnp.zeros((201, 1)), order=2, first_order_steps=3)
     assert np.all(np.asarray(sol.stats.curvature[:3]) == 0.0)
     assert float(sol.stats.curvature[int(sol.stats.iterations) - 1]) == 1.0
+
+
+def test_damped_newton_step_takes_the_largest_convex_fraction(problem):
+    """The vmapped damping search picks what trying each tau in turn would: the largest tau of
+    NEWTON_DAMPING whose model is positive definite and gives descent, and that tau's step."""
+    from jaxsens._linearize import costate, lagrangian_weights, linearize, metric_weights
+    from jaxsens._pronto import NEWTON_DAMPING, _descent, _dh_zeta, _regulator_gains
+    from jaxsens._riccati import lq_solve
+
+    @eqx.filter_jit
+    def search_and_each_tau(xi):
+        lin = linearize(problem, xi)
+        gains = _regulator_gains(problem, xi, lin, js.Regulator())
+        desc, tau, _ = _descent(problem, xi, lin, 2, "cost", "exact", gains)
+        W1, WP1 = metric_weights(problem, xi, "cost")
+        W2, WP2 = lagrangian_weights(problem, xi, costate(lin, gains)[1:], "exact")
+        each = [lq_solve(lin.A, lin.B, W1 + c * (W2 - W1), WP1 + c * (WP2 - WP1), lin.q, lin.r, lin.p)
+                for c in NEWTON_DAMPING]
+        good = [d.ok & jnp.isfinite(_dh_zeta(lin, d)) & (_dh_zeta(lin, d) < 0) for d in each]
+        return tau, desc.v, jnp.stack(good), jnp.stack([d.v for d in each])
+
+    step = eqx.filter_jit(lambda xi: js.pronto(problem, xi, order=2, max_steps=1, throw=False).trajectory)
+    xi = js.pronto(problem, jnp.zeros((201, 1)), max_steps=0, throw=False).trajectory
+    chosen = []
+    for _ in range(8):  # the first iterates of a Newton solve of the swing-up
+        tau, v, good, vs = search_and_each_tau(xi)
+        first = int(np.argmax(np.asarray(good))) if np.any(good) else len(NEWTON_DAMPING) - 1
+        assert float(tau) == NEWTON_DAMPING[first]  # the sequential search's choice
+        np.testing.assert_allclose(v, vs[first], rtol=1e-10, atol=1e-12)
+        chosen.append(float(tau))
+        xi = step(xi)
+    assert any(0 < c < 1 for c in chosen) and 1.0 in chosen, chosen  # both branches were taken
