@@ -1,10 +1,10 @@
 """Benchmark 1, the friction sweep: 1000 closed-loop rollouts of the vehicle, mu = r mu0.
 
 The nominal is the standard problem's optimum (10 s on a 1001-point grid, so that one RK4 step
-per interval is the issue's dt = 0.01 s; Newton PRONTO from zero controls) and the feedback the medium-gain time-varying LQR around it (`jaxsens.tvlqr` with
-Q, 50 R, P). Every implementation simulates the same sample-and-hold law
-U = u*_k + K_k (x*_k - x_k) for r in linspace(0.55, 1.75, 1000) and returns all the states
-(1000, 1001, 8):
+per interval is the issue's dt = 0.01 s; Newton PRONTO from zero controls) and the feedback the
+medium-gain time-varying LQR around it (`jaxsens.tvlqr` with Q, 50 R, P). Every implementation
+simulates the same sample-and-hold law U = u*_k + K_k (x*_k - x_k) for r in
+linspace(0.55, 1.75, 1000) and returns all the states (1000, 1001, 8):
 
 - `jaxsens`: `jax.jit(jax.vmap(jaxsens.rollout))` over the frictions, one compiled call, with
   the vehicle's dynamics scalarized (`jaxsens.scalarize(viv.dynamics)`) and RK4's stages
