@@ -53,6 +53,9 @@ def scalarize(fn, *, max_size: int = 1024) -> "Scalarized":
     - `0 * x` folds to 0 even where x is inf or nan, and `0 / x` even at x = 0, as JAX's
       symbolic zeros do; a folded zero may have the other sign (x + 0 is x even for x = -0).
     - Every argument is traced: pass a Python value that `fn` branches on by closure.
+    - `fn` is scalarized once for each set of argument shapes and dtypes (as `jax.jit` traces
+      once), and the result replayed under every transformation, where `fn` is hashable and
+      closes over no traced value (else at every call).
     - The program grows with the arrays: an (n, n) matrix product becomes n^3 multiplications.
 
     **Arguments:**
@@ -75,22 +78,57 @@ class Scalarized(eqx.Module):
 
     def __call__(self, *args, **kwargs):
         leaves, treedef = jax.tree.flatten((args, kwargs))
+        avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
+                      for a in map(jax.typeof, leaves))
+        closed, out_tree = _program(self.fn, self.max_size, treedef, avals)
+        return jax.tree.unflatten(out_tree, core.jaxpr_as_fun(closed)(*leaves))
 
+
+def _program(fn, max_size, treedef, avals):
+    """The scalarized jaxpr of `fn` for arguments of these shapes and dtypes, and the tree of
+    its outputs: made once for each (fn, argument types), where fn is hashable and closes over
+    no traced values (a solve calls its dynamics under several transformations, and
+    scalarizing the vehicle's sensitivity dynamics takes about 0.6 s each time)."""
+    try:
+        hash(fn)
+    except TypeError:  # fn holds arrays
+        return _scalarized_program(fn, max_size, treedef, avals)
+    closed, out_tree = _cached_program(fn, max_size, treedef, avals)
+    if closed is None:  # fn closes over traced values
+        return _scalarized_program(fn, max_size, treedef, avals)
+    return closed, out_tree
+
+
+@functools.lru_cache(maxsize=128)
+def _cached_program(fn, max_size, treedef, avals):
+    closed, out_tree = _scalarized_program(fn, max_size, treedef, avals)
+    if any(isinstance(c, jax.core.Tracer) for c in closed.consts):
+        return None, None
+    return closed, out_tree
+
+
+def _scalarized_program(fn, max_size, treedef, avals):
+    trees = []
+
+    def scalarized(*leaves):
         def flat_fn(*leaves):
             args, kwargs = jax.tree.unflatten(treedef, leaves)
-            return self.fn(*args, **kwargs)
+            return fn(*args, **kwargs)
 
         closed, out_shape = jax.make_jaxpr(flat_fn, return_shape=True)(*leaves)
+        trees.append(jax.tree.structure(out_shape))
         for v in closed.jaxpr.invars:
-            _check_size(v, self.max_size)
+            _check_size(v, max_size)
         outer, _traced.cache = getattr(_traced, "cache", None), {}
         try:
             ins = [_split(x, v.aval) for x, v in zip(leaves, closed.jaxpr.invars)]
-            outs = _evaluate(closed.jaxpr, closed.consts, ins, self.max_size)
-            outs = [_join(x, v.aval) for x, v in zip(outs, closed.jaxpr.outvars)]
+            outs = _evaluate(closed.jaxpr, closed.consts, ins, max_size)
+            return [_join(x, v.aval) for x, v in zip(outs, closed.jaxpr.outvars)]
         finally:
             _traced.cache = outer
-        return jax.tree.unflatten(jax.tree.structure(out_shape), outs)
+
+    closed = jax.make_jaxpr(scalarized)(*avals)
+    return closed, trees[0]
 
 
 def _check_size(var, max_size):

@@ -57,6 +57,27 @@ def test_repeated_operations_are_traced_once():
     assert names.count("sin") == 1 and names.count("mul") == 1, names
 
 
+def test_each_function_is_scalarized_once_per_argument_types():
+    calls = []
+
+    def f(x, y):
+        calls.append(None)
+        return jnp.sin(x) * y
+
+    g = jaxsens.scalarize(f)
+    x, y = jnp.arange(3.0), jnp.float64(2.0)
+    g(x, y), jax.jit(g)(x, y)
+    tangent = jax.jvp(lambda x: g(x, y), (x,), (x,))[1]
+    assert len(calls) == 1  # plain, jitted and differentiated: the same argument types
+    np.testing.assert_allclose(tangent, jnp.cos(x) * x * y)
+    np.testing.assert_allclose(jax.vmap(g, (0, None))(x, y), jnp.sin(x) * y)
+    assert len(calls) == 2  # vmapped, f sees scalars: scalarized again
+    # a function closing over a traced value is scalarized in each trace, with its value
+    scale = jax.jit(lambda c: jaxsens.scalarize(lambda x: c * x)(x))
+    np.testing.assert_allclose(scale(3.0), 3.0 * x)
+    np.testing.assert_allclose(scale(5.0), 5.0 * x)
+
+
 def test_vehicle_values_and_jacobian_match_with_far_fewer_multiplications():
     params = viv.Params(mu=0.55)
     x = jnp.array([0.3, -0.2, 0.9, 0.04, 0.6, 0.1, -0.4, 0.2])
