@@ -104,7 +104,8 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
 NEWTON_DAMPING = (1.0, 0.99, 0.97, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
-def _descent(problem, trajectory, lin, order, metric, hessian, gains, descent="discrete"):
+def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax",
+             descent="discrete"):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
     model's weights (W_k, W_P) at that tau.
 
@@ -113,7 +114,12 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, descent="d
     direction: tau = 1 is Newton's step, tau = 0 the first-order step. Newton's step is tried
     alone (near a minimum, where its model is convex, one Riccati solve suffices); where it
     fails, the other candidates are solved at once (`jax.vmap`), which on the vehicle took 17
-    instead of up to 41 ms for nine (701 points, `benchmarks/README.md`, section 5).
+    instead of up to 41 ms for nine (701 points, `benchmarks/README.md`, section 5). Under
+    `jax.vmap` of the solver Newton's step alone suffices when it does for every member.
+    Differentiated through the iterations (`loop_kind="bounded"`, `UnrolledAdjoint`), the
+    candidates that fail hold nans and infs, which zero cotangents would still turn into nan
+    gradients: there tau is chosen from all candidates without gradients and its step solved
+    again.
     """
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
@@ -133,14 +139,22 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, descent="d
         dh = _dh_zeta(lin, desc)
         return desc, desc.ok & jnp.isfinite(dh) & (dh < 0)
 
+    def first_good(good):  # the first good candidate; if none, the last (tau = 0), whose failure is reported
+        return jnp.where(jnp.any(good), jnp.argmax(good), len(good) - 1)
+
+    if loop_kind == "bounded":
+        i = first_good(jax.vmap(lambda tau: solve(tau)[1])(taus))
+        return solve(taus[i])[0], taus[i], model(taus[i])
+
+    newton, newton_good = solve(taus[0])
+
     def damped():
         descs, good = jax.vmap(solve)(taus[1:])
-        # the largest good tau; if none is good, the last (tau = 0), whose failure is reported
-        i = jnp.where(jnp.any(good), jnp.argmax(good), len(NEWTON_DAMPING) - 2)
-        return jax.tree.map(lambda x: x[i], descs), i + 1
+        j = first_good(good)
+        pick = lambda a, b: jnp.where(newton_good, a, b[j])  # a member whose Newton step is good keeps it
+        return jax.tree.map(pick, newton, descs), jnp.where(newton_good, 0, j + 1)
 
-    newton, good = solve(taus[0])
-    desc, i = jax.lax.cond(good, lambda: (newton, jnp.array(0)), damped)
+    desc, i = jax.lax.cond(eqxi.unvmap_all(newton_good), lambda: (newton, jnp.array(0)), damped)
     return desc, taus[i], model(taus[i])
 
 
@@ -207,10 +221,11 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         if order == 2 and first_order_steps > 0:
             return jax.lax.cond(
                 s.step < first_order_steps,
-                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains)[:2],
-                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains)[:2],
+                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2],
+                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind)[:2],
             )
-        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, descent)[:2]
+        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
+                        descent)[:2]
 
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)

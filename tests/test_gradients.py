@@ -55,6 +55,26 @@ def test_implicit_gradients_match_finite_differences_of_resolved_problems():
         np.testing.assert_allclose(J[:, i], fd, rtol=1e-4, err_msg=f"theta[{i}]")
 
 
+def test_unrolled_gradient_through_damped_newton_steps_equals_finite_differences():
+    """Reverse mode through the iterations (`UnrolledAdjoint`) of Newton steps whose model was
+    indefinite (the swing-up's second step takes tau = 0.25): the candidates that failed hold
+    nans, and must not reach the gradient."""
+    base = pendulum_problem(101)
+
+    @jax.jit
+    def cost(g):
+        prob = eqx.tree_at(lambda p: p.params["g"], base, g)
+        sol = js.pronto(prob, jnp.zeros((101, 1)), order=2, max_steps=2, throw=False,
+                        adjoint=js.UnrolledAdjoint())
+        return sol.cost, sol.stats.curvature
+
+    g, h = 9.81, 1e-5
+    assert 0 < float(cost(g)[1][1]) < 1  # a damped step was taken
+    grad = jax.grad(lambda g: cost(g)[0])(g)
+    fd = (cost(g + h)[0] - cost(g - h)[0]) / (2 * h)
+    np.testing.assert_allclose(grad, fd, rtol=1e-6)
+
+
 def test_vmap_over_problems_equals_loop_with_one_trace():
     """`jax.vmap(pronto)` over 8 problems (x0, parameters and reference weights differ) equals
     solving them one by one, and traces once."""
