@@ -151,13 +151,14 @@ def markdown(records, quick=False):
     """Every table, and the machine they were measured on."""
     n = next(r["n_intervals"] for r in records if r["benchmark"] == "sweep")
     m = next(r["n_intervals"] for r in records if r["benchmark"].startswith("orders/"))
+    dt = next(r["dt"] for r in records if r["benchmark"] == "scaling/sweep")
     sections = [
         ("Targets" + (" (quick run: smaller sizes than the targets assume)" if quick else ""), _targets_table),
         (f"Friction sweep ({n + 1}-point grid, 1000 rollouts)", _sweep_table),
         ("Optimization", _solve_table),
         (f"First against second order from a common start ({m + 1}-point grid)", _orders_table),
         ("Scaling: time per first-order PRONTO iteration against the grid", _iteration_table),
-        ("Scaling: sweep time against the number of rollouts (RK4, dt = 0.01 s)", _batch_table),
+        (f"Scaling: sweep time against the number of rollouts (RK4, dt = {dt:g} s)", _batch_table),
     ]
     body = "\n\n".join(f"### {title}\n\n{table(records)}" for title, table in sections)
     return f"{body}\n\n{_machine(records)}\n"

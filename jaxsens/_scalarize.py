@@ -54,8 +54,9 @@ def scalarize(fn, *, max_size: int = 1024) -> "Scalarized":
       symbolic zeros do; a folded zero may have the other sign (x + 0 is x even for x = -0).
     - Every argument is traced: pass a Python value that `fn` branches on by closure.
     - `fn` is scalarized once for each set of argument shapes and dtypes (as `jax.jit` traces
-      once), and the result replayed under every transformation, where `fn` is hashable and
-      closes over no traced value (else at every call).
+      once: a global it reads is read then), and the result replayed under every
+      transformation, where `fn` is hashable and closes over no traced value (else at every
+      call). The last 128 scalarizations are kept, with what their `fn` holds.
     - The program grows with the arrays: an (n, n) matrix product becomes n^3 multiplications.
 
     **Arguments:**
@@ -81,33 +82,41 @@ class Scalarized(eqx.Module):
         avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                       for a in map(jax.typeof, leaves))
         closed, out_tree = _program(self.fn, self.max_size, treedef, avals)
-        return jax.tree.unflatten(out_tree, core.jaxpr_as_fun(closed)(*leaves))
+        outs = [jnp.asarray(x) for x in core.jaxpr_as_fun(closed)(*leaves)]
+        return jax.tree.unflatten(out_tree, outs)
+
+
+# The scalarized programs made so far, by (fn, max_size, argument tree, argument types): a solve
+# calls its dynamics under several transformations, and scalarizing the vehicle's sensitivity
+# dynamics takes about 0.6 s each time. The oldest is dropped beyond `_KEEP` (the entries hold
+# their fn, and what it holds, alive).
+_PROGRAMS: dict = {}
+_KEEP = 128
+_LOCK = threading.Lock()
 
 
 def _program(fn, max_size, treedef, avals):
-    """The scalarized jaxpr of `fn` for arguments of these shapes and dtypes, and the tree of
-    its outputs: made once for each (fn, argument types), where fn is hashable and closes over
-    no traced values (a solve calls its dynamics under several transformations, and
-    scalarizing the vehicle's sensitivity dynamics takes about 0.6 s each time)."""
+    """The scalarized jaxpr of `fn` for arguments of these types, and the tree of its outputs:
+    made once where fn is hashable and closes over no traced value, else at every call."""
+    key = (fn, max_size, treedef, avals)
     try:
-        hash(fn)
-    except TypeError:  # fn holds arrays
+        with _LOCK:
+            found = _PROGRAMS.get(key)
+    except (TypeError, ValueError):  # fn or the arguments' static parts not hashable or comparable
         return _scalarized_program(fn, max_size, treedef, avals)
-    closed, out_tree = _cached_program(fn, max_size, treedef, avals)
-    if closed is None:  # fn closes over traced values
-        return _scalarized_program(fn, max_size, treedef, avals)
-    return closed, out_tree
-
-
-@functools.lru_cache(maxsize=128)
-def _cached_program(fn, max_size, treedef, avals):
-    closed, out_tree = _scalarized_program(fn, max_size, treedef, avals)
-    if any(isinstance(c, jax.core.Tracer) for c in closed.consts):
-        return None, None
-    return closed, out_tree
+    if found is not None:
+        return found
+    program = _scalarized_program(fn, max_size, treedef, avals)
+    if not any(isinstance(c, jax.core.Tracer) for c in program[0].consts):
+        with _LOCK:
+            _PROGRAMS[key] = program
+            while len(_PROGRAMS) > _KEEP:
+                del _PROGRAMS[next(iter(_PROGRAMS))]
+    return program
 
 
 def _scalarized_program(fn, max_size, treedef, avals):
+    """`fn` traced and evaluated one element at a time, as a jaxpr of the flat arguments."""
     trees = []
 
     def scalarized(*leaves):

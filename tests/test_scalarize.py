@@ -72,10 +72,16 @@ def test_each_function_is_scalarized_once_per_argument_types():
     np.testing.assert_allclose(tangent, jnp.cos(x) * x * y)
     np.testing.assert_allclose(jax.vmap(g, (0, None))(x, y), jnp.sin(x) * y)
     assert len(calls) == 2  # vmapped, f sees scalars: scalarized again
-    # a function closing over a traced value is scalarized in each trace, with its value
-    scale = jax.jit(lambda c: jaxsens.scalarize(lambda x: c * x)(x))
-    np.testing.assert_allclose(scale(3.0), 3.0 * x)
-    np.testing.assert_allclose(scale(5.0), 5.0 * x)
+    # one function that closes over a traced value is scalarized in each trace, with its value
+    box = {}
+    h = jaxsens.scalarize(lambda x: box["c"] * x)
+
+    def scale(c):
+        box["c"] = c
+        return h(x)
+
+    for c in (3.0, 5.0):  # two traces (two jits) of the same h
+        np.testing.assert_allclose(jax.jit(lambda c: scale(c))(c), c * x)
 
 
 def test_vehicle_values_and_jacobian_match_with_far_fewer_multiplications():
