@@ -117,7 +117,6 @@ def _program(fn, max_size, treedef, avals):
 
 def _scalarized_program(fn, max_size, treedef, avals):
     """`fn` traced and evaluated one element at a time, as a jaxpr of the flat arguments."""
-    trees = []
 
     def scalarized(*leaves):
         def flat_fn(*leaves):
@@ -125,19 +124,19 @@ def _scalarized_program(fn, max_size, treedef, avals):
             return fn(*args, **kwargs)
 
         closed, out_shape = jax.make_jaxpr(flat_fn, return_shape=True)(*leaves)
-        trees.append(jax.tree.structure(out_shape))
         for v in closed.jaxpr.invars:
             _check_size(v, max_size)
         outer, _traced.cache = getattr(_traced, "cache", None), {}
         try:
             ins = [_split(x, v.aval) for x, v in zip(leaves, closed.jaxpr.invars)]
             outs = _evaluate(closed.jaxpr, closed.consts, ins, max_size)
-            return [_join(x, v.aval) for x, v in zip(outs, closed.jaxpr.outvars)]
+            outs = [_join(x, v.aval) for x, v in zip(outs, closed.jaxpr.outvars)]
         finally:
             _traced.cache = outer
+        return jax.tree.unflatten(jax.tree.structure(out_shape), outs)
 
-    closed = jax.make_jaxpr(scalarized)(*avals)
-    return closed, trees[0]
+    closed, out_shape = jax.make_jaxpr(scalarized, return_shape=True)(*avals)
+    return closed, jax.tree.structure(out_shape)
 
 
 def _check_size(var, max_size):
