@@ -1,6 +1,6 @@
 """What the vehicle's automatic derivatives cost (run on its own, not by `run_all.py`).
 
-    python benchmarks/autodiff_costs.py [STEP ...]   # steps 1-6 below, default all
+    python benchmarks/autodiff_costs.py [STEP ...]   # steps 1-7 below, default all
 
 1. One batched evaluation of the vehicle's dynamics, of its Jacobian and of the Hessian of
    lambda' f (1000 random states, controls and frictions): `viv.dynamics` (Euler-Lagrange
@@ -32,6 +32,14 @@
    (351 points, from zero controls) with `viv.problem`'s scalarized dynamics and with the same
    dynamics unscalarized: lowering and compile times, program sizes, the memory each build
    adds, then three runs of each, alternating.
+7. Where one Newton iteration's time goes, on the benchmarks' 701-point grid: each piece of a
+   `pronto(order=2)` iteration compiled on its own (`jaxsens.compiler_options()`) and timed
+   (median of 7) at the solves' starts of `solve.py` (the standard problem's projected zero
+   controls; the sensitivity problem's rollout of the standard optimum's controls, with
+   dX/dmu): the linearization, the regulator's gains, the costate and the exact Hessian
+   weights, one LQ (Riccati) solve, the nine damped candidates in one vmapped solve (run where
+   Newton's model is indefinite), and one projection (once per line-search trial); with XLA's
+   flops per grid interval of the Hessian weights.
 """
 
 import statistics
@@ -48,7 +56,10 @@ import jax.numpy as jnp  # noqa: E402
 import jaxsens  # noqa: E402
 import viv_equations  # noqa: E402
 import worker  # noqa: E402
-from jaxsens._linearize import discrete_lagrangian  # noqa: E402
+from jaxsens import _pronto  # noqa: E402
+from jaxsens._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, metric_weights  # noqa: E402
+from jaxsens._projection import projection  # noqa: E402
+from jaxsens._riccati import lq_solve  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
 # What `jaxsens.compiler_options()` turns off, set back to XLA's default (steps 2, 3 and 5).
@@ -246,8 +257,53 @@ def scalarized_solves(n_intervals=350, repeats=3):
                                  for label in problems}, repeats))
 
 
+def iteration_pieces(n_intervals=700, repeats=7):
+    """The pieces of one exact Newton PRONTO iteration, each compiled and timed on its own, at
+    the start of each problem's solve in `solve.py` (see the module docstring, step 7)."""
+    jit = lambda f: eqx.filter_jit(f, compiler_options=jaxsens.compiler_options())
+    standard = viv.problem(n_intervals=n_intervals)
+    zeros = jnp.zeros((n_intervals + 1, 3))
+    optimum = jaxsens.pronto(standard, zeros, order=2, throw=False)
+    sensitive = viv.problem(sensitivity=True, n_intervals=n_intervals)
+    curves = {"standard": (standard, _pronto._as_guess(standard, zeros)),
+              "sensitivity": (sensitive, sensitive.simulate(optimum.trajectory.us))}
+    taus = jnp.asarray(_pronto.NEWTON_DAMPING)
+
+    def weights(problem, trajectory, lin, gains):
+        return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], "exact")
+
+    def solve(problem, trajectory, lin, tau, W2):
+        W1, WP1 = metric_weights(problem, trajectory, "cost")
+        return lq_solve(lin.A, lin.B, W1 + tau * (W2[0] - W1), WP1 + tau * (W2[1] - WP1), lin.q, lin.r, lin.p)
+
+    regulator = lambda problem, trajectory, lin: _pronto._regulator_gains(problem, trajectory, lin, _pronto.Regulator())
+    for name, (problem, curve) in curves.items():
+        gains = jit(_pronto._gains_along)(problem, curve.xs, curve.us, regulator=_pronto.Regulator())
+        trajectory = jit(lambda *a: projection(*a)[0])(problem, curve.xs, curve.us, gains)  # the first iterate
+        lin = jit(linearize)(problem, trajectory)
+        W2 = jit(weights)(problem, trajectory, lin, gains)
+        pieces = {
+            "linearization (jax.jacfwd of the interval maps)": (linearize, (problem, trajectory)),
+            "regulator gains (a Riccati recursion)": (regulator, (problem, trajectory, lin)),
+            "costate and exact Hessian weights": (weights, (problem, trajectory, lin, gains)),
+            "one LQ solve (Riccati, affine, forward)": (solve, (problem, trajectory, lin, taus[0], W2)),
+            "the nine damped LQ solves, vmapped": (jax.vmap(solve, in_axes=(None, None, None, 0, None)),
+                                                   (problem, trajectory, lin, taus[1:], W2)),
+            "one projection (a line-search trial)": (lambda *a: projection(*a)[1],
+                                                      (problem, trajectory.xs, trajectory.us, gains)),
+        }
+        print(f"one Newton iteration's pieces, {name} problem ({problem.n} states, {n_intervals + 1} points), "
+              f"ms (median of {repeats}):", flush=True)
+        for label, (fn, args) in pieces.items():
+            print(f"  {label:48s} {1e3 * _median_time(jit(fn), *args, repeats=repeats):8.1f}", flush=True)
+        hessian = jax.jit(lambda lin, gains, problem=problem, trajectory=trajectory: weights(
+            problem, trajectory, lin, gains), compiler_options=jaxsens.compiler_options()).lower(lin, gains).compile()
+        print(f"  the Hessian weights: {_flops(hessian) / n_intervals:,.0f} flops per interval (XLA's count)",
+              flush=True)
+
+
 STEPS = {"1": dynamics_cost, "2": hessian_compile, "3": trace_and_compile, "4": graph_sizes,
-         "5": sweep_options, "6": scalarized_solves}
+         "5": sweep_options, "6": scalarized_solves, "7": iteration_pieces}
 
 if __name__ == "__main__":
     chosen = sys.argv[1:] or list(STEPS)
