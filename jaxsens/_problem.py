@@ -8,6 +8,7 @@ from jaxtyping import Array, Float, PyTree
 
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import RK4, interval_flow
+from ._jit import jit
 from ._misc import as_pytree_callable
 from ._simulate import rollout
 from ._trajectory import Trajectory, check_grid
@@ -108,7 +109,12 @@ class Problem(eqx.Module):
                        substeps=self.substeps)
 
     def cost_of(self, trajectory: Trajectory) -> Float[Array, ""]:
-        """h(xi) of a feasible trajectory, by the same quadrature as the solver."""
-        k = jnp.arange(self.ts.shape[0] - 1)
-        _, c = jax.vmap(self.interval)(k, trajectory.xs[:-1], trajectory.us[:-1])
-        return jnp.sum(c) + self.cost.terminal(trajectory.xs[-1])
+        """h(xi) of a feasible trajectory, by the same quadrature as the solver (compiled)."""
+        return _cost_of(self, trajectory)
+
+
+@jit
+def _cost_of(problem: Problem, trajectory: Trajectory):
+    k = jnp.arange(problem.ts.shape[0] - 1)
+    _, c = jax.vmap(problem.interval)(k, trajectory.xs[:-1], trajectory.us[:-1])
+    return jnp.sum(c) + problem.cost.terminal(trajectory.xs[-1])

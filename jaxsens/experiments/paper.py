@@ -132,13 +132,17 @@ def solve(quick: bool = False, progress=print) -> dict:
     progress(f"standard problem ({N} grid points): Newton solves from zero controls and from "
              f"{len(MANOEUVRES)} manoeuvres of the mass (guide problem, then the real one)")
     t0 = time.perf_counter()
-    # The sensitivity solve is built in a thread while the standard one is built and run, and
-    # independent solves run side by side: XLA compiles and runs outside Python's lock, and a
-    # solve keeps about one core busy.
+    # The sensitivity solve is built in a thread while the standard one is compiled and run,
+    # and independent solves run side by side: XLA compiles and runs outside Python's lock, and
+    # a solve keeps about one core busy. JAX's tracing holds the lock, so the standard solve
+    # is traced first (traced side by side, both finished when the sensitivity one did).
     builder, pool = ThreadPoolExecutor(1), ThreadPoolExecutor(os.cpu_count() or 1)
     like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
+    t_build = time.perf_counter()
+    lowered = _solve.lower(standard, zeros, cfg["max_steps"])
     building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"])
-    solve_standard, compile_s = _compile(_solve, standard, zeros, cfg["max_steps"])
+    solve_standard = lowered.compile()
+    compile_s = time.perf_counter() - t_build
 
     def manoeuvre(signs):
         """The guide problem's optimum from zero controls, then the real problem's from it."""
@@ -171,7 +175,7 @@ def solve(quick: bool = False, progress=print) -> dict:
     progress(f"sensitivity problem: warm starts from the standard optima of {starts}")
     # While the sensitivity solve builds, the sweeps compile on the standard optimum (the
     # sensitivity optimum's nominal part has the same shapes, so `evaluate` finds them compiled).
-    warming = pool.submit(_compile_evaluation, nominal(sol), cfg)
+    warming = pool.submit(_compile_evaluation, standard, nominal(sol), cfg)
     solve_sensitive, compile_s = building.result()
 
     def warm_start(k):
@@ -249,8 +253,10 @@ def sweep(trajectory: Trajectory, K, ratios):
     return jax.vmap(one)(ratios)
 
 
-def _compile_evaluation(trajectory: Trajectory, cfg: dict):
-    """Compile `evaluate`'s feedback design and sweeps along `trajectory` (by running them once)."""
+def _compile_evaluation(standard, trajectory: Trajectory, cfg: dict):
+    """Compile `evaluate`'s feedback design and sweeps along `trajectory`, and the standard
+    problem's cost of it (`run`'s records), by running them once."""
+    jax.block_until_ready(standard.cost_of(trajectory))
     K = gains(trajectory, "medium")
     for ratios in (jnp.linspace(0.55, 1.75, cfg["n_ratios"]), jnp.asarray(RATIOS_FIG1)):
         jax.block_until_ready(sweep(trajectory, K, ratios))
