@@ -135,7 +135,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     # The sensitivity solve is built in a thread while the standard one is compiled and run,
     # and independent solves run side by side: XLA compiles and runs outside Python's lock, and
     # a solve keeps about one core busy. JAX's tracing holds the lock, so the standard solve
-    # is traced first (traced side by side, both finished when the sensitivity one did).
+    # is traced first: traced side by side, the two tracings finished together, and the
+    # standard solves waited for the sensitivity one's.
     builder, pool = ThreadPoolExecutor(1), ThreadPoolExecutor(os.cpu_count() or 1)
     like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
     t_build = time.perf_counter()
