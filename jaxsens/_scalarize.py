@@ -81,8 +81,8 @@ class Scalarized(eqx.Module):
         leaves, treedef = jax.tree.flatten((args, kwargs))
         avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                       for a in map(jax.typeof, leaves))
-        closed, out_tree = _program(self.fn, self.max_size, treedef, avals)
-        outs = [jnp.asarray(x) for x in core.jaxpr_as_fun(closed)(*leaves)]
+        _, out_tree, replay = _program(self.fn, self.max_size, treedef, avals)
+        outs = [jnp.asarray(x) for x in replay(*leaves)]
         return jax.tree.unflatten(out_tree, outs)
 
 
@@ -96,8 +96,15 @@ _LOCK = threading.Lock()
 
 
 def _program(fn, max_size, treedef, avals):
-    """The scalarized jaxpr of `fn` for arguments of these types, and the tree of its outputs:
-    made once where fn is hashable and closes over no traced value, else at every call."""
+    """The scalarized jaxpr of `fn` for arguments of these types, the tree of its outputs, and
+    the jaxpr as a jitted function of the flat arguments: made once where fn is hashable and
+    closes over no traced value, else at every call.
+
+    The replay is jitted so that JAX transforms the scalarized jaxpr as one call, once for
+    each transformation, instead of binding its operations again at every trace: the
+    vehicle's solves (701 points) traced and lowered in 5.7 instead of 7.0 s (sensitivity) and
+    2.5 instead of 3.0 s (standard), to the same program and run time (`benchmarks/README.md`,
+    section 5)."""
     key = (fn, max_size, treedef, avals)
     try:
         with _LOCK:
@@ -136,7 +143,7 @@ def _scalarized_program(fn, max_size, treedef, avals):
         return jax.tree.unflatten(jax.tree.structure(out_shape), outs)
 
     closed, out_shape = jax.make_jaxpr(scalarized, return_shape=True)(*avals)
-    return closed, jax.tree.structure(out_shape)
+    return closed, jax.tree.structure(out_shape), jax.jit(core.jaxpr_as_fun(closed))
 
 
 def _check_size(var, max_size):
