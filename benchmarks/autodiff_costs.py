@@ -263,7 +263,7 @@ def iteration_pieces(n_intervals=700, repeats=7):
     jit = lambda f: eqx.filter_jit(f, compiler_options=jaxsens.compiler_options())
     standard = viv.problem(n_intervals=n_intervals)
     zeros = jnp.zeros((n_intervals + 1, 3))
-    optimum = jaxsens.pronto(standard, zeros, order=2, throw=False)
+    optimum = jaxsens.pronto(standard, zeros, order=2, max_steps=1000)  # as solve.py's, raising if it fails
     sensitive = viv.problem(sensitivity=True, n_intervals=n_intervals)
     curves = {"standard": (standard, _pronto._as_guess(standard, zeros)),
               "sensitivity": (sensitive, sensitive.simulate(optimum.trajectory.us))}
@@ -281,6 +281,7 @@ def iteration_pieces(n_intervals=700, repeats=7):
         gains = jit(_pronto._gains_along)(problem, curve.xs, curve.us, regulator=_pronto.Regulator())
         trajectory = jit(lambda *a: projection(*a)[0])(problem, curve.xs, curve.us, gains)  # the first iterate
         lin = jit(linearize)(problem, trajectory)
+        gains = jit(regulator)(problem, trajectory, lin)  # the regulator along it, as the loop's
         W2 = jit(weights)(problem, trajectory, lin, gains)
         pieces = {
             "linearization (jax.jacfwd of the interval maps)": (linearize, (problem, trajectory)),
@@ -296,10 +297,11 @@ def iteration_pieces(n_intervals=700, repeats=7):
               f"ms (median of {repeats}):", flush=True)
         for label, (fn, args) in pieces.items():
             print(f"  {label:48s} {1e3 * _median_time(jit(fn), *args, repeats=repeats):8.1f}", flush=True)
-        hessian = jax.jit(lambda lin, gains, problem=problem, trajectory=trajectory: weights(
-            problem, trajectory, lin, gains), compiler_options=jaxsens.compiler_options()).lower(lin, gains).compile()
-        print(f"  the Hessian weights: {_flops(hessian) / n_intervals:,.0f} flops per interval (XLA's count)",
-              flush=True)
+        arrays, static = eqx.partition((problem, trajectory, lin, gains), eqx.is_array)
+        hessian = jax.jit(lambda arrays: weights(*eqx.combine(arrays, static)),
+                          compiler_options=jaxsens.compiler_options()).lower(arrays).compile()
+        print(f"  the costate and Hessian weights: {_flops(hessian) / n_intervals:,.0f} flops per interval "
+              f"(XLA's count)", flush=True)
 
 
 STEPS = {"1": dynamics_cost, "2": hessian_compile, "3": trace_and_compile, "4": graph_sizes,

@@ -56,7 +56,9 @@ def scalarize(fn, *, max_size: int = 1024) -> "Scalarized":
     - `fn` is scalarized once for each set of argument shapes and dtypes (as `jax.jit` traces
       once: a global it reads is read then), and the result replayed under every
       transformation, where `fn` is hashable and closes over no traced value (else at every
-      call). The last 128 scalarizations are kept, with what their `fn` holds.
+      call; a `jtu.Partial` or equinox Module without array leaves counts as the same `fn`
+      when its structure and leaves are). The last 32 scalarizations are kept, with what
+      their `fn` holds.
     - The program grows with the arrays: an (n, n) matrix product becomes n^3 multiplications.
 
     **Arguments:**
@@ -86,18 +88,18 @@ class Scalarized(eqx.Module):
         return jax.tree.unflatten(out_tree, outs)
 
 
-# The scalarized programs made so far, by (fn, max_size, argument tree, argument types): a solve
-# calls its dynamics under several transformations, and scalarizing the vehicle's sensitivity
-# dynamics takes about 0.6 s each time. The oldest is dropped beyond `_KEEP` (the entries hold
-# their fn, and what it holds, alive).
+# The scalarized programs made so far, by (fn's `_callable_key`, max_size, argument tree,
+# argument types): a solve calls its dynamics under several transformations, and scalarizing
+# the vehicle's sensitivity dynamics takes about 0.6 s each time. The oldest is dropped beyond
+# `_KEEP` (the entries hold their fn, and what it holds, alive: tens of MB for a solve's).
 _PROGRAMS: dict = {}
-_KEEP = 128
+_KEEP = 32
 _LOCK = threading.Lock()
 
 
 def _program(fn, max_size, treedef, avals):
     """The scalarized jaxpr of `fn` for arguments of these types, the tree of its outputs, and
-    the jaxpr as a jitted function of the flat arguments: made once where fn is hashable and
+    the jaxpr as a jitted function of the flat arguments: made once where fn's key is hashable and
     closes over no traced value, else at every call.
 
     The replay is jitted so that JAX transforms the scalarized jaxpr as one call, once for
@@ -105,7 +107,7 @@ def _program(fn, max_size, treedef, avals):
     vehicle's solves (701 points) traced and lowered in 5.7 instead of 7.0 s (sensitivity) and
     2.5 instead of 3.0 s (standard), to the same program and run time (`benchmarks/README.md`,
     section 5)."""
-    key = (fn, max_size, treedef, avals)
+    key = (_callable_key(fn), max_size, treedef, avals)
     try:
         with _LOCK:
             found = _PROGRAMS.get(key)
@@ -120,6 +122,16 @@ def _program(fn, max_size, treedef, avals):
             while len(_PROGRAMS) > _KEEP:
                 del _PROGRAMS[next(iter(_PROGRAMS))]
     return program
+
+
+def _callable_key(fn):
+    """fn as the cache knows it: a pytree callable (a `jtu.Partial`, an equinox Module) without
+    array leaves by its structure and leaves, which compare equal across the new objects that
+    each unflattening (every jit boundary) makes; otherwise fn itself."""
+    leaves, structure = jax.tree.flatten(fn)
+    if any(eqx.is_array(x) for x in leaves):
+        return fn
+    return structure, tuple(leaves)
 
 
 def _scalarized_program(fn, max_size, treedef, avals):
@@ -321,7 +333,8 @@ _STRUCTURAL = {
 
 def _equation(eqn, ins, max_size):
     """The outputs (object arrays) of one jaxpr equation."""
-    name, params, dtype = eqn.primitive.name, eqn.params, eqn.outvars[0].aval.dtype
+    name, params = eqn.primitive.name, eqn.params
+    dtype = eqn.outvars[0].aval.dtype if eqn.outvars else None  # none: effects such as debug prints
     avals = [v.aval for v in (*eqn.invars, *eqn.outvars)]
     if any(0 in getattr(a, "shape", ()) for a in avals) or (
             name == "dot_general" and any(v.aval.dtype != dtype for v in eqn.invars)):

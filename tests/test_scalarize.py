@@ -3,6 +3,7 @@
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jax.tree_util as jtu
 import numpy as np
 import pytest
 
@@ -82,6 +83,20 @@ def test_each_function_is_scalarized_once_per_argument_types():
 
     for c in (3.0, 5.0):  # two traces (two jits) of the same h
         np.testing.assert_allclose(jax.jit(lambda c: scale(c))(c), c * x)
+    # a pytree callable is a new object after each unflattening (every jit boundary): the same fn
+    partial = jtu.Partial(f)
+    copy = jax.tree.map(lambda leaf: leaf, partial)
+    assert copy is not partial and copy != partial
+    jaxsens.scalarize(partial)(x, y), jaxsens.scalarize(copy)(x, y)
+    assert len(calls) == 3
+
+
+def test_effects_without_outputs_run_whole():
+    def f(x):
+        jax.debug.print("x = {x}", x=x)
+        return 2 * x
+
+    np.testing.assert_allclose(jax.jit(jaxsens.scalarize(f))(jnp.arange(3.0)), 2 * jnp.arange(3.0))
 
 
 def test_vehicle_values_and_jacobian_match_with_far_fewer_multiplications():
