@@ -83,7 +83,9 @@ class Scalarized(eqx.Module):
         leaves, treedef = jax.tree.flatten((args, kwargs))
         avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                       for a in map(jax.typeof, leaves))
-        _, out_tree, replay = _program(self.fn, self.max_size, treedef, avals)
+        closed, out_tree, replay = _program(self.fn, self.max_size, treedef, avals)
+        if not any(isinstance(x, jax.core.Tracer) for x in leaves):
+            replay = core.jaxpr_as_fun(closed)  # called outside any trace: run it as it is, uncompiled
         outs = [jnp.asarray(x) for x in replay(*leaves)]
         return jax.tree.unflatten(out_tree, outs)
 
@@ -102,8 +104,10 @@ def _program(fn, max_size, treedef, avals):
     the jaxpr as a jitted function of the flat arguments: made once where fn's key is hashable and
     closes over no traced value, else at every call.
 
-    The replay is jitted so that JAX transforms the scalarized jaxpr as one call, once for
-    each transformation, instead of binding its operations again at every trace: the
+    The replay is jitted (where it is traced; called outside any trace, the jaxpr runs as it
+    is, since compiling a large scalarized program can take far longer than running it once)
+    so that JAX transforms the scalarized jaxpr as one call, once for each transformation,
+    instead of binding its operations again at every trace: the
     vehicle's solves (701 points) traced and lowered in 5.7 instead of 7.0 s (sensitivity) and
     2.5 instead of 3.0 s (standard), to the same program and run time (`benchmarks/README.md`,
     section 5)."""
