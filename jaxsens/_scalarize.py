@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.extend import core
 
+from ._misc import is_concrete
+
 _ELEMENTWISE = {
     "abs", "acos", "add", "add_any", "and", "asin", "atan", "atan2", "ceil", "convert_element_type",
     "copy", "copy_p", "cos", "cosh", "div", "eq", "erf", "exp", "exp2", "expm1", "floor", "ge", "gt",
@@ -84,7 +86,7 @@ class Scalarized(eqx.Module):
         avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                       for a in map(jax.typeof, leaves))
         closed, out_tree, replay = _program(self.fn, self.max_size, treedef, avals)
-        if not any(isinstance(x, jax.core.Tracer) for x in leaves):
+        if is_concrete(leaves):
             replay = core.jaxpr_as_fun(closed)  # called outside any trace: run it as it is, uncompiled
         outs = [jnp.asarray(x) for x in replay(*leaves)]
         return jax.tree.unflatten(out_tree, outs)
@@ -120,7 +122,7 @@ def _program(fn, max_size, treedef, avals):
     if found is not None:
         return found
     program = _scalarized_program(fn, max_size, treedef, avals)
-    if not any(isinstance(c, jax.core.Tracer) for c in program[0].consts):
+    if is_concrete(program[0].consts):
         with _LOCK:
             _PROGRAMS[key] = program
             while len(_PROGRAMS) > _KEEP:
