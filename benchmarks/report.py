@@ -5,7 +5,8 @@ Targets (from the issue; 1 GB is read as 1024 MiB, the unit of `peak_mem_mb`):
   >= 5x faster than numpy batched on the same integrator;
 - the standard solve >= 20x faster than IPOPT, at a cost at most 1% above IPOPT's;
 - the sensitivity solve >= 20x faster than IPOPT, in <= 1 GB peak memory;
-- compilation <= 20 s for any solve, cold;
+- compilation <= 20 s for any solve, cold, and "much less" with JAX's persistent compilation
+  cache (read here as at most a fifth of the cold compile);
 - issue 6: from a common start, exact Newton PRONTO reaches first order's optimum (cost within
   1e-6 relative) in several (>= 3) times fewer iterations, on both problems.
 Every jaxsens solver variant (order 2 and order 1) and sweep path is checked on its own.
@@ -14,6 +15,7 @@ Every jaxsens solver variant (order 2 and order 1) and sweep path is checked on 
 SWEEP_TARGET_INTEGRATOR = "RK4, 1 step per interval"
 FINER_INTEGRATOR = "RK4, 2 steps per interval"
 ORDERS_CLAIM = "jaxsens order 2, exact Hessian"
+CACHED = "jaxsens order 2, persistent cache"
 
 
 def _find(records, benchmark, implementation, **fields):
@@ -51,16 +53,25 @@ def targets(records):
         rows += [_target(f"sweep of {jx['n_rollouts']} rollouts, dt = {jx['dt']:g} s, <= 0.2 s ({who})",
                          jx["run_s"], 0.2, True, "s"),
                  _target(f"sweep >= 5x faster than numpy batched ({who})", npb["run_s"] / jx["run_s"], 5, False, "x")]
-    for r in _jaxsens_solves(records):
+    cold = [r for r in _jaxsens_solves(records) if r["implementation"] != CACHED]
+    for r in cold:
         problem, who = r["benchmark"].split("/")[1], r["implementation"]
         rows.append(_target(f"{problem} solve ({who}) >= 20x faster than IPOPT", r["ipopt_speedup"], 20, False, "x"))
         if problem == "standard":
             rows.append(_target(f"standard cost ({who}) <= 1% above IPOPT's", 100 * r["cost_vs_ipopt"], 1, True, "%"))
         else:
             rows.append(_target(f"sensitivity solve ({who}) peak memory <= 1 GB", r["peak_mem_mb"], 1024, True, "MiB"))
-    slowest = max(_jaxsens_solves(records), key=lambda r: r["compile_s"])
+    slowest = max(cold, key=lambda r: r["compile_s"])
     rows.append(_target(f"compile <= 20 s for any solve, cold (slowest: {slowest['benchmark']}, "
                         f"{slowest['implementation']})", slowest["compile_s"], 20, True, "s"))
+    for r in (r for r in records if r["implementation"] == CACHED):
+        problem = r["benchmark"].split("/")[1]
+        first = _find(records, r["benchmark"], "jaxsens order 2")
+        rows.append(_target(f"{problem} solve: compile with the persistent cache <= 1/5 of cold "
+                            f"({r['compile_s']:.1f} s against {first['compile_s']:.1f} s)",
+                            first["compile_s"] / r["compile_s"], 5, False, "x"))
+        if problem == "sensitivity":
+            rows.append(_target(f"sensitivity solve ({CACHED}) peak memory <= 1 GB", r["peak_mem_mb"], 1024, True, "MiB"))
     for r in records:
         if r["benchmark"].startswith("orders/") and r["implementation"] == ORDERS_CLAIM:
             problem = r["benchmark"].split("/")[1]

@@ -11,12 +11,18 @@ Implementations (each in its own process, see `common.isolated`):
 - `jaxsens order 2` / `jaxsens order 1`: `jaxsens.pronto(order=2 | 1, throw=False)` under
   `equinox.filter_jit`; `compile_s` is the time to trace and compile it, `run_s` the median
   of `repeats` calls of the compiled solve;
+- `jaxsens order 2, persistent cache`: the order-2 solve again, in a new process whose JAX
+  persistent compilation cache holds the one that `jaxsens order 2` compiled (that worker
+  writes it, as `jaxsens reproduce` does: its `compile_s` includes writing the entry). Its
+  `compile_s` is what a warm cache leaves to do: tracing, lowering and loading the
+  executable; its `peak_mem_mb` the process's peak without XLA's compile;
 - `ipopt`: `solve_ipopt.ipopt_solve` (one run; `compile_s` is CasADi's build).
 Accuracy is the final `cost` (the same discrete cost for both); `cost_vs_ipopt` is
 cost / IPOPT's cost - 1 and `ipopt_speedup` IPOPT's run_s / this run_s.
 """
 
 import os
+import shutil
 
 import jax
 
@@ -28,9 +34,11 @@ import numpy as np  # noqa: E402
 
 import common  # noqa: E402
 import jaxsens  # noqa: E402
+from jaxsens._cli import enable_persistent_cache  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
 MAX_STEPS = 1000
+CACHED = "jaxsens order 2, persistent cache"
 
 
 def config(quick):
@@ -52,9 +60,12 @@ def standard_optimum(workdir, n_intervals):
 
 
 def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess_file=None, save_file=None,
-                  max_steps=MAX_STEPS, tol=1e-8):
+                  max_steps=MAX_STEPS, tol=1e-8, cache_dir=None):
     """Worker: compile the PRONTO solve, then time `repeats` runs of it (fewer once they took
-    `budget_s` seconds)."""
+    `budget_s` seconds). With `cache_dir`, JAX's persistent compilation cache in that folder
+    (with `jaxsens reproduce`'s settings) is read and written."""
+    if cache_dir is not None:
+        enable_persistent_cache(cache_dir)
     problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
     if guess_file is None:
         guess = jnp.zeros((n_intervals + 1, 3))
@@ -77,14 +88,19 @@ def plan(workdir, n, repeats, budget_s):
     standard = standard_file(workdir, n)
     ipopt_standard = os.path.join(workdir, f"ipopt_standard_{n}.npz")
     jx = dict(n_intervals=n, repeats=repeats, budget_s=budget_s)
+    cache = {problem: os.path.join(workdir, f"jax_cache_{problem}_{n}") for problem in ("standard", "sensitivity")}
+    for folder in cache.values():  # the order-2 workers' own cache, empty before the first of them
+        shutil.rmtree(folder, ignore_errors=True)
+    std2 = dict(jx, sensitivity=False, order=2, cache_dir=cache["standard"])
+    sens2 = dict(jx, sensitivity=True, order=2, guess_file=standard, cache_dir=cache["sensitivity"])
     return [
-        ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve",
-         dict(jx, sensitivity=False, order=2, save_file=standard)),
+        ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve", dict(std2, save_file=standard)),
+        ("solve/standard", CACHED, "solve", "jaxsens_solve", std2),
         ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
         ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
          dict(n_intervals=n, sensitivity=False, save_file=ipopt_standard)),
-        ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve",
-         dict(jx, sensitivity=True, order=2, guess_file=standard)),
+        ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve", sens2),
+        ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", sens2),
         ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
          dict(jx, sensitivity=True, order=1, guess_file=standard)),
         ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",

@@ -5,12 +5,20 @@ import os
 import sys
 
 
+def enable_persistent_cache(cache_dir: str):
+    """JAX's persistent compilation cache in `cache_dir`, for every compilation of 1 s or more
+    (the CLI's setting; `benchmarks/solve.py` times solves with it)."""
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", cache_dir)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def _enable_jax(cache_dir: str):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    jax.config.update("jax_compilation_cache_dir", cache_dir)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    enable_persistent_cache(cache_dir)
 
 
 def main(argv=None):
