@@ -11,11 +11,11 @@ Implementations (each in its own process, see `common.isolated`):
 - `jaxsens order 2` / `jaxsens order 1`: `jaxsens.pronto(order=2 | 1, throw=False)` under
   `equinox.filter_jit`; `compile_s` is the time to trace and compile it, `run_s` the median
   of `repeats` calls of the compiled solve;
-- `jaxsens order 2, persistent cache`: the order-2 solve again, in a new process whose JAX
-  persistent compilation cache holds the one that `jaxsens order 2` compiled (that worker
-  writes it, as `jaxsens reproduce` does: its `compile_s` includes writing the entry). Its
-  `compile_s` is what a warm cache leaves to do: tracing, lowering and loading the
-  executable; its `peak_mem_mb` the process's peak without XLA's compile;
+- `jaxsens order 2, persistent cache`: the order-2 solve with JAX's persistent compilation
+  cache (the CLI's settings) in a folder of its own, which a first process (one run, not
+  timed) fills and a second one, timed, reads: its `compile_s` is what a warm cache leaves to
+  do, tracing and lowering the solve and loading the executable; its `peak_mem_mb` the
+  process's peak without XLA's compile;
 - `ipopt`: `solve_ipopt.ipopt_solve` (one run; `compile_s` is CasADi's build).
 Accuracy is the final `cost` (the same discrete cost for both); `cost_vs_ipopt` is
 cost / IPOPT's cost - 1 and `ipopt_speedup` IPOPT's run_s / this run_s.
@@ -88,19 +88,17 @@ def plan(workdir, n, repeats, budget_s):
     standard = standard_file(workdir, n)
     ipopt_standard = os.path.join(workdir, f"ipopt_standard_{n}.npz")
     jx = dict(n_intervals=n, repeats=repeats, budget_s=budget_s)
-    cache = {problem: os.path.join(workdir, f"jax_cache_{problem}_{n}") for problem in ("standard", "sensitivity")}
-    for folder in cache.values():  # the order-2 workers' own cache, empty before the first of them
-        shutil.rmtree(folder, ignore_errors=True)
-    std2 = dict(jx, sensitivity=False, order=2, cache_dir=cache["standard"])
-    sens2 = dict(jx, sensitivity=True, order=2, guess_file=standard, cache_dir=cache["sensitivity"])
+    std2 = dict(jx, sensitivity=False, order=2)
+    sens2 = dict(jx, sensitivity=True, order=2, guess_file=standard)
+    cached = lambda kwargs, problem: dict(kwargs, cache_dir=os.path.join(workdir, f"jax_cache_{problem}_{n}"))
     return [
         ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve", dict(std2, save_file=standard)),
-        ("solve/standard", CACHED, "solve", "jaxsens_solve", std2),
+        ("solve/standard", CACHED, "solve", "jaxsens_solve", cached(std2, "standard")),
         ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
         ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
          dict(n_intervals=n, sensitivity=False, save_file=ipopt_standard)),
         ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve", sens2),
-        ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", sens2),
+        ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", cached(sens2, "sensitivity")),
         ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
          dict(jx, sensitivity=True, order=1, guess_file=standard)),
         ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",
@@ -124,6 +122,9 @@ def run(quick, workdir, progress=print):
     records = []
     for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"], cfg["budget_s"]):
         progress(f"{benchmark}: {name} ({n + 1}-point grid)")
+        if "cache_dir" in kwargs:  # an empty cache, filled by a process of its own
+            shutil.rmtree(kwargs["cache_dir"], ignore_errors=True)
+            common.isolated(module, function, **dict(kwargs, repeats=1))
         result = common.isolated(module, function, **kwargs)
         records.append(common.record(benchmark, name, result, n_intervals=n))
         r = records[-1]
