@@ -7,9 +7,11 @@ import subprocess
 import sys
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import sweep_worker
+from jax.sharding import Mesh
 
 import jaxsens as js
 
@@ -36,6 +38,18 @@ def test_sweep_equals_vmap_and_rejects_bad_batches():
         js.sweep(sweep_worker.error, c, nominal[0])
     with pytest.raises(ValueError, match="chunk_size"):
         js.sweep(sweep_worker.error, c, nominal, chunk_size=0)
+
+
+def test_a_scalarized_function_swept_under_two_meshes():
+    """`scalarize` keeps one program per mesh: a program traced inside one `shard_map` failed
+    when replayed inside another (\"context mesh ... should match the aval mesh\")."""
+    f = js.scalarize(lambda x: jnp.sin(x) * x[0])
+    x = jnp.linspace(0.0, 1.0, 12).reshape(3, 4)
+    other = js.sweep(f, x, mesh=Mesh(np.asarray(jax.devices()), ("other",)))
+    default = js.sweep(f, x)
+    ref = jax.vmap(lambda x: jnp.sin(x) * x[0])(x)
+    np.testing.assert_allclose(other, ref, rtol=1e-14)
+    np.testing.assert_allclose(default, ref, rtol=1e-14)
 
 
 def test_sharded_sweep_on_four_devices_matches_and_memory_is_bounded(tmp_path):
