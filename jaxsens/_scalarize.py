@@ -56,7 +56,8 @@ def scalarize(fn, *, max_size: int = 1024) -> "Scalarized":
       symbolic zeros do; a folded zero may have the other sign (x + 0 is x even for x = -0).
     - Every argument is traced: pass a Python value that `fn` branches on by closure.
     - `fn` is scalarized once for each set of argument shapes and dtypes (as `jax.jit` traces
-      once: a global it reads is read then), and the result replayed under every
+      once: a global it reads is read then) and each mesh it is traced under (`shard_map`,
+      `jaxsens.sweep`), and the result replayed under every
       transformation, where `fn` is hashable and closes over no traced value (else at every
       call; a `jtu.Partial` or equinox Module without array leaves counts as the same `fn`
       when its structure and leaves are). The last 32 scalarizations are kept, with what
