@@ -56,8 +56,9 @@ def scalarize(fn, *, max_size: int = 1024) -> "Scalarized":
       symbolic zeros do; a folded zero may have the other sign (x + 0 is x even for x = -0).
     - Every argument is traced: pass a Python value that `fn` branches on by closure.
     - `fn` is scalarized once for each set of argument shapes and dtypes (as `jax.jit` traces
-      once: a global it reads is read then) and each mesh it is traced under (`shard_map`,
-      `jaxsens.sweep`), and the result replayed under every
+      once: a global it reads is read then) and each mesh it is traced under (`jaxsens.sweep`,
+      or a `shard_map` with `check_vma=False`; with `check_vma=True` scalarized programs fail
+      JAX's check of varying axes), and the result replayed under every
       transformation, where `fn` is hashable and closes over no traced value (else at every
       call; a `jtu.Partial` or equinox Module without array leaves counts as the same `fn`
       when its structure and leaves are). The last 32 scalarizations are kept, with what
@@ -86,7 +87,7 @@ class Scalarized(eqx.Module):
         leaves, treedef = jax.tree.flatten((args, kwargs))
         avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                       for a in map(jax.typeof, leaves))
-        closed, out_tree, replay = _program(self.fn, self.max_size, treedef, avals, _context(leaves))
+        closed, out_tree, replay = _program(self.fn, self.max_size, treedef, avals, _mesh())
         if is_concrete(leaves):
             replay = core.jaxpr_as_fun(closed)  # called outside any trace: run it as it is, uncompiled
         outs = [jnp.asarray(x) for x in replay(*leaves)]
@@ -94,7 +95,7 @@ class Scalarized(eqx.Module):
 
 
 # The scalarized programs made so far, by (fn's `_callable_key`, max_size, argument tree,
-# argument types, `_context`): a solve calls its dynamics under several transformations, and scalarizing
+# argument types, `_mesh`): a solve calls its dynamics under several transformations, and scalarizing
 # the vehicle's sensitivity dynamics takes about 0.6 s each time. The oldest is dropped beyond
 # `_KEEP` (the entries hold their fn, and what it holds, alive: tens of MB for a solve's).
 _PROGRAMS: dict = {}
@@ -102,16 +103,14 @@ _KEEP = 32
 _LOCK = threading.Lock()
 
 
-def _context(leaves):
-    """What else a traced program depends on: the abstract mesh of the `shard_map` (or
-    `jax.sharding.use_mesh`) it is traced in, and the mesh axes each argument varies over. A
-    program traced under one mesh fails when replayed under another (`jaxsens.sweep` with
-    another `mesh`)."""
-    mesh = getattr(jax.sharding, "get_abstract_mesh", lambda: None)()
-    return mesh, tuple(getattr(jax.typeof(x), "vma", None) for x in leaves)
+def _mesh():
+    """The abstract mesh that the program is traced under (of a `shard_map`, as in
+    `jaxsens.sweep`, or of `jax.set_mesh`): a program traced under one mesh fails when replayed
+    under another."""
+    return getattr(jax.sharding, "get_abstract_mesh", lambda: None)()
 
 
-def _program(fn, max_size, treedef, avals, context):
+def _program(fn, max_size, treedef, avals, mesh):
     """The scalarized jaxpr of `fn` for arguments of these types, the tree of its outputs, and
     the jaxpr as a jitted function of the flat arguments: made once where fn's key is hashable and
     closes over no traced value, else at every call.
@@ -123,7 +122,7 @@ def _program(fn, max_size, treedef, avals, context):
     vehicle's solves (701 points) traced and lowered in 5.7 instead of 7.0 s (sensitivity) and
     2.5 instead of 3.0 s (standard), to the same program and run time (`benchmarks/README.md`,
     section 5)."""
-    key = (_callable_key(fn), max_size, treedef, avals, context)
+    key = (_callable_key(fn), max_size, treedef, avals, mesh)
     try:
         with _LOCK:
             found = _PROGRAMS.get(key)
