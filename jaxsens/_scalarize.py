@@ -95,9 +95,10 @@ class Scalarized(eqx.Module):
 
 
 # The scalarized programs made so far, by (fn's `_callable_key`, max_size, argument tree,
-# argument types, `_mesh`): a solve calls its dynamics under several transformations, and scalarizing
-# the vehicle's sensitivity dynamics takes about 0.6 s each time. The oldest is dropped beyond
-# `_KEEP` (the entries hold their fn, and what it holds, alive: tens of MB for a solve's).
+# argument types, `_mesh`): a solve calls its dynamics under several transformations, and
+# scalarizing the vehicle's sensitivity dynamics takes about 0.6 s each time. The oldest is
+# dropped beyond `_KEEP` (the entries hold their fn, and what it holds, alive: tens of MB for a
+# solve's).
 _PROGRAMS: dict = {}
 _KEEP = 32
 _LOCK = threading.Lock()
@@ -111,9 +112,9 @@ def _mesh():
 
 
 def _program(fn, max_size, treedef, avals, mesh):
-    """The scalarized jaxpr of `fn` for arguments of these types, the tree of its outputs, and
-    the jaxpr as a jitted function of the flat arguments: made once where fn's key is hashable and
-    closes over no traced value, else at every call.
+    """The scalarized jaxpr of `fn` for arguments of these types under `mesh`, the tree of its
+    outputs, and the jaxpr as a jitted function of the flat arguments: made once where fn's key
+    is hashable and closes over no traced value, else at every call.
 
     The replay is jitted (where it is traced; called outside any trace, the jaxpr runs as it
     is, since compiling a large scalarized program can take far longer than running it once)
