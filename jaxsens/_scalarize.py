@@ -181,6 +181,16 @@ def _check_size(var, max_size):
                          f"`max_size={max_size}`. Scalarize only functions of small arrays, or raise `max_size`.")
 
 
+try:  # JAX's own conversion to a weak type (no public function makes one)
+    from jax._src.lax.lax import _convert_element_type
+
+    def _weakly_typed(x, dtype):
+        return _convert_element_type(x, np.dtype(dtype), weak_type=True)
+except ImportError:  # a JAX without it: the results stay strongly typed
+    def _weakly_typed(x, dtype):
+        return x
+
+
 # The traced operations of the call in progress, in this thread (`_apply`).
 _traced = threading.local()
 
@@ -206,13 +216,14 @@ def _split(value, aval):
 
 
 def _join(elements, aval):
-    """The JAX array of type `aval` made of `elements`."""
+    """The JAX array of type `aval` made of `elements`, weakly typed where `aval` is (a Python
+    scalar's result, which promotes to the other operand's dtype)."""
     if elements.size == 0:
-        return jnp.zeros(elements.shape, aval.dtype)
-    items = [jnp.asarray(x, aval.dtype) if _is_const(x) else x for x in elements.ravel()]
-    if elements.shape == ():
-        return items[0]
-    return jnp.stack(items).reshape(elements.shape)
+        out = jnp.zeros(elements.shape, aval.dtype)
+    else:
+        items = [jnp.asarray(x, aval.dtype) if _is_const(x) else x for x in elements.ravel()]
+        out = items[0] if elements.shape == () else jnp.stack(items).reshape(elements.shape)
+    return _weakly_typed(out, aval.dtype) if aval.weak_type else out
 
 
 def _apply(name, op, args, params):

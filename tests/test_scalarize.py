@@ -164,6 +164,20 @@ def test_mixed_dtypes_empty_arrays_and_custom_vjp_calls_run_whole():
     assert jax.grad(jaxsens.scalarize(halve))(jnp.array(3.0)) == 0.5
 
 
+def test_python_scalars_give_weakly_typed_results_as_unscalarized():
+    """A result made of Python scalars only is weakly typed, as JAX makes it, so it promotes to
+    the dtype of what it meets (float32 here) instead of forcing float64."""
+    fn = lambda a, b: (jnp.sin(a) * b + 1.0, jnp.stack([a, 2.0 * a]))
+    g = jaxsens.scalarize(fn)
+    x32 = jnp.ones(3, jnp.float32)
+    for call in (g, jax.jit(g)):
+        out, ref = call(1.5, 2.0), fn(1.5, 2.0)
+        assert [o.weak_type for o in out] == [r.weak_type for r in ref] == [True, True]
+        assert (x32 + out[0]).dtype == jnp.float32
+        np.testing.assert_array_equal(out[1], ref[1])
+    assert not g(jnp.float64(1.5), 2.0)[0].weak_type  # an array argument: strongly typed, as JAX
+
+
 def test_large_arrays_are_refused_with_the_fix():
     with pytest.raises(ValueError, match="max_size"):
         jaxsens.scalarize(lambda x: 2 * x)(jnp.ones(2000))
