@@ -184,10 +184,10 @@ def _check_size(var, max_size):
 try:  # JAX's own conversion to a weak type (no public function makes one)
     from jax._src.lax.lax import _convert_element_type
 
-    def _weakly_typed(x, dtype):
-        return _convert_element_type(x, np.dtype(dtype), weak_type=True)
+    def _weakly_typed(x):
+        return _convert_element_type(x, x.dtype, weak_type=True)
 except ImportError:  # a JAX without it: the results stay strongly typed
-    def _weakly_typed(x, dtype):
+    def _weakly_typed(x):
         return x
 
 
@@ -223,7 +223,7 @@ def _join(elements, aval):
     else:
         items = [jnp.asarray(x, aval.dtype) if _is_const(x) else x for x in elements.ravel()]
         out = items[0] if elements.shape == () else jnp.stack(items).reshape(elements.shape)
-    return _weakly_typed(out, aval.dtype) if aval.weak_type else out
+    return _weakly_typed(out) if aval.weak_type else out
 
 
 def _apply(name, op, args, params):
