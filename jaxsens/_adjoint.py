@@ -24,12 +24,14 @@ meaningless if it did not (check `Solution.result`).
 """
 
 import abc
+from typing import Callable
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 
+from ._cost import AbstractCost
 from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize
 from ._riccati import lq_solve
 from ._trajectory import Trajectory
@@ -60,6 +62,50 @@ class UnrolledAdjoint(AbstractAdjoint):
 
     def apply(self, solve, problem, guess):
         return solve(problem, guess, "bounded")
+
+
+class _ConvertedCost(AbstractCost):
+    """A cost whose `running` and `terminal` are closure-converted functions."""
+
+    running_fn: Callable
+    terminal_fn: Callable
+
+    def running(self, t, x, u):
+        return self.running_fn(t, x, u)
+
+    def terminal(self, x):
+        return self.terminal_fn(x)
+
+
+def with_closed_over_tracers_as_leaves(problem, m: int):
+    """`problem`, with every JAX tracer that its dynamics or its cost close over made a leaf.
+
+    A value of an outer transformation (the argument of your `jax.grad`, `jax.jvp`, `jax.vmap`
+    or `jax.jit`) captured by a Python closure, e.g. `lambda t, x, u, p: -c * x` or
+    `x_ref=lambda t: a * t`, is no leaf of the `Problem`, so the solver's derivative rules
+    (`ImplicitAdjoint`'s custom JVP, `UnrolledAdjoint`'s checkpointed loop) would not see it:
+    its derivative would come out zero, or JAX would raise. Here the functions that close over
+    one are replaced by their `equinox.filter_closure_convert` (a jaxpr with the captured
+    values as leaves), the dynamics by itself and the cost by a `_ConvertedCost`; a problem
+    whose functions capture no tracer (its own leaves do not count) is returned as it is.
+    `m` is the number of controls (for the functions' example arguments).
+    """
+    visible = {id(leaf) for leaf in jtu.tree_leaves(problem)}
+    t, x, u = problem.ts[0], problem.x0, jnp.zeros(m, problem.x0.dtype)
+
+    def captures(fn, *args):
+        consts = eqx.filter_make_jaxpr(fn)(*args)[0].consts
+        return any(isinstance(c, jax.core.Tracer) and id(c) not in visible for c in consts)
+
+    if captures(problem.dynamics, t, x, u, problem.params):
+        dynamics = eqx.filter_closure_convert(problem.dynamics, t, x, u, problem.params)
+        problem = eqx.tree_at(lambda p: p.dynamics, problem, dynamics)
+    cost = problem.cost
+    if captures(cost.running, t, x, u) or captures(cost.terminal, x):
+        cost = _ConvertedCost(eqx.filter_closure_convert(cost.running, t, x, u),
+                              eqx.filter_closure_convert(cost.terminal, x))
+        problem = eqx.tree_at(lambda p: p.cost, problem, cost)
+    return problem
 
 
 @eqx.filter_custom_jvp

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import jax.tree_util as jtu
 
-from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried
+from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._continuous_descent import continuous_descent
 from ._jit import jit
 from ._linearize import costate, lagrangian_weights, linearize, metric_weights
@@ -342,6 +342,7 @@ def pronto(
         raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
     guess = _as_guess(problem, guess)
     problem.check_controls(guess.m)
+    problem = with_closed_over_tracers_as_leaves(problem, guess.m)
 
     solve = jtu.Partial(_iterate, order=order, metric=metric, hessian=hessian, descent=descent,
                         regulator=regulator, search=search, max_steps=max_steps,

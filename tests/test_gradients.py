@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from systems import pendulum_problem
+from systems import pendulum, pendulum_problem
 from test_lq import X0, exact_optimum, problem
 
 import jaxsens as js
@@ -98,3 +98,36 @@ def test_vmap_over_problems_equals_loop_with_one_trace():
         np.testing.assert_allclose(batched.cost[i], one.cost, rtol=1e-10)
         np.testing.assert_allclose(batched.trajectory.us[i], one.trajectory.us, atol=1e-8)
     assert bool(jnp.all(batched.converged))
+
+
+@pytest.mark.parametrize("transform", ["jit(grad)", "grad", "jacfwd", "unrolled"])
+def test_values_captured_by_closures_are_differentiated(transform):
+    """A value of the caller's transformation captured by a Python closure (the dynamics'
+    damping c, the reference's target angle a) is differentiated like a leaf of the problem:
+    the same derivatives as the same values passed as parameters and as a `Trajectory` (under
+    an outer jit they had come out zero; without it JAX had raised)."""
+    base = pendulum_problem(101)
+    Q, R, P = base.cost.Q, base.cost.R, base.cost.P
+    adjoint = js.UnrolledAdjoint() if transform == "unrolled" else js.ImplicitAdjoint()
+
+    def solve(problem):
+        return js.pronto(problem, jnp.zeros((101, 1)), order=2, max_steps=30, adjoint=adjoint).cost
+
+    def captured(theta):
+        c, a = theta
+        dynamics = lambda t, x, u, p: pendulum(t, x, u, {"g": p["g"], "c": c})
+        cost = js.QuadraticCost(Q, R, P, x_ref=lambda t: jnp.stack([a, 0.0 * a]))
+        return solve(js.Problem(dynamics, cost, base.x0, base.ts, base.params))
+
+    def as_leaves(theta):
+        c, a = theta
+        x_ref = js.Trajectory(base.ts, jnp.stack([jnp.full(101, a), jnp.zeros(101)], -1), jnp.zeros((101, 1)))
+        cost = js.QuadraticCost(Q, R, P, x_ref=x_ref)
+        return solve(js.Problem(pendulum, cost, base.x0, base.ts, {**base.params, "c": c}))
+
+    derivative = {"jit(grad)": lambda f: jax.jit(jax.grad(f)), "grad": jax.grad, "jacfwd": jax.jacfwd,
+                  "unrolled": jax.grad}[transform]
+    theta = jnp.array([0.1, jnp.pi])
+    expected = jax.grad(as_leaves)(theta)
+    assert np.all(np.abs(expected) > 1e-3)
+    np.testing.assert_allclose(derivative(captured)(theta), expected, rtol=1e-8)
