@@ -12,7 +12,9 @@ with JAX.
 import abc
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from ._misc import as_pytree_callable, check_positive_definite, check_positive_semidefinite, check_square
@@ -31,13 +33,26 @@ class AbstractCost(eqx.Module):
         """The terminal cost m(x(T))."""
 
 
-def _reference(ref):
-    """A reference as a function of t: a callable, a `Trajectory` (its states or controls), or None (zero)."""
-    if ref is None:
-        return None
-    if isinstance(ref, Trajectory):
+class _Constant(eqx.Module):
+    """A constant reference: t -> value."""
+
+    value: Array
+
+    def __call__(self, t):
+        return self.value
+
+
+def _reference(ref, name):
+    """A reference as a function of t: a callable, a `Trajectory` (its states or controls), a
+    constant vector, or None (zero)."""
+    if ref is None or isinstance(ref, Trajectory):
         return ref
-    return as_pytree_callable(ref)
+    if callable(ref):
+        return as_pytree_callable(ref)
+    value = np.asarray(ref) if not isinstance(ref, jax.Array) else ref
+    if value.ndim != 1 or not np.issubdtype(value.dtype, np.number):
+        raise TypeError(f"`{name}` must be a callable of t, a Trajectory or a constant vector, got {ref!r}.")
+    return _Constant(jnp.asarray(value))
 
 
 class QuadraticCost(AbstractCost):
@@ -50,8 +65,8 @@ class QuadraticCost(AbstractCost):
     - `Q`: (n, n) state weight, positive semidefinite.
     - `R`: (m, m) control weight, positive definite.
     - `P`: (n, n) terminal weight, positive semidefinite (default: zero).
-    - `x_ref`: the desired state, a jit-traceable callable of t returning (n,), or a
-      `Trajectory` (its interpolated states); default zero.
+    - `x_ref`: the desired state, a jit-traceable callable of t returning (n,), a
+      `Trajectory` (its interpolated states) or a constant vector (n,); default zero.
     - `u_ref`: the desired control, likewise (a `Trajectory` gives its controls); default zero.
     - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
       to its grid's last time.
@@ -71,8 +86,8 @@ class QuadraticCost(AbstractCost):
         self.Q = jnp.asarray(Q)
         self.R = jnp.asarray(R)
         self.P = jnp.zeros_like(self.Q) if P is None else jnp.asarray(P)
-        self.x_ref = _reference(x_ref)
-        self.u_ref = _reference(u_ref)
+        self.x_ref = _reference(x_ref, "x_ref")
+        self.u_ref = _reference(u_ref, "u_ref")
         self.T = None if T is None else jnp.asarray(T)
 
     def __check_init__(self):
@@ -82,6 +97,13 @@ class QuadraticCost(AbstractCost):
         check_positive_semidefinite("Q", self.Q)
         check_positive_definite("R", self.R)
         check_positive_semidefinite("P", self.P)
+
+    def check_references(self, t, n: int, m: int):
+        """Raise `ValueError` unless x_ref(t) has shape (n,) and u_ref(t) (m,)."""
+        for name, ref, dim in (("x_ref", self.desired_state, n), ("u_ref", self.desired_control, m)):
+            shape = jax.eval_shape(ref, t).shape
+            if shape != (dim,):
+                raise ValueError(f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},).")
 
     def desired_state(self, t):
         if self.x_ref is None:

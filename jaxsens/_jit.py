@@ -57,10 +57,13 @@ class _Jit:
     transformation (JAX refuses compiler options on a nested jit, as inside your `jit` or
     `grad`; under any transformation the call goes without them). Each is made at its first
     call, so that importing jaxsens starts no JAX backend (and under a lock: `jaxsens
-    reproduce` builds two solves at once, in two threads)."""
+    reproduce` builds two solves at once, in two threads). `check(*args, **kwargs)`, if given,
+    runs on the arguments before the call, while they are still concrete (outside any
+    transformation) and can be checked by value."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, check=None):
         self._fn = fn
+        self._check = check
         self._made = {}
         self._lock = threading.Lock()
         functools.update_wrapper(self, fn)
@@ -76,14 +79,20 @@ class _Jit:
 
     def __call__(self, *args, **kwargs):
         __tracebackhide__ = True
+        if self._check is not None:
+            self._check(*args, **kwargs)
         return self._jitted()(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
         __tracebackhide__ = True
+        if self._check is not None:
+            self._check(*args, **kwargs)
         return self._jitted().lower(*args, **kwargs)
 
 
-def jit(fn):
+def jit(fn=None, *, check=None):
     """Decorator: `fn` compiled as `equinox.filter_jit` does, with `compiler_options()` at the
-    top level."""
-    return _Jit(fn)
+    top level; `@jit(check=f)` first calls `f` on the arguments (see `_Jit`)."""
+    if fn is None:
+        return functools.partial(_Jit, check=check)
+    return _Jit(fn, check)

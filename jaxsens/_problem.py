@@ -28,12 +28,16 @@ class Problem(eqx.Module):
       `terminal(x)`.
     - `x0`: the initial state, shape (n,).
     - `ts`: the grid that trajectories live on, shape (N,), strictly increasing.
+      `x0` and `ts` are brought to one floating-point dtype (their promotion, or JAX's default
+      float if both are integers), the problem's dtype: the states, controls and costs of its
+      solves have it.
     - `params`: the nominal parameters, any pytree of arrays (vmappable, differentiable).
     - `solver`: the diffrax Runge-Kutta solver used on each interval (default `RK4()`).
     - `substeps`: Runge-Kutta steps per grid interval (default 1).
 
-    **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, the cost's
-    weights do not match `x0`, or `dynamics` does not return a vector of the state's shape.
+    **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, or the
+    cost's weights do not match `x0`; `pronto` raises if `dynamics` does not return a vector of
+    the state's shape and dtype, or the running cost a scalar of that dtype.
     """
 
     dynamics: object
@@ -46,8 +50,11 @@ class Problem(eqx.Module):
 
     def __init__(self, dynamics, cost, x0, ts, params=None, *, solver=RK4(), substeps=1):
         self.dynamics = as_pytree_callable(dynamics)
-        self.x0 = jnp.asarray(x0)
-        self.ts = jnp.asarray(ts)
+        x0, ts = jnp.asarray(x0), jnp.asarray(ts)
+        dtype = jnp.promote_types(x0.dtype, ts.dtype)
+        if not jnp.issubdtype(dtype, jnp.floating):  # integer states or times
+            dtype = jnp.result_type(float)
+        self.x0, self.ts = x0.astype(dtype), ts.astype(dtype)
         if isinstance(cost, QuadraticCost) and cost.T is None:
             cost = eqx.tree_at(lambda c: c.T, cost, self.ts[-1], is_leaf=lambda x: x is None)
         self.cost = cost
@@ -72,12 +79,15 @@ class Problem(eqx.Module):
         return self.x0.shape[0]
 
     def check_controls(self, m: int):
-        """Raise `ValueError` unless the dynamics and the cost accept m controls."""
-        if isinstance(self.cost, QuadraticCost) and self.cost.R.shape[0] != m:
-            raise ValueError(
-                f"the guess has {m} controls but the cost's R is {self.cost.R.shape}: pass a guess "
-                f"with controls of shape (N, {self.cost.R.shape[0]})."
-            )
+        """Raise `ValueError` unless the dynamics and the cost accept m controls and return
+        the problem's shapes and dtype."""
+        if isinstance(self.cost, QuadraticCost):
+            if self.cost.R.shape[0] != m:
+                raise ValueError(
+                    f"the guess has {m} controls but the cost's R is {self.cost.R.shape}: pass a guess "
+                    f"with controls of shape (N, {self.cost.R.shape[0]})."
+                )
+            self.cost.check_references(self.ts[0], self.n, m)
         u = jnp.zeros(m, self.x0.dtype)
         out = jax.eval_shape(self.dynamics, self.ts[0], self.x0, u, self.params)
         if out.shape != self.x0.shape:
@@ -85,6 +95,17 @@ class Problem(eqx.Module):
                 f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
                 f"derivative, shape {self.x0.shape} like `x0`."
             )
+        dtype = self.x0.dtype
+        running = jax.eval_shape(self.cost.running, self.ts[0], self.x0, u)
+        for name, got in (("`dynamics(t, x, u, params)`", out), ("the cost's `running(t, x, u)`", running)):
+            if got.dtype != dtype:
+                raise ValueError(
+                    f"{name} returned {got.dtype} for the problem's {dtype} states (the dtype of "
+                    f"`x0` and `ts`): give `params`, the cost's weights and reference, and any "
+                    f"constant in the functions in {dtype}, or `x0` and `ts` in {got.dtype}."
+                )
+        if running.shape != ():
+            raise ValueError(f"the cost's `running(t, x, u)` returned shape {running.shape}; it must return a scalar.")
 
     def interval(self, k, x, u, params=None):
         """(x_{k+1}, c_k) = Phi_k(x, u): the state and running cost over interval k."""

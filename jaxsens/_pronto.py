@@ -23,11 +23,13 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import jax.tree_util as jtu
+import numpy as np
 
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._continuous_descent import continuous_descent
 from ._jit import jit
 from ._linearize import costate, lagrangian_weights, linearize, metric_weights
+from ._misc import check_positive_definite, check_positive_semidefinite, check_square, is_concrete
 from ._problem import Problem
 from ._projection import projection
 from ._riccati import LQSolution, lq_solve, riccati
@@ -60,6 +62,18 @@ class Regulator(eqx.Module):
             raise ValueError(f"`Regulator(method=...)` must be 'discrete' or 'continuous', got {self.method!r}.")
         if self.method == "continuous" and self.Q is None:
             raise ValueError("`Regulator(method='continuous')` needs explicit `Q` and `R`.")
+        if self.Q is not None:
+            check_positive_definite("Regulator(R=...)", self.R)
+            check_positive_semidefinite("Regulator(Q=...)", self.Q)
+            if self.P is not None:
+                check_positive_semidefinite("Regulator(P=...)", self.P)
+
+    def check_shapes(self, n: int, m: int):
+        """Raise `ValueError` unless the weights fit n states and m controls."""
+        if self.Q is not None:
+            for name, w, dim in (("Q", self.Q, n), ("R", self.R, m), ("P", self.P, n)):
+                if w is not None:
+                    check_square(f"Regulator({name}=...)", w, dim)
 
     def weights(self, problem, trajectory):
         """The regulator's LQ weights (W_k on (x, u), W_P) along `trajectory`."""
@@ -82,13 +96,14 @@ class _State(eqx.Module):
 
 
 def _as_guess(problem: Problem, guess) -> Trajectory:
-    """A guess as a (possibly infeasible) curve: a Trajectory, or controls (N, m) from x0."""
-    N = problem.ts.shape[0]
+    """A guess as a (possibly infeasible) curve on the problem's grid, in its dtype: a
+    Trajectory, or controls (N, m) from x0."""
+    N, dtype = problem.ts.shape[0], problem.x0.dtype
     if isinstance(guess, Trajectory):
         if guess.xs.shape != (N, problem.n):
             raise ValueError(f"`guess.xs` must have shape ({N}, {problem.n}), got {guess.xs.shape}.")
-        return guess
-    us = jnp.asarray(guess)
+        return jax.tree.map(lambda a: a.astype(dtype), guess)
+    us = jnp.asarray(guess, dtype)
     if us.ndim != 2 or us.shape[0] != N:
         raise ValueError(
             f"`guess` must be a Trajectory or controls of shape (N, m) = ({N}, m) on the problem's "
@@ -271,7 +286,18 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
     return eqxi.while_loop(cond, body, init, max_steps=max_steps + 1, kind=loop_kind)
 
 
-@jit
+def _check_grid_of_guess(problem, guess, **kwargs):
+    """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding)."""
+    if not (isinstance(guess, Trajectory) and is_concrete(guess.ts, problem.ts)):
+        return
+    ts, want = np.asarray(guess.ts), np.asarray(problem.ts)
+    scale = 64 * np.finfo(want.dtype).eps * np.max(np.abs(want))
+    if ts.shape != want.shape or np.max(np.abs(ts - want)) > scale:
+        raise ValueError("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that "
+                         "grid (e.g. `problem.simulate(us)`), or the controls alone.")
+
+
+@jit(check=_check_grid_of_guess)
 def pronto(
     problem: Problem,
     guess,
@@ -313,7 +339,8 @@ def pronto(
       affine and z ODEs integrated by diffrax; `order=1` only).
     - `regulator`: the projection's LQR weights (`Regulator`).
     - `search`: the line search (`Armijo`).
-    - `max_steps`: the most descent iterations (0: only project the guess).
+    - `max_steps`: the most descent iterations (0: only project the guess, which is then
+      `successful` if its projection is finite).
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
     - `tol`: stop when -Dh(xi).zeta < tol.
@@ -340,15 +367,25 @@ def pronto(
         raise ValueError("`descent='continuous'` is a first-order method: pass `order=1`.")
     if hessian not in ("sampled", "exact"):
         raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
+    if isinstance(tol, numbers.Real) and tol < 0:
+        raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
+    if not isinstance(first_order_steps, numbers.Integral) or first_order_steps < 0:
+        raise ValueError(f"`first_order_steps` must be a non-negative integer, got {first_order_steps!r}.")
+    if first_order_steps > 0 and order != 2:
+        raise ValueError("`first_order_steps` schedules first-order steps before Newton's: pass `order=2`.")
     guess = _as_guess(problem, guess)
     problem.check_controls(guess.m)
+    regulator.check_shapes(problem.n, guess.m)
     problem = with_closed_over_tracers_as_leaves(problem, guess.m)
 
     solve = jtu.Partial(_iterate, order=order, metric=metric, hessian=hessian, descent=descent,
                         regulator=regulator, search=search, max_steps=max_steps,
                         first_order_steps=first_order_steps, tol=tol, verbose=verbose)
     final = adjoint.apply(solve, problem, guess)
-    result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
+    if max_steps == 0:  # the guess's projection was all that was asked
+        result = final.result
+    else:
+        result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
     # The loop's last gains, differentiated as the gains along the final trajectory: their
     # value is that (unless the solve stopped at max_steps), without tracing it again.
     along = jtu.Partial(_gains_along, regulator=regulator)

@@ -40,6 +40,8 @@ class Armijo(eqx.Module):
             raise ValueError(f"`Armijo(alpha=...)` must lie in (0, 0.5), got {self.alpha}.")
         if not 0 < self.beta < 1:
             raise ValueError(f"`Armijo(beta=...)` must lie in (0, 1), got {self.beta}.")
+        if not isinstance(self.max_backtracks, int) or self.max_backtracks < 0:
+            raise ValueError(f"`Armijo(max_backtracks=...)` must be a non-negative integer, got {self.max_backtracks!r}.")
 
     def __call__(self, trial, cost, dh_zeta, loop_kind="lax") -> SearchResult:
         """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost`

@@ -22,16 +22,19 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from ._cost import AbstractCost
-from ._misc import check_square
+from ._misc import check_positive_semidefinite, check_square
 from ._problem import Problem
 
 
 def _parameter_split(params, wrt):
     """The flat vector of the chosen parameters, and the map back to a full parameter pytree."""
+    chosen = params if wrt is None else wrt(params)
+    if not all(jnp.issubdtype(jnp.result_type(leaf), jnp.inexact) for leaf in jax.tree.leaves(chosen)):
+        raise ValueError("the parameters of the sensitivity (all of `params`, or those `wrt` selects) must "
+                         "be floating point, e.g. `2.0` rather than `2`; select the others out with `wrt`.")
+    flat, unravel = ravel_pytree(chosen)
     if wrt is None:
-        flat, unravel = ravel_pytree(params)
         return flat, unravel
-    flat, unravel = ravel_pytree(wrt(params))
     return flat, lambda v: eqx.tree_at(wrt, params, unravel(v))
 
 
@@ -100,9 +103,9 @@ class SensitivityCost(AbstractCost):
 
 def _weight(name, w, size, dtype):
     w = jnp.asarray(w, dtype)
-    if w.ndim == 0:
-        return w * jnp.eye(size, dtype=dtype)
+    w = w * jnp.eye(size, dtype=dtype) if w.ndim == 0 else w
     check_square(name, w, size)
+    check_positive_semidefinite(name, w)
     return w
 
 

@@ -10,9 +10,11 @@ pure and vmappable over `params`: `jax.vmap` of it is the friction sweep.
 """
 
 import jax.numpy as jnp
+import numpy as np
 
 from ._integrate import RK4
 from ._jit import jit
+from ._misc import is_concrete
 from ._projection import closed_loop
 from ._trajectory import Trajectory
 
@@ -45,6 +47,8 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
             raise ValueError(f"`state_mask` must have shape ({n},), got {jnp.shape(state_mask)}.")
         gains = gains * jnp.asarray(state_mask, gains.dtype)
     x0 = trajectory.xs[0] if x0 is None else jnp.asarray(x0)
+    if x0.shape != (n,):
+        raise ValueError(f"`x0` must have shape ({n},) like the trajectory's states, got {x0.shape}.")
     simulated, _ = closed_loop(dynamics, solver, substeps, trajectory.ts, x0,
                                trajectory.xs, trajectory.us, gains, params)
     return simulated
@@ -54,11 +58,26 @@ def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
     """E = sqrt( integral ||x_states(t) - x*_states(t)||^2 dt ), by the trapezoidal rule.
 
     **Arguments:**
-    - `trajectory`, `reference`: on the same grid.
-    - `states`: indices of the states to compare (default all), e.g. `(0, 1)` for position.
+    - `trajectory`, `reference`: on the same grid (a batch of trajectories may lead with more
+      axes).
+    - `states`: the index or indices of the states to compare (default all), e.g. `(0, 1)` for
+      position.
+
+    **Raises:** `ValueError` for an index out of range, states of different sizes, or (where
+    the grids are concrete) different grids.
     """
+    n = reference.n
+    if trajectory.n != n:
+        raise ValueError(f"`trajectory` has {trajectory.n} states and `reference` {n}.")
+    if is_concrete(trajectory.ts, reference.ts) and (
+            np.shape(trajectory.ts)[-1] != np.shape(reference.ts)[-1]
+            or not np.allclose(trajectory.ts, reference.ts, rtol=1e-12, atol=0)):
+        raise ValueError("`trajectory` and `reference` must be on the same grid (`ts`).")
     err = trajectory.xs - reference.xs
     if states is not None:
-        err = err[..., jnp.asarray(states)]
+        index = np.atleast_1d(np.asarray(states))
+        if index.ndim != 1 or not np.issubdtype(index.dtype, np.integer) or np.any((index < -n) | (index >= n)):
+            raise ValueError(f"`states` must be indices of the {n} states, got {states!r}.")
+        err = err[..., index]
     sq = jnp.sum(err**2, axis=-1)
     return jnp.sqrt(jnp.trapezoid(sq, trajectory.ts, axis=-1))

@@ -2,6 +2,7 @@
 
 import diffrax
 import equinox as eqx
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._trajectory import Trajectory
@@ -11,9 +12,10 @@ class RESULTS(diffrax.RESULTS):
     """diffrax's result codes, extended with the ways a PRONTO solve can end."""
 
     line_search_failed = (
-        "The Armijo line search found no step with sufficient decrease. The descent direction "
-        "is probably inaccurate: enable float64 (`jax.config.update('jax_enable_x64', True)`), "
-        "refine the grid (`ts`) or raise `substeps`, or loosen `tol`."
+        "The Armijo line search found no step with sufficient decrease: the descent direction "
+        "is inaccurate, or `tol` asks for more than the cost's rounding resolves. In float32, "
+        "enable float64 (`jax.config.update('jax_enable_x64', True)`); refine the grid (`ts`) or "
+        "raise `substeps`; or loosen `tol`."
     )
     riccati_failed = (
         "The Riccati recursion of the descent direction broke down (its control Hessian is not "
@@ -75,11 +77,12 @@ class Solution(eqx.Module):
         return self.result == RESULTS.successful
 
     @property
-    def status(self) -> str:
+    def status(self):
         """The name of `result` ("successful", "line_search_failed", "riccati_failed",
-        "pronto_max_steps_reached", "nonfinite", else "other"), for a solution outside jit."""
+        "pronto_max_steps_reached", "nonfinite", else "other"), for a solution outside jit:
+        a `str`, or for a batch of solutions (`jax.vmap(pronto)`) a numpy array of them."""
+        names = np.full(np.shape(np.asarray(self.converged)), "other", dtype=object)
         for name in ("successful", "line_search_failed", "riccati_failed", "pronto_max_steps_reached",
                      "nonfinite"):
-            if self.result == getattr(RESULTS, name):
-                return name
-        return "other"
+            names[np.asarray(self.result == getattr(RESULTS, name))] = name
+        return str(names[()]) if names.ndim == 0 else names

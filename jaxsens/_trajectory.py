@@ -68,9 +68,11 @@ class Trajectory(eqx.Module):
         return self.us.shape[-1]
 
     def evaluate(self, t: ArrayLike) -> tuple[Array, Array]:
-        """The state (linear interpolation) and the control (held) at time(s) `t`."""
+        """The state (linear interpolation) and the control (held) at time(s) `t`; outside
+        the grid, those of its nearest end."""
         t = jnp.asarray(t)
         k = jnp.clip(jnp.searchsorted(self.ts, t, side="right") - 1, 0, self.ts.shape[0] - 2)
-        w = ((t - self.ts[k]) / (self.ts[k + 1] - self.ts[k]))[..., None]
+        w = (t - self.ts[k]) / (self.ts[k + 1] - self.ts[k])
+        w = jnp.where(w > 1, 1, jnp.where(w < 0, 0, w))[..., None]  # (strict: w's derivative kept at the ends)
         x = (1 - w) * self.xs[k] + w * self.xs[k + 1]
         return x, self.us[k]

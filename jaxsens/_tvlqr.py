@@ -23,13 +23,26 @@ from ._cost import QuadraticCost
 from ._integrate import RK4
 from ._jit import jit
 from ._linearize import linearize, metric_weights
-from ._misc import check_square
+from ._misc import check_positive_definite, check_positive_semidefinite, check_square
 from ._problem import Problem
 from ._riccati import riccati
 from ._trajectory import Trajectory
 
 
-@jit
+def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
+    """The weights' shapes, and where they are concrete their values: R positive definite, Q
+    and P semidefinite."""
+    check_square("Q", Q, trajectory.n)
+    check_square("R", R, trajectory.m)
+    if P is not None:
+        check_square("P", P, trajectory.n)
+    check_positive_definite("R", R)
+    check_positive_semidefinite("Q", Q)
+    if P is not None:
+        check_positive_semidefinite("P", P)
+
+
+@jit(check=_check_weights)
 def tvlqr(
     dynamics,
     trajectory: Trajectory,
@@ -60,9 +73,6 @@ def tvlqr(
     **Raises:** `ValueError` for weights of the wrong shape, a non-positive-definite R, or an
     unknown `method`.
     """
-    n, m = trajectory.n, trajectory.m
-    check_square("Q", Q, n)
-    check_square("R", R, m)
     cost = QuadraticCost(Q, R, P)
     if method == "discrete":
         problem = Problem(dynamics, cost, trajectory.xs[0], trajectory.ts, params,

@@ -108,10 +108,12 @@ def test_values_captured_by_closures_are_differentiated(transform):
     an outer jit they had come out zero; without it JAX had raised)."""
     base = pendulum_problem(101)
     Q, R, P = base.cost.Q, base.cost.R, base.cost.P
-    adjoint = js.UnrolledAdjoint() if transform == "unrolled" else js.ImplicitAdjoint()
+    # unrolled: the derivative of 6 iterations (both ways alike), which is cheaper to compile
+    adjoint, max_steps = (js.UnrolledAdjoint(), 6) if transform == "unrolled" else (js.ImplicitAdjoint(), 30)
 
     def solve(problem):
-        return js.pronto(problem, jnp.zeros((101, 1)), order=2, max_steps=30, adjoint=adjoint).cost
+        return js.pronto(problem, jnp.zeros((101, 1)), order=2, max_steps=max_steps, throw=False,
+                         adjoint=adjoint).cost
 
     def captured(theta):
         c, a = theta

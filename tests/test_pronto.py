@@ -74,6 +74,7 @@ def test_jit_does_not_retrace_and_vmap_equals_loop(problem):
     loop = [solve(x0, jnp.array(9.81)).cost for x0 in x0s]
     batched = jax.vmap(solve, in_axes=(0, None))(x0s, jnp.array(9.81))
     np.testing.assert_allclose(batched.cost, jnp.stack(loop), rtol=1e-9)
+    assert batched.status.tolist() == ["successful"] * 3
 
 
 def test_jax_jit_of_pronto_directly(problem):
@@ -110,6 +111,66 @@ def test_bad_shapes_raise_named_errors(problem):
         js.pronto(problem, jnp.zeros((201, 1)), max_steps=-1)
 
 
+def test_bad_values_raise_named_errors(problem):
+    """Arguments whose values (not shapes) are wrong are refused up front, naming the argument."""
+    guess = jnp.zeros((201, 1))
+    cases = [
+        (lambda: js.Armijo(max_backtracks=-1), "max_backtracks"),
+        (lambda: js.Regulator(Q=np.eye(2), R=-np.eye(1)), r"Regulator\(R"),
+        (lambda: js.pronto(problem, guess, regulator=js.Regulator(Q=np.eye(3), R=np.eye(1))), r"Regulator\(Q"),
+        (lambda: js.pronto(problem, guess, tol=-1.0), "tol"),
+        (lambda: js.pronto(problem, guess, order=2, first_order_steps=-1), "first_order_steps"),
+        (lambda: js.pronto(problem, guess, first_order_steps=2), "order=2"),
+        (lambda: js.with_sensitivity(problem, weight=-1.0), "weight"),
+        (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), -np.eye(1), None, problem.params), "R"),
+        (lambda: js.pronto(problem, js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "guess.ts"),
+        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros(3)),
+                                      problem.x0, problem.ts, problem.params), guess), "x_ref"),
+        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), u_ref=lambda t: jnp.zeros(2)),
+                                      problem.x0, problem.ts, problem.params), guess), "u_ref"),
+        (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref="up"), "x_ref"),
+        (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, x0=jnp.zeros(3)), "x0"),
+        (lambda: js.l2_error(problem.simulate(guess), problem.simulate(guess), states=(5,)), "states"),
+        (lambda: js.l2_error(problem.simulate(guess), js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "grid"),
+        (lambda: js.augment_sensitivity(pendulum)(0.0, jnp.zeros(4), jnp.zeros(1), {"g": 9, "c": 0.1}), "floating point"),
+    ]
+    for make, match in cases:
+        with pytest.raises((ValueError, TypeError), match=match):
+            make()
+
+
+def test_inputs_take_the_problem_dtype(problem):
+    """Integer x0 and ts make a floating-point problem; float32 guesses and x0 join a float64
+    problem (the same optimum); a cost that computes in another dtype is refused by name."""
+    ints = js.Problem(pendulum, problem.cost, np.array([0, 0]), np.arange(201),
+                      problem.params)
+    assert ints.x0.dtype == ints.ts.dtype == jnp.float64
+    ref = js.pronto(problem, jnp.zeros((201, 1)), order=2)
+    f32_x0 = js.Problem(pendulum, problem.cost, np.zeros(2, np.float32), problem.ts, problem.params)
+    for prob, guess in [(problem, np.zeros((201, 1), np.float32)), (f32_x0, jnp.zeros((201, 1))),
+                        (problem, js.Trajectory(problem.ts, jnp.zeros((201, 2), jnp.float32), jnp.zeros((201, 1), jnp.float32)))]:
+        sol = js.pronto(prob, guess, order=2)
+        assert sol.trajectory.xs.dtype == jnp.float64
+        np.testing.assert_allclose(sol.cost, ref.cost, rtol=1e-12)
+    f32 = js.Problem(pendulum, js.QuadraticCost(np.eye(2, dtype=np.float32), np.eye(1, dtype=np.float32),
+                                                x_ref=lambda t: jnp.array([jnp.pi, 0.0])),
+                     jnp.zeros(2, jnp.float32), problem.ts.astype(jnp.float32), {"g": 9.81, "c": 0.1})
+    with pytest.raises(ValueError, match="running"):
+        js.pronto(f32, jnp.zeros((201, 1)))
+
+
+def test_constant_reference_and_clamped_evaluation(problem):
+    """A constant vector as `x_ref` is the constant function; `Trajectory.evaluate` holds the
+    ends outside the grid."""
+    constant = js.QuadraticCost(problem.cost.Q, problem.cost.R, problem.cost.P, x_ref=jnp.array([jnp.pi, 0.0]))
+    prob = js.Problem(pendulum, constant, problem.x0, problem.ts, problem.params)
+    np.testing.assert_allclose(js.pronto(prob, jnp.zeros((201, 1)), order=2).cost,
+                               js.pronto(problem, jnp.zeros((201, 1)), order=2).cost, rtol=1e-12)
+    tr = problem.simulate(jnp.ones((201, 1)))
+    for t, k in ((-1.0, 0), (problem.ts[-1] + 3.0, -1)):
+        np.testing.assert_array_equal(tr.evaluate(t)[0], tr.xs[k])
+
+
 def test_nan_and_blowup_give_result_codes(problem):
     nan_dyn = js.Problem(lambda t, x, u, p: x * jnp.nan, problem.cost, jnp.zeros(2), problem.ts, None)
     sol = js.pronto(nan_dyn, jnp.zeros((201, 1)), throw=False)
@@ -125,6 +186,9 @@ def test_nan_and_blowup_give_result_codes(problem):
 
 
 def test_max_steps_is_reported(problem):
+    projected = js.pronto(problem, jnp.ones((201, 1)), max_steps=0)  # the guess projected, as asked
+    assert projected.status == "successful" and int(projected.stats.iterations) == 0
+    np.testing.assert_allclose(projected.cost, problem.cost_of(projected.trajectory), rtol=1e-12)
     sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False)
     assert sol.result == js.RESULTS.pronto_max_steps_reached
     assert sol.status == "pronto_max_steps_reached" and not bool(sol.converged)
