@@ -14,7 +14,6 @@ import abc
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float
 
 from ._misc import as_pytree_callable, check_positive_definite, check_positive_semidefinite, check_square
@@ -49,10 +48,13 @@ def _reference(ref, name):
         return ref
     if callable(ref):
         return as_pytree_callable(ref)
-    value = np.asarray(ref) if not isinstance(ref, jax.Array) else ref
-    if value.ndim != 1 or not np.issubdtype(value.dtype, np.number):
+    try:
+        value = jnp.asarray(ref)
+    except TypeError:
+        value = None
+    if value is None or value.ndim > 1:
         raise TypeError(f"`{name}` must be a callable of t, a Trajectory or a constant vector, got {ref!r}.")
-    return _Constant(jnp.asarray(value))
+    return _Constant(value)
 
 
 class QuadraticCost(AbstractCost):
@@ -97,12 +99,15 @@ class QuadraticCost(AbstractCost):
         check_positive_semidefinite("Q", self.Q)
         check_positive_definite("R", self.R)
         check_positive_semidefinite("P", self.P)
+        for name, ref, dim in (("x_ref", self.x_ref, self.Q.shape[0]), ("u_ref", self.u_ref, self.R.shape[0])):
+            if isinstance(ref, _Constant) and ref.value.shape not in ((), (1,), (dim,)):
+                raise ValueError(f"`{name}` must be a vector of shape ({dim},), got {ref.value.shape}.")
 
     def check_references(self, t, n: int, m: int):
-        """Raise `ValueError` unless x_ref(t) has shape (n,) and u_ref(t) (m,)."""
+        """Raise `ValueError` unless x_ref(t) broadcasts to shape (n,) and u_ref(t) to (m,)."""
         for name, ref, dim in (("x_ref", self.desired_state, n), ("u_ref", self.desired_control, m)):
             shape = jax.eval_shape(ref, t).shape
-            if shape != (dim,):
+            if shape not in ((), (1,), (dim,)):
                 raise ValueError(f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},).")
 
     def desired_state(self, t):

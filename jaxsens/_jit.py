@@ -58,8 +58,8 @@ class _Jit:
     `grad`; under any transformation the call goes without them). Each is made at its first
     call, so that importing jaxsens starts no JAX backend (and under a lock: `jaxsens
     reproduce` builds two solves at once, in two threads). `check(*args, **kwargs)`, if given,
-    runs on the arguments before the call, while they are still concrete (outside any
-    transformation) and can be checked by value."""
+    runs on the arguments at every call, before the jit: outside any transformation they are
+    concrete and can be checked by value (under one, it sees tracers and must skip them)."""
 
     def __init__(self, fn, check=None):
         self._fn = fn

@@ -52,7 +52,7 @@ class Problem(eqx.Module):
         self.dynamics = as_pytree_callable(dynamics)
         x0, ts = jnp.asarray(x0), jnp.asarray(ts)
         dtype = jnp.promote_types(x0.dtype, ts.dtype)
-        if not jnp.issubdtype(dtype, jnp.floating):  # integer states or times
+        if not jnp.issubdtype(dtype, jnp.inexact):  # integer states or times
             dtype = jnp.result_type(float)
         self.x0, self.ts = x0.astype(dtype), ts.astype(dtype)
         if isinstance(cost, QuadraticCost) and cost.T is None:

@@ -23,19 +23,18 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import jax.tree_util as jtu
-import numpy as np
 
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._continuous_descent import continuous_descent
 from ._jit import jit
 from ._linearize import costate, lagrangian_weights, linearize, metric_weights
-from ._misc import check_positive_definite, check_positive_semidefinite, check_square, is_concrete
+from ._misc import check_positive_definite, check_positive_semidefinite, check_square
 from ._problem import Problem
 from ._projection import projection
 from ._riccati import LQSolution, lq_solve, riccati
 from ._search import Armijo
 from ._solution import RESULTS, Solution, Stats
-from ._trajectory import Trajectory
+from ._trajectory import Trajectory, same_grid
 from ._tvlqr import tvlqr
 
 
@@ -62,6 +61,8 @@ class Regulator(eqx.Module):
             raise ValueError(f"`Regulator(method=...)` must be 'discrete' or 'continuous', got {self.method!r}.")
         if self.method == "continuous" and self.Q is None:
             raise ValueError("`Regulator(method='continuous')` needs explicit `Q` and `R`.")
+        if self.P is not None and self.Q is None:
+            raise ValueError("`Regulator(P=...)` goes with explicit `Q` and `R` (without them the cost's curvature is used).")
         if self.Q is not None:
             check_positive_definite("Regulator(R=...)", self.R)
             check_positive_semidefinite("Regulator(Q=...)", self.Q)
@@ -288,11 +289,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
 
 def _check_grid_of_guess(problem, guess, **kwargs):
     """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding)."""
-    if not (isinstance(guess, Trajectory) and is_concrete(guess.ts, problem.ts)):
-        return
-    ts, want = np.asarray(guess.ts), np.asarray(problem.ts)
-    scale = 64 * np.finfo(want.dtype).eps * np.max(np.abs(want))
-    if ts.shape != want.shape or np.max(np.abs(ts - want)) > scale:
+    if isinstance(guess, Trajectory) and not same_grid(guess.ts, problem.ts):
         raise ValueError("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that "
                          "grid (e.g. `problem.simulate(us)`), or the controls alone.")
 
@@ -339,8 +336,8 @@ def pronto(
       affine and z ODEs integrated by diffrax; `order=1` only).
     - `regulator`: the projection's LQR weights (`Regulator`).
     - `search`: the line search (`Armijo`).
-    - `max_steps`: the most descent iterations (0: only project the guess, which is then
-      `successful` if its projection is finite).
+    - `max_steps`: the most descent iterations (0: only project the guess; as for any solve
+      stopped by `max_steps`, the result is then `pronto_max_steps_reached`: pass `throw=False`).
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
     - `tol`: stop when -Dh(xi).zeta < tol.
@@ -352,11 +349,14 @@ def pronto(
 
     **Returns:** a `Solution`.
 
-    **Raises:** `ValueError` for a guess of the wrong shape, dynamics of the wrong output shape,
-    or a bad `order`/`metric`; with `throw=True`, an error naming the `RESULTS` code.
+    **Raises:** `ValueError` for a guess of the wrong shape or (where concrete) off the
+    problem's grid, dynamics or a running cost of the wrong output shape or dtype, references
+    of the wrong size, regulator weights of the wrong shape, or a bad `order`, `metric`,
+    `hessian`, `descent`, `max_steps`, `first_order_steps` or `tol`; with `throw=True`, an
+    error naming the `RESULTS` code.
     """
     if not isinstance(max_steps, numbers.Integral) or max_steps < 0:
-        raise ValueError(f"`max_steps` must be a non-negative integer (0 projects the guess), got {max_steps!r}.")
+        raise ValueError(f"`max_steps` must be a non-negative Python int (0 projects the guess), got {max_steps!r}.")
     if order not in (1, 2):
         raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
     if metric not in ("cost", "identity"):
@@ -370,7 +370,7 @@ def pronto(
     if isinstance(tol, numbers.Real) and tol < 0:
         raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
     if not isinstance(first_order_steps, numbers.Integral) or first_order_steps < 0:
-        raise ValueError(f"`first_order_steps` must be a non-negative integer, got {first_order_steps!r}.")
+        raise ValueError(f"`first_order_steps` must be a non-negative Python int, got {first_order_steps!r}.")
     if first_order_steps > 0 and order != 2:
         raise ValueError("`first_order_steps` schedules first-order steps before Newton's: pass `order=2`.")
     guess = _as_guess(problem, guess)
@@ -382,10 +382,7 @@ def pronto(
                         regulator=regulator, search=search, max_steps=max_steps,
                         first_order_steps=first_order_steps, tol=tol, verbose=verbose)
     final = adjoint.apply(solve, problem, guess)
-    if max_steps == 0:  # the guess's projection was all that was asked
-        result = final.result
-    else:
-        result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
+    result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
     # The loop's last gains, differentiated as the gains along the final trajectory: their
     # value is that (unless the solve stopped at max_steps), without tracing it again.
     along = jtu.Partial(_gains_along, regulator=regulator)

@@ -8,6 +8,8 @@ trying gamma = 1, beta, beta^2, ... at most `max_backtracks` times. A trial whos
 finite (the closed loop blew up) is rejected like any other.
 """
 
+import numbers
+
 import equinox as eqx
 import equinox.internal as eqxi
 import jax
@@ -22,6 +24,11 @@ class SearchResult(eqx.Module):
     accepted: object
 
 
+def _python_int(value):
+    """A numpy integer as a Python int (a static field must not hold an array)."""
+    return int(value) if isinstance(value, numbers.Integral) else value
+
+
 class Armijo(eqx.Module):
     """Armijo backtracking (PRONTO's usual alpha = 0.4, beta = 0.7).
 
@@ -33,14 +40,14 @@ class Armijo(eqx.Module):
 
     alpha: float = 0.4
     beta: float = 0.7
-    max_backtracks: int = eqx.field(static=True, default=25)
+    max_backtracks: int = eqx.field(static=True, default=25, converter=_python_int)
 
     def __check_init__(self):
         if not 0 < self.alpha < 0.5:
             raise ValueError(f"`Armijo(alpha=...)` must lie in (0, 0.5), got {self.alpha}.")
         if not 0 < self.beta < 1:
             raise ValueError(f"`Armijo(beta=...)` must lie in (0, 1), got {self.beta}.")
-        if not isinstance(self.max_backtracks, int) or self.max_backtracks < 0:
+        if not isinstance(self.max_backtracks, numbers.Integral) or self.max_backtracks < 0:
             raise ValueError(f"`Armijo(max_backtracks=...)` must be a non-negative integer, got {self.max_backtracks!r}.")
 
     def __call__(self, trial, cost, dh_zeta, loop_kind="lax") -> SearchResult:

@@ -16,7 +16,7 @@ from ._integrate import RK4
 from ._jit import jit
 from ._misc import is_concrete
 from ._projection import closed_loop
-from ._trajectory import Trajectory
+from ._trajectory import Trajectory, same_grid
 
 
 @jit
@@ -69,15 +69,15 @@ def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
     n = reference.n
     if trajectory.n != n:
         raise ValueError(f"`trajectory` has {trajectory.n} states and `reference` {n}.")
-    if is_concrete(trajectory.ts, reference.ts) and (
-            np.shape(trajectory.ts)[-1] != np.shape(reference.ts)[-1]
-            or not np.allclose(trajectory.ts, reference.ts, rtol=1e-12, atol=0)):
+    if not same_grid(trajectory.ts, reference.ts):
         raise ValueError("`trajectory` and `reference` must be on the same grid (`ts`).")
     err = trajectory.xs - reference.xs
     if states is not None:
-        index = np.atleast_1d(np.asarray(states))
-        if index.ndim != 1 or not np.issubdtype(index.dtype, np.integer) or np.any((index < -n) | (index >= n)):
-            raise ValueError(f"`states` must be indices of the {n} states, got {states!r}.")
-        err = err[..., index]
+        if is_concrete(states):
+            index = np.atleast_1d(np.asarray(states))
+            if (index.ndim != 1 or not np.issubdtype(index.dtype, np.integer)
+                    or np.any((index < -n) | (index >= n))):
+                raise ValueError(f"`states` must be indices of the {n} states, got {states!r}.")
+        err = err[..., jnp.atleast_1d(jnp.asarray(states))]
     sq = jnp.sum(err**2, axis=-1)
     return jnp.sqrt(jnp.trapezoid(sq, trajectory.ts, axis=-1))

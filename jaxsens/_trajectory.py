@@ -30,6 +30,18 @@ def check_grid(ts, name="ts"):
         raise ValueError(f"`{name}` must be strictly increasing; sort it, e.g. `jnp.sort({name})`.")
 
 
+def same_grid(ts, other) -> bool:
+    """Whether two concrete grids (trailing axis) are equal, to the rounding of the coarser
+    dtype; True where either is traced (only known at run time: not checked)."""
+    if isinstance(ts, jax.core.Tracer) or isinstance(other, jax.core.Tracer):
+        return True
+    a, b = np.asarray(ts), np.asarray(other)
+    if a.shape[-1:] != b.shape[-1:]:
+        return False
+    eps = max(np.finfo(a.dtype).eps, np.finfo(b.dtype).eps)
+    return bool(np.all(np.abs(a - b) <= 64 * eps * np.max(np.abs(b))))
+
+
 class Trajectory(eqx.Module):
     """States and controls on a time grid (controls held constant over each interval).
 

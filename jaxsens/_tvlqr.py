@@ -23,23 +23,17 @@ from ._cost import QuadraticCost
 from ._integrate import RK4
 from ._jit import jit
 from ._linearize import linearize, metric_weights
-from ._misc import check_positive_definite, check_positive_semidefinite, check_square
+from ._misc import check_square
 from ._problem import Problem
 from ._riccati import riccati
 from ._trajectory import Trajectory
 
 
 def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
-    """The weights' shapes, and where they are concrete their values: R positive definite, Q
-    and P semidefinite."""
+    """The weights' shapes, and where they are concrete their values (`QuadraticCost`'s checks)."""
     check_square("Q", Q, trajectory.n)
     check_square("R", R, trajectory.m)
-    if P is not None:
-        check_square("P", P, trajectory.n)
-    check_positive_definite("R", R)
-    check_positive_semidefinite("Q", Q)
-    if P is not None:
-        check_positive_semidefinite("P", P)
+    QuadraticCost(Q, R, P)
 
 
 @jit(check=_check_weights)
@@ -70,8 +64,8 @@ def tvlqr(
 
     **Returns:** gains of shape (N, m, n), for the feedback u = u*(t) + K(t) (x*(t) - x).
 
-    **Raises:** `ValueError` for weights of the wrong shape, a non-positive-definite R, or an
-    unknown `method`.
+    **Raises:** `ValueError` for weights of the wrong shape, a non-positive-definite R, a Q or
+    P that is not positive semidefinite, or an unknown `method`.
     """
     cost = QuadraticCost(Q, R, P)
     if method == "discrete":

@@ -124,7 +124,8 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.with_sensitivity(problem, weight=-1.0), "weight"),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), -np.eye(1), None, problem.params), "R"),
         (lambda: js.pronto(problem, js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "guess.ts"),
-        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros(3)),
+        (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros(3)), "x_ref"),
+        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(3)),
                                       problem.x0, problem.ts, problem.params), guess), "x_ref"),
         (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), u_ref=lambda t: jnp.zeros(2)),
                                       problem.x0, problem.ts, problem.params), guess), "u_ref"),
@@ -137,6 +138,16 @@ def test_bad_values_raise_named_errors(problem):
     for make, match in cases:
         with pytest.raises((ValueError, TypeError), match=match):
             make()
+    # and what they must still accept: numpy integers, a float32 copy of the grid, references
+    # that broadcast, `l2_error` under jit with its states traced
+    js.Armijo(max_backtracks=np.int64(10))
+    f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
+    scalar_u_ref = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: 0.0)
+    js.pronto(js.Problem(pendulum, scalar_u_ref, problem.x0, problem.ts, problem.params), f32_grid,
+              max_steps=2, throw=False)
+    sim = problem.simulate(jnp.ones((201, 1)))
+    np.testing.assert_allclose(jax.jit(js.l2_error)(sim, problem.simulate(guess), (0,)),
+                               js.l2_error(sim, problem.simulate(guess), states=0), rtol=1e-14)
 
 
 def test_inputs_take_the_problem_dtype(problem):
@@ -186,8 +197,8 @@ def test_nan_and_blowup_give_result_codes(problem):
 
 
 def test_max_steps_is_reported(problem):
-    projected = js.pronto(problem, jnp.ones((201, 1)), max_steps=0)  # the guess projected, as asked
-    assert projected.status == "successful" and int(projected.stats.iterations) == 0
+    projected = js.pronto(problem, jnp.ones((201, 1)), max_steps=0, throw=False)  # the guess projected
+    assert projected.status == "pronto_max_steps_reached" and int(projected.stats.iterations) == 0
     np.testing.assert_allclose(projected.cost, problem.cost_of(projected.trajectory), rtol=1e-12)
     sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False)
     assert sol.result == js.RESULTS.pronto_max_steps_reached
