@@ -18,6 +18,8 @@ scalar (`_scalar_terms`), which keeps the derivatives of f itself (PRONTO's line
 Hessians) small.
 """
 
+import numbers
+
 import jax
 import jax.numpy as jnp
 
@@ -45,18 +47,32 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
 
     **Returns:** `f(t, x, u, params) -> x' = [q', q_d'', a_k]`.
 
-    **Raises:** `TypeError`, when `f` is first called, if `scalar_coordinates=True` and
+    **Raises:** `ValueError` for a bad `n_kinematic`; when `f` is called, `ValueError` for an
+    `x` that is not [q, q'] with a dynamic coordinate left, fewer controls than kinematic
+    coordinates, or forces of the wrong shape, and `TypeError` if `scalar_coordinates=True` and
     `lagrangian` does array operations on q or q'.
     """
+    if not isinstance(n_kinematic, numbers.Integral) or n_kinematic < 0:
+        raise ValueError(f"`n_kinematic` must be a non-negative int, got {n_kinematic!r}.")
 
     def dynamics_from(terms):
         def dynamics(t, x, u, params):
             nq = x.shape[0] // 2
             nd = nq - n_kinematic
+            if x.ndim != 1 or x.shape[0] % 2 or nd < 1:
+                raise ValueError(f"`x` must be [q, q'] for n_q > n_kinematic = {n_kinematic} coordinates, "
+                                 f"shape (2 n_q,), got {x.shape}.")
+            if u.shape[-1:] < (n_kinematic,):
+                raise ValueError(f"the last {n_kinematic} controls are the kinematic accelerations; "
+                                 f"`u` has shape {u.shape}.")
             q, qdot = x[:nq], x[nq:]
             M, dL_dq, C_qdot = terms(lagrangian, params, x)
             a_k = u[u.shape[0] - n_kinematic:]
-            rhs = force(t, q, qdot, u, params) - (C_qdot - dL_dq)[:nd] - M[:nd, nd:] @ a_k
+            Q = force(t, q, qdot, u, params)
+            if jnp.shape(Q) != (nd,):
+                raise ValueError(f"`force(t, q, qdot, u, params)` must return the {nd} generalized forces "
+                                 f"on the dynamic coordinates, shape ({nd},), got {jnp.shape(Q)}.")
+            rhs = Q - (C_qdot - dL_dq)[:nd] - M[:nd, nd:] @ a_k
             a_d = spd_solve(M[:nd, :nd], rhs)
             return jnp.concatenate([qdot, a_d, a_k])
 

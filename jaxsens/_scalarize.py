@@ -17,6 +17,7 @@ becomes a vector over the batch, so a sweep's arithmetic runs on contiguous vect
 """
 
 import functools
+import numbers
 import threading
 from typing import Callable
 
@@ -147,7 +148,10 @@ def _callable_key(fn):
     leaves, structure = jax.tree.flatten(fn)
     if any(eqx.is_array(x) for x in leaves):
         return fn
-    return structure, tuple(leaves)
+    # Python numbers by type and repr: 2 and 2.0, or 0.0 and -0.0, compare equal but trace to
+    # different programs.
+    return structure, tuple((type(x), repr(x)) if isinstance(x, (numbers.Number, np.generic)) else x
+                            for x in leaves)
 
 
 def _scalarized_program(fn, max_size, treedef, avals):
@@ -202,8 +206,9 @@ def _is_const(x):
 
 
 def _split(value, aval):
-    """The elements of `value` (a constant or a JAX array of type `aval`)."""
-    if not isinstance(value, jax.core.Tracer):
+    """The elements of `value` (a constant or a JAX array of type `aval`; PRNG keys, which
+    numpy cannot hold, stay JAX arrays)."""
+    if not isinstance(value, jax.core.Tracer) and not jax.dtypes.issubdtype(aval.dtype, jax.dtypes.extended):
         value = np.asarray(value, aval.dtype)
         elements = np.empty(value.shape, object)
         for i in np.ndindex(value.shape):
@@ -364,8 +369,8 @@ def _equation(eqn, ins, max_size):
     dtype = eqn.outvars[0].aval.dtype if eqn.outvars else None  # none: effects such as debug prints
     avals = [v.aval for v in (*eqn.invars, *eqn.outvars)]
     if any(0 in getattr(a, "shape", ()) for a in avals) or (
-            name == "dot_general" and any(v.aval.dtype != dtype for v in eqn.invars)):
-        name = None  # empty arrays, or a product accumulated in another dtype: run whole
+            name == "dot_general" and (dtype == bool or any(v.aval.dtype != dtype for v in eqn.invars))):
+        name = None  # empty arrays, or a boolean product or one accumulated in another dtype: run whole
     if name in _INLINED:
         body = params[_INLINED[name]]
         if isinstance(body, core.ClosedJaxpr):

@@ -12,6 +12,7 @@ passes the same batch and gets a global array back).
 """
 
 import math
+import numbers
 
 import jax
 import jax.numpy as jnp
@@ -34,7 +35,9 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     - `chunk_size`: how many elements each device evaluates at once (vmapped).
     - `mesh`: a one-axis `Mesh` to shard over (default: all of `jax.devices()`).
 
-    **Returns:** the outputs, stacked on a leading axis of size B, sharded over `mesh`.
+    **Returns:** the outputs, stacked on a leading axis of size B: sharded over `mesh` where
+    B is a multiple of its number of devices; otherwise the padding is cut off, and the result
+    is whatever sharding JAX gives that slice (on CPU, replicated).
 
     **Example** (the friction sweep of Figure 3 over 100,000 ratios):
 
@@ -55,8 +58,8 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     if not isinstance(args, tuple):
         raise ValueError(f"`args` must be a tuple of the extra arguments of `fn`, got {type(args).__name__}: "
                          f"pass `args=(x,)` for one.")
-    if int(chunk_size) < 1:
-        raise ValueError(f"`chunk_size` must be a positive integer, got {chunk_size}.")
+    if not isinstance(chunk_size, numbers.Integral) or chunk_size < 1:
+        raise ValueError(f"`chunk_size` must be a positive integer, got {chunk_size!r}.")
     if mesh is None:
         mesh = Mesh(np.asarray(jax.devices()), ("batch",))
     if len(mesh.axis_names) != 1:

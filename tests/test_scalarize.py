@@ -164,6 +164,32 @@ def test_mixed_dtypes_empty_arrays_and_custom_vjp_calls_run_whole():
     assert jax.grad(jaxsens.scalarize(halve))(jnp.array(3.0)) == 0.5
 
 
+def test_boolean_products_and_closed_over_prng_keys():
+    b = jnp.array([[True, False], [True, True]])
+    assert jnp.array_equal(jaxsens.scalarize(lambda a: a @ a)(b), b @ b)
+    key = jax.random.key(1)  # a new-style key: an array numpy cannot hold
+    noisy = lambda x: x * jax.random.uniform(key, (3,))
+    np.testing.assert_array_equal(jaxsens.scalarize(noisy)(jnp.ones(3)), noisy(jnp.ones(3)))
+
+
+def test_numbers_that_compare_equal_make_different_programs():
+    """2 == 2.0 and 0.0 == -0.0, but a function holding one traces to another program than
+    one holding the other: the cache keeps them apart."""
+
+    class Scale(eqx.Module):
+        k: float
+
+        def __call__(self, x):
+            return x / self.k
+
+    x = jnp.array([1, -2])
+    for a, b in ((2, 2.0), (0.0, -0.0)):
+        for k in (a, b):
+            got, want = jaxsens.scalarize(Scale(k))(x), Scale(k)(x)
+            assert got.dtype == want.dtype
+            np.testing.assert_array_equal(got, want)
+
+
 def test_python_scalars_give_weakly_typed_results_as_unscalarized():
     """A result made of Python scalars only is weakly typed, as JAX makes it, so it promotes to
     the dtype of what it meets (float32 here) instead of forcing float64."""

@@ -38,6 +38,8 @@ def test_sweep_equals_vmap_and_rejects_bad_batches():
         js.sweep(sweep_worker.error, c, nominal[0])
     with pytest.raises(ValueError, match="chunk_size"):
         js.sweep(sweep_worker.error, c, nominal, chunk_size=0)
+    with pytest.raises(ValueError, match="chunk_size"):
+        js.sweep(sweep_worker.error, c, nominal, chunk_size=2.5)
 
 
 def test_a_scalarized_function_swept_under_two_meshes():

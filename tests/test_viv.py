@@ -71,6 +71,23 @@ def test_double_pendulum_matches_textbook_equations(scalar_coordinates):
         np.testing.assert_allclose(out[2:], [add, bdd], rtol=1e-11)
 
 
+def test_lagrangian_dynamics_refuses_bad_shapes():
+    """A force of the wrong size (which would broadcast over the coordinates), a bad
+    n_kinematic, a state that is not [q, q'] and missing kinematic controls raise by name."""
+    L = lambda q, qd, p: 0.5 * qd @ qd - jnp.cos(q[0])
+    zeros = lambda t, q, qd, u, p: jnp.zeros(2 - p)
+    cases = [(lambda: js.lagrangian_dynamics(L, lambda t, q, qd, u, p: u[:1])(0.0, jnp.ones(4), jnp.ones(1), None), "force"),
+             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=-1), "n_kinematic"),
+             (lambda: js.lagrangian_dynamics(L, zeros)(0.0, jnp.ones(3), jnp.ones(0), 0), "x"),
+             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=2)(0.0, jnp.ones(4), jnp.ones(2), 2), "x"),
+             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(0), 1), "controls")]
+    for make, match in cases:
+        with pytest.raises(ValueError, match=match):
+            make()
+    np.testing.assert_allclose(js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(1), 1),
+                               [1, 1, np.sin(1), 1], rtol=1e-14)  # q0'' = dL/dq0
+
+
 def test_conservative_system_keeps_energy():
     def L(q, qd, p):
         return 0.5 * qd @ qd - 0.5 * p * jnp.sum(q**2) - 0.1 * q[0] ** 4
