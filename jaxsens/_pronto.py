@@ -94,6 +94,7 @@ class _State(eqx.Module):
     result: RESULTS
     done: jax.Array
     stats: Stats
+    newton: tuple | None  # with hessian_every > 1: (W_k, W_P, iterations since computed)
 
 
 def _as_guess(problem: Problem, guess) -> Trajectory:
@@ -121,9 +122,11 @@ NEWTON_DAMPING = (1.0, 0.99, 0.97, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
 def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax",
-             descent="discrete"):
+             descent="discrete", newton_weights=None):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
-    model's weights (W_k, W_P) at that tau.
+    model's weights (W_k, W_P) at that tau. `newton_weights`: the Lagrangian's weights
+    (`lagrangian_weights`) to use at `order=2`, if computed already (default: along
+    `trajectory`).
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
     tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
@@ -144,7 +147,9 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
         else:
             desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
         return desc, jnp.zeros((), W1.dtype), (W1, WP1)
-    W2, WP2 = lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
+    if newton_weights is None:
+        newton_weights = lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
+    W2, WP2 = newton_weights
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
     def model(tau):
@@ -208,8 +213,8 @@ def _zero_descent(lin) -> LQSolution:
                       z=jnp.zeros((K + 1, n), dtype), v=jnp.zeros((K, m), dtype), ok=jnp.array(True))
 
 
-def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regulator, search,
-             max_steps, first_order_steps, tol, verbose) -> _State:
+def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every, descent, regulator,
+             search, max_steps, first_order_steps, tol, verbose) -> _State:
     """PRONTO's iterations from `guess` (steps 1-5 of the module docstring), as one bounded
     `while_loop` of `loop_kind`, "lax" or "bounded" (differentiable in both modes).
 
@@ -218,7 +223,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
     regulator and the projection each appear once in the traced loop (they dominate the
     compile time of a solve), and once in the solve: the loop carries its last regulator
     gains out (`Solution.gains`). A guess whose projection is not finite costs the search's
-    backtracks before the solve stops with `RESULTS.nonfinite`."""
+    backtracks before the solve stops with `RESULTS.nonfinite`. With `hessian_every` = k > 1
+    the loop carries Newton's Lagrangian weights and computes them again at every k-th Newton
+    iteration only."""
     slots = max(max_steps, 1)  # the per-iteration records; with max_steps=0 one of padding
     zeros = jnp.zeros(slots, guess.xs.dtype)
     stats = Stats(
@@ -226,29 +233,47 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
         dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros,
     )
     N, n, m = guess.xs.shape[0], guess.n, guess.m
+    reuse = order == 2 and hessian_every > 1
+    newton = (jnp.zeros((N - 1, n + m, n + m), guess.xs.dtype), jnp.zeros((n, n), guess.xs.dtype),
+              jnp.array(hessian_every)) if reuse else None
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
-                  jnp.array(0), RESULTS.successful, jnp.array(False), stats)
+                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, newton)
 
     def projected(s: _State):
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
         return jnp.isfinite(s.cost)
 
-    def direction(s, lin, gains):
+    def direction(s, lin, gains, weights):
         if order == 2 and first_order_steps > 0:
             return jax.lax.cond(
                 s.step < first_order_steps,
                 lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2],
-                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind)[:2],
+                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind,
+                                 newton_weights=weights)[:2],
             )
         return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
-                        descent)[:2]
+                        descent, weights)[:2]
+
+    def newton_weights(s, lin, gains, first_pass):
+        """Newton's weights for this iteration and the state's `newton` after it (reuse only)."""
+        if s.newton is None:
+            return None, None
+        W, WP, age = s.newton
+        newton_step = ~first_pass & (s.step >= first_order_steps)
+        fresh = newton_step & (age >= hessian_every)
+        W, WP = jax.lax.cond(
+            fresh, lambda: lagrangian_weights(problem, s.trajectory, costate(lin, gains)[1:], hessian),
+            lambda: (W, WP))
+        age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
+        return (W, WP), (W, WP, age)
 
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
         first_pass = ~projected(s)
+        weights, newton = newton_weights(s, lin, gains, first_pass)
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
-                                 lambda: direction(s, lin, gains))
+                                 lambda: direction(s, lin, gains, weights))
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
 
@@ -279,7 +304,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, descent, regu
                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                     i=i, c=cost, d=dh, g=found.step, o=tau),
             )
-        return _State(trajectory, gains, cost, step, result, ~take, stats)
+        return _State(trajectory, gains, cost, step, result, ~take, stats, newton)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))
@@ -302,6 +327,7 @@ def pronto(
     order: int = 1,
     metric: str = "cost",
     hessian: str = "exact",
+    hessian_every: int = 1,
     descent: str = "discrete",
     regulator: Regulator = Regulator(),
     search: Armijo = Armijo(),
@@ -331,6 +357,13 @@ def pronto(
       Hessian, exact Newton steps, quadratic convergence) or `"sampled"` (continuous PRONTO's
       Hessian of l + lambda' f at the grid points: no second derivatives through the
       integrator's stages, but only linear convergence).
+    - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
+      every this many Newton iterations and reuse it in between (the linearization, gradient
+      and regulator stay fresh at each: chord steps, still superlinear near a minimum). Where
+      the Hessian is most of an iteration, as on the vehicle's sensitivity problem (third
+      derivatives of the dynamics), 2 made the solve from the standard optimum 1.5-1.7x
+      faster (37 iterations instead of 39, to a minimum 4e-6 lower; `benchmarks/README.md`);
+      on the standard problem from zero controls it took more iterations to worse minima.
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
       affine and z ODEs integrated by diffrax; `order=1` only).
@@ -373,12 +406,17 @@ def pronto(
         raise ValueError(f"`first_order_steps` must be a non-negative Python int, got {first_order_steps!r}.")
     if first_order_steps > 0 and order != 2:
         raise ValueError("`first_order_steps` schedules first-order steps before Newton's: pass `order=2`.")
+    if not isinstance(hessian_every, numbers.Integral) or hessian_every < 1:
+        raise ValueError(f"`hessian_every` must be a positive Python int, got {hessian_every!r}.")
+    if hessian_every > 1 and order != 2:
+        raise ValueError("`hessian_every` reuses Newton's Hessian: pass `order=2`.")
     guess = _as_guess(problem, guess)
     problem.check_controls(guess.m)
     regulator.check_shapes(problem.n, guess.m)
     problem = with_closed_over_tracers_as_leaves(problem, guess.m)
 
-    solve = jtu.Partial(_iterate, order=order, metric=metric, hessian=hessian, descent=descent,
+    solve = jtu.Partial(_iterate, order=order, metric=metric, hessian=hessian,
+                        hessian_every=int(hessian_every), descent=descent,
                         regulator=regulator, search=search, max_steps=max_steps,
                         first_order_steps=first_order_steps, tol=tol, verbose=verbose)
     final = adjoint.apply(solve, problem, guess)

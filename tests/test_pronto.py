@@ -244,6 +244,29 @@ def test_first_order_schedule_before_newton(problem):
     assert float(sol.stats.curvature[int(sol.stats.iterations) - 1]) == 1.0
 
 
+def test_reused_hessians_reach_the_same_swing_up_by_another_path(problem):
+    """`hessian_every=k` computes Newton's Hessian at every k-th Newton iteration only: other
+    iterates (so the option acts), the same optimum (to the tolerance's 1e-9), also after
+    first-order steps and under vmap; bad values are refused."""
+    def solve(prob, **kwargs):
+        return js.pronto(prob, jnp.zeros((201, 1)), order=2, throw=False, **kwargs)
+
+    fresh = solve(problem)
+    for kwargs in ({"hessian_every": 2}, {"hessian_every": 3}, {"hessian_every": 2, "first_order_steps": 2}):
+        sol = solve(problem, **kwargs)
+        assert sol.status == "successful", kwargs
+        np.testing.assert_allclose(sol.cost, fresh.cost, rtol=1e-9, err_msg=str(kwargs))
+        assert not np.array_equal(sol.stats.cost, fresh.stats.cost, equal_nan=True), kwargs
+    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
+    batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, problem, x0), hessian_every=2))(x0s)
+    for x0, cost in zip(x0s, batched.cost):
+        np.testing.assert_allclose(cost, solve(eqx.tree_at(lambda p: p.x0, problem, x0), hessian_every=2).cost,
+                                   rtol=1e-12)
+    for bad, match in (({"hessian_every": 0}, "hessian_every"), ({"hessian_every": 2, "order": 1}, "order=2")):
+        with pytest.raises(ValueError, match=match):
+            js.pronto(problem, jnp.zeros((201, 1)), **{"order": 2, **bad})
+
+
 def test_damped_newton_step_takes_the_largest_convex_fraction(problem):
     """The vmapped damping search picks what trying each tau in turn would: the largest tau of
     NEWTON_DAMPING whose model is positive definite and gives descent, and that tau's step."""
