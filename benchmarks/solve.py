@@ -11,6 +11,8 @@ Implementations (each in its own process, see `common.isolated`):
 - `jaxsens order 2` / `jaxsens order 1`: `jaxsens.pronto(order=2 | 1, throw=False)` under
   `equinox.filter_jit`; `compile_s` is the time to trace and compile it, `run_s` the median
   of `repeats` calls of the compiled solve;
+- `jaxsens order 2, Hessian every 2` (sensitivity problem): `pronto(order=2, hessian_every=2)`,
+  Newton's Lagrangian Hessian computed at every second iteration and reused at the next;
 - `jaxsens order 2, persistent cache`: the order-2 solve with JAX's persistent compilation
   cache (the CLI's settings) in a folder of its own, which a first process (one run, not
   timed) fills and a second one, timed, reads: its `compile_s` is what a warm cache leaves to
@@ -39,6 +41,7 @@ from jaxsens.models import viv  # noqa: E402
 
 MAX_STEPS = 1000
 CACHED = "jaxsens order 2, persistent cache"
+REUSED = "jaxsens order 2, Hessian every 2"
 
 
 def config(quick):
@@ -60,7 +63,7 @@ def standard_optimum(workdir, n_intervals):
 
 
 def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess_file=None, save_file=None,
-                  max_steps=MAX_STEPS, tol=1e-8, cache_dir=None):
+                  max_steps=MAX_STEPS, tol=1e-8, cache_dir=None, hessian_every=1):
     """Worker: compile the PRONTO solve, then time `repeats` runs of it (fewer once they took
     `budget_s` seconds). With `cache_dir`, JAX's persistent compilation cache in that folder
     (with `jaxsens reproduce`'s settings) is read and written."""
@@ -72,7 +75,7 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
     else:
         guess = problem.simulate(jnp.asarray(np.load(guess_file)["us"]))
     solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
-        problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False),
+        problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False, hessian_every=hessian_every),
         compiler_options=jaxsens.compiler_options())
     compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)
     times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats, budget_s)
@@ -99,6 +102,7 @@ def plan(workdir, n, repeats, budget_s):
          dict(n_intervals=n, sensitivity=False, save_file=ipopt_standard)),
         ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve", sens2),
         ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", cached(sens2, "sensitivity")),
+        ("solve/sensitivity", REUSED, "solve", "jaxsens_solve", dict(sens2, hessian_every=2)),
         ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
          dict(jx, sensitivity=True, order=1, guess_file=standard)),
         ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",
