@@ -68,13 +68,20 @@ MANOEUVRES = {"front, front": (1, 1), "front, back": (1, -1), "back, front": (-1
 VEHICLE = scalarize(viv.dynamics)
 
 
+# The sensitivity solves compute Newton's Hessian (most of each of their iterations) at every
+# second iteration only: on the benchmark's start 5.7 against 8.4 s (`benchmarks/README.md`,
+# section 2), on the four warm starts here the same minima (costs within 2e-9).
+SENSITIVITY_HESSIAN_EVERY = 2
+
+
 @jit
-def _solve(problem, guess, max_steps):
+def _solve(problem, guess, max_steps, hessian_every=1):
     """Exact Newton PRONTO, the faster order on both problems once compiled (`benchmarks/README.md`,
-    section 2, 701 points: 1.8 s against 11.5 s for the standard solve, 11 s against 28 s for the
-    sensitivity solve). Compiled cold, order 1 is slightly cheaper on the sensitivity problem
-    (12 + 28 s against 32 + 11 s); the CLI keeps compiled solves in JAX's persistent cache."""
-    return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, throw=False)
+    section 2, 701 points: 1.4 s against 9.6 s for the standard solve, 8.4 s against 30 s for
+    the sensitivity solve, 5.7 s with `hessian_every=2`); the CLI keeps compiled solves in JAX's
+    persistent cache."""
+    return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian_every=hessian_every,
+                          throw=False)
 
 
 def _cheapest_first(solutions) -> list[int]:
@@ -141,7 +148,7 @@ def solve(quick: bool = False, progress=print) -> dict:
     like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
     t_build = time.perf_counter()
     lowered = _solve.lower(standard, zeros, cfg["max_steps"])
-    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"])
+    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], SENSITIVITY_HESSIAN_EVERY)
     solve_standard = lowered.compile()
     compile_s = time.perf_counter() - t_build
 
@@ -180,7 +187,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     solve_sensitive, compile_s = building.result()
 
     def warm_start(k):
-        return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"])
+        return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"],
+                    SENSITIVITY_HESSIAN_EVERY)
 
     warm = {k: pool.submit(warm_start, k) for k in starts}
     warm = {k: f.result() for k, f in warm.items()}
