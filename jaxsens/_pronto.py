@@ -359,10 +359,10 @@ def pronto(
       integrator's stages, but only linear convergence).
     - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
       every this many Newton iterations and reuse it in between (the linearization, gradient
-      and regulator stay fresh at each: chord steps, still superlinear near a minimum). Where
+      and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where
       the Hessian is most of an iteration, as on the vehicle's sensitivity problem (third
       derivatives of the dynamics), 2 made the solve from the standard optimum 1.5-1.7x
-      faster (37 iterations instead of 39, to a minimum 4e-6 lower; `benchmarks/README.md`);
+      faster (37 iterations instead of 39, to a minimum 2.6e-4 lower; `benchmarks/README.md`);
       on the standard problem from zero controls it took more iterations to worse minima.
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
