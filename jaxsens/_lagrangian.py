@@ -57,18 +57,19 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
 
     def dynamics_from(terms):
         def dynamics(t, x, u, params):
-            nq = x.shape[0] // 2
+            nq = x.shape[0] // 2 if x.ndim == 1 else 0
             nd = nq - n_kinematic
             if x.ndim != 1 or x.shape[0] % 2 or nd < 1:
                 raise ValueError(f"`x` must be [q, q'] for n_q > n_kinematic = {n_kinematic} coordinates, "
                                  f"shape (2 n_q,), got {x.shape}.")
-            if u.shape[-1:] < (n_kinematic,):
+            if u.ndim != 1 or u.shape[0] < n_kinematic:
                 raise ValueError(f"the last {n_kinematic} controls are the kinematic accelerations; "
                                  f"`u` has shape {u.shape}.")
             q, qdot = x[:nq], x[nq:]
             M, dL_dq, C_qdot = terms(lagrangian, params, x)
             a_k = u[u.shape[0] - n_kinematic:]
             Q = force(t, q, qdot, u, params)
+            Q = jnp.reshape(Q, (1,)) if nd == 1 and jnp.shape(Q) == () else Q  # one coordinate: a scalar will do
             if jnp.shape(Q) != (nd,):
                 raise ValueError(f"`force(t, q, qdot, u, params)` must return the {nd} generalized forces "
                                  f"on the dynamic coordinates, shape ({nd},), got {jnp.shape(Q)}.")

@@ -94,7 +94,7 @@ class _State(eqx.Module):
     result: RESULTS
     done: jax.Array
     stats: Stats
-    newton: tuple | None  # with hessian_every > 1: (W_k, W_P, iterations since computed)
+    reused: tuple | None  # with hessian_every > 1: Newton's (W_k, W_P), iterations since computed
 
 
 def _as_guess(problem: Problem, guess) -> Trajectory:
@@ -147,9 +147,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
         else:
             desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
         return desc, jnp.zeros((), W1.dtype), (W1, WP1)
-    if newton_weights is None:
-        newton_weights = lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
-    W2, WP2 = newton_weights
+    W2, WP2 = _lagrangian_model(problem, trajectory, lin, gains, hessian) if newton_weights is None else newton_weights
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
     def model(tau):
@@ -177,6 +175,11 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
 
     desc, i = jax.lax.cond(eqxi.unvmap_all(newton_good), lambda: (newton, jnp.array(0)), damped)
     return desc, taus[i], model(taus[i])
+
+
+def _lagrangian_model(problem, trajectory, lin, gains, hessian):
+    """Newton's weights (W_k, W_P): the Lagrangian's Hessian with the projection's costate."""
+    return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
 
 
 def _dh_zeta(lin, desc):
@@ -233,11 +236,10 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros,
     )
     N, n, m = guess.xs.shape[0], guess.n, guess.m
-    reuse = order == 2 and hessian_every > 1
-    newton = (jnp.zeros((N - 1, n + m, n + m), guess.xs.dtype), jnp.zeros((n, n), guess.xs.dtype),
-              jnp.array(hessian_every)) if reuse else None
+    reused = (jnp.zeros((N - 1, n + m, n + m), guess.xs.dtype), jnp.zeros((n, n), guess.xs.dtype),
+              jnp.array(hessian_every)) if hessian_every > 1 else None
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
-                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, newton)
+                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, reused)
 
     def projected(s: _State):
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
@@ -254,16 +256,19 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
                         descent, weights)[:2]
 
-    def newton_weights(s, lin, gains, first_pass):
-        """Newton's weights for this iteration and the state's `newton` after it (reuse only)."""
-        if s.newton is None:
+    def reused_weights(s, lin, gains, first_pass):
+        """With `hessian_every` > 1: Newton's weights for this iteration, and the state's
+        `reused` after it. Under `jax.vmap` of the solver they are computed when any member
+        needs them (each member takes them only if it does)."""
+        if s.reused is None:
             return None, None
-        W, WP, age = s.newton
+        W, WP, age = s.reused
         newton_step = ~first_pass & (s.step >= first_order_steps)
         fresh = newton_step & (age >= hessian_every)
-        W, WP = jax.lax.cond(
-            fresh, lambda: lagrangian_weights(problem, s.trajectory, costate(lin, gains)[1:], hessian),
-            lambda: (W, WP))
+        new = jax.lax.cond(eqxi.unvmap_any(fresh),
+                           lambda: _lagrangian_model(problem, s.trajectory, lin, gains, hessian),
+                           lambda: (W, WP))
+        W, WP = (jnp.where(fresh, a, b) for a, b in zip(new, (W, WP)))
         age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
         return (W, WP), (W, WP, age)
 
@@ -271,7 +276,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
         first_pass = ~projected(s)
-        weights, newton = newton_weights(s, lin, gains, first_pass)
+        weights, reused = reused_weights(s, lin, gains, first_pass)
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
                                  lambda: direction(s, lin, gains, weights))
         dh = _dh_zeta(lin, desc)
@@ -304,7 +309,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                     i=i, c=cost, d=dh, g=found.step, o=tau),
             )
-        return _State(trajectory, gains, cost, step, result, ~take, stats, newton)
+        return _State(trajectory, gains, cost, step, result, ~take, stats, reused)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))
@@ -361,9 +366,10 @@ def pronto(
       every this many Newton iterations and reuse it in between (the linearization, gradient
       and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where
       the Hessian is most of an iteration, as on the vehicle's sensitivity problem (third
-      derivatives of the dynamics), 2 made the solve from the standard optimum 1.5-1.7x
-      faster (37 iterations instead of 39, to a minimum 2.6e-4 lower; `benchmarks/README.md`);
-      on the standard problem from zero controls it took more iterations to worse minima.
+      derivatives of the dynamics), 2 made the solve from the standard optimum 1.5x faster
+      (`benchmarks/run_all.py`: 5.7 against 8.4 s, 37 iterations instead of 39, to a minimum
+      2.6e-4 lower); on the standard problem from zero controls it took more iterations to
+      worse minima.
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
       affine and z ODEs integrated by diffrax; `order=1` only).
@@ -385,7 +391,7 @@ def pronto(
     **Raises:** `ValueError` for a guess of the wrong shape or (where concrete) off the
     problem's grid, dynamics or a running cost of the wrong output shape or dtype, references
     of the wrong size, regulator weights of the wrong shape, or a bad `order`, `metric`,
-    `hessian`, `descent`, `max_steps`, `first_order_steps` or `tol`; with `throw=True`, an
+    `hessian`, `hessian_every`, `descent`, `max_steps`, `first_order_steps` or `tol`; with `throw=True`, an
     error naming the `RESULTS` code.
     """
     if not isinstance(max_steps, numbers.Integral) or max_steps < 0:

@@ -12,7 +12,7 @@ passes the same batch and gets a global array back).
 """
 
 import math
-import numbers
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -58,8 +58,13 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     if not isinstance(args, tuple):
         raise ValueError(f"`args` must be a tuple of the extra arguments of `fn`, got {type(args).__name__}: "
                          f"pass `args=(x,)` for one.")
-    if not isinstance(chunk_size, numbers.Integral) or chunk_size < 1:
+    try:
+        size = operator.index(chunk_size)
+    except TypeError:
+        size = 0
+    if size < 1:
         raise ValueError(f"`chunk_size` must be a positive integer, got {chunk_size!r}.")
+    chunk_size = size
     if mesh is None:
         mesh = Mesh(np.asarray(jax.devices()), ("batch",))
     if len(mesh.axis_names) != 1:

@@ -267,6 +267,29 @@ def test_reused_hessians_reach_the_same_swing_up_by_another_path(problem):
             js.pronto(problem, jnp.zeros((201, 1)), **{"order": 2, **bad})
 
 
+def test_reused_hessians_are_skipped_under_vmap_too(problem, monkeypatch):
+    """Under `jax.vmap` of the solver the Hessian is computed only where some member needs it
+    (a batched `lax.cond` would compute it at every iteration): counted at run time."""
+    calls = []
+    original = js._pronto.lagrangian_weights
+
+    def counted(*args, **kwargs):
+        jax.debug.callback(lambda: calls.append(1))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(js._pronto, "lagrangian_weights", counted)
+    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
+    counts = {}
+    for k in (1, 2):
+        calls.clear()
+        sols = jax.vmap(lambda x0: js.pronto(eqx.tree_at(lambda p: p.x0, problem, x0), jnp.zeros((201, 1)),
+                                             order=2, hessian_every=k, max_steps=57, throw=False))(x0s)
+        jax.block_until_ready(sols.cost)
+        counts[k] = (len(calls), int(jnp.max(sols.stats.iterations)))
+    assert counts[1][0] == counts[1][1] + 2  # every pass but the projection, and the converged check
+    assert counts[2][0] < counts[1][0]
+
+
 def test_damped_newton_step_takes_the_largest_convex_fraction(problem):
     """The vmapped damping search picks what trying each tau in turn would: the largest tau of
     NEWTON_DAMPING whose model is positive definite and gives descent, and that tau's step."""

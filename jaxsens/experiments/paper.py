@@ -70,14 +70,14 @@ VEHICLE = scalarize(viv.dynamics)
 
 # The sensitivity solves compute Newton's Hessian (most of each of their iterations) at every
 # second iteration only: on the benchmark's start 5.7 against 8.4 s (`benchmarks/README.md`,
-# section 2), on the four warm starts here the same minima (costs within 2e-9).
+# section 2), on the four warm starts here the same minima (costs within 4e-9).
 SENSITIVITY_HESSIAN_EVERY = 2
 
 
 @jit
 def _solve(problem, guess, max_steps, hessian_every=1):
     """Exact Newton PRONTO, the faster order on both problems once compiled (`benchmarks/README.md`,
-    section 2, 701 points: 1.4 s against 9.6 s for the standard solve, 8.4 s against 30 s for
+    section 2, 701 points: 1.4 s against 9.6 s for the standard solve, 8.4 s against 26 s for
     the sensitivity solve, 5.7 s with `hessian_every=2`); the CLI keeps compiled solves in JAX's
     persistent cache."""
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian_every=hessian_every,
