@@ -73,8 +73,10 @@ class QuadraticCost(AbstractCost):
     - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
       to its grid's last time.
 
-    **Raises:** `ValueError` if the weights are not square of matching sizes, or R is not
-    positive definite.
+    **Raises:** `ValueError` if the weights are not square of matching sizes, R is not
+    positive definite, Q or P not positive semidefinite, or a constant reference not of the
+    size of its weight; `TypeError` for a reference that is neither a callable, a
+    `Trajectory` nor a vector.
     """
 
     Q: Float[Array, "n n"]
