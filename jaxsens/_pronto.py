@@ -254,7 +254,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                                  newton_weights=weights)[:2],
             )
         return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
-                        descent, weights)[:2]
+                        descent, newton_weights=weights)[:2]
 
     def reused_weights(s, lin, gains, first_pass):
         """With `hessian_every` > 1: Newton's weights for this iteration, and the state's

@@ -18,6 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ._misc import is_concrete
+
 
 def check_grid(ts, name="ts"):
     """Raise `ValueError` unless `ts` is a 1-D, strictly increasing grid of >= 2 points."""
@@ -33,7 +35,7 @@ def check_grid(ts, name="ts"):
 def same_grid(ts, other) -> bool:
     """Whether two concrete grids (trailing axis) are equal, to the rounding of the coarser
     dtype; True where either is traced (only known at run time: not checked)."""
-    if isinstance(ts, jax.core.Tracer) or isinstance(other, jax.core.Tracer):
+    if not is_concrete(ts, other):
         return True
     a, b = np.asarray(ts), np.asarray(other)
     if a.shape[-1:] != b.shape[-1:]:
