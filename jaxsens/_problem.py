@@ -78,7 +78,7 @@ class Problem(eqx.Module):
     def n(self) -> int:
         return self.x0.shape[0]
 
-    def check_controls(self, m: int):
+    def check_functions(self, m: int):
         """Raise `ValueError` unless the dynamics and the cost accept m controls and return
         the problem's shapes and dtype."""
         if isinstance(self.cost, QuadraticCost):

@@ -417,7 +417,7 @@ def pronto(
     if hessian_every > 1 and order != 2:
         raise ValueError("`hessian_every` reuses Newton's Hessian: pass `order=2`.")
     guess = _as_guess(problem, guess)
-    problem.check_controls(guess.m)
+    problem.check_functions(guess.m)
     regulator.check_shapes(problem.n, guess.m)
     problem = with_closed_over_tracers_as_leaves(problem, guess.m)
 
