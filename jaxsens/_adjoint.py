@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 
 from ._cost import AbstractCost
-from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize
+from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, stacked
 from ._riccati import lq_solve
 from ._trajectory import Trajectory
 
@@ -157,7 +157,7 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem):
     lin = linearize(problem, trajectory)
     lam = costate(lin)[1:]
     k = jnp.arange(trajectory.ts.shape[0] - 1)
-    xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
+    xu = stacked(trajectory)
 
     def conditions(dyn):
         pb = eqx.combine(dyn, static)

@@ -53,6 +53,11 @@ def _joint(problem: Problem, n: int):
     return phi
 
 
+def stacked(trajectory: Trajectory) -> Float[Array, "K n+m"]:
+    """(x_k, u_k) stacked for each interval k = 0 .. N-2: the variables of interval k's terms."""
+    return jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
+
+
 def discrete_lagrangian(problem: Problem, n: int):
     """(k, xu, lambda_{k+1}) -> (c_k + lambda_{k+1}' x_{k+1}, x_{k+1}): interval k's term of the
     discrete Lagrangian, with the next state as auxiliary output."""
@@ -69,8 +74,7 @@ def linearize(problem: Problem, trajectory: Trajectory) -> Linearization:
     n = trajectory.n
     phi = _joint(problem, n)
     k = jnp.arange(trajectory.ts.shape[0] - 1)
-    xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
-    J = jax.vmap(jax.jacfwd(phi, argnums=1))(k, xu)
+    J = jax.vmap(jax.jacfwd(phi, argnums=1))(k, stacked(trajectory))
     p = jax.grad(problem.cost.terminal)(trajectory.xs[-1])
     return Linearization(A=J[:, :n, :n], B=J[:, :n, n:], q=J[:, n, :n], r=J[:, n, n:], p=p)
 
@@ -113,8 +117,7 @@ def terminal_metric(problem: Problem, metric: str, xT):
 
 def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):
     """The first-order model's weights (W_k stacked on (x, u), and W_P); see the module docstring."""
-    W = jax.vmap(running_metric(problem, metric, trajectory.n, trajectory.m))(
-        trajectory.ts[:-1], jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1))
+    W = jax.vmap(running_metric(problem, metric, trajectory.n, trajectory.m))(trajectory.ts[:-1], stacked(trajectory))
     dt = jnp.diff(trajectory.ts)[:, None, None]
     return dt * W, terminal_metric(problem, metric, trajectory.xs[-1])
 
@@ -125,7 +128,7 @@ def lagrangian_weights(problem: Problem, trajectory: Trajectory, lam, hessian: s
     for PRONTO's model)."""
     n = trajectory.n
     k = jnp.arange(trajectory.ts.shape[0] - 1)
-    xu = jnp.concatenate([trajectory.xs[:-1], trajectory.us[:-1]], axis=-1)
+    xu = stacked(trajectory)
     WP = jax.hessian(problem.cost.terminal)(trajectory.xs[-1])
     if hessian == "exact":
         discrete = discrete_lagrangian(problem, n)
@@ -140,3 +143,11 @@ def lagrangian_weights(problem: Problem, trajectory: Trajectory, lam, hessian: s
         dt = jnp.diff(trajectory.ts)[:, None, None]
         return dt * jax.vmap(jax.hessian(lagrangian, argnums=1))(trajectory.ts[:-1], xu, lam), WP
     raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
+
+
+def lagrangian_gradients(lin: Linearization, lam) -> Float[Array, "K n+m"]:
+    """d/d(x_k, u_k) [c_k + lambda_{k+1}' Phi_k] = (q_k + A_k' lambda_{k+1}, r_k + B_k' lambda_{k+1})
+    from the linearization `lin` and the costate lambda_1 .. lambda_{N-1} `lam`: the gradients
+    whose change between iterates is the quasi-Newton secant (`_quasi_newton`)."""
+    return jnp.concatenate([lin.q + jnp.einsum("kij,ki->kj", lin.A, lam),
+                            lin.r + jnp.einsum("kij,ki->kj", lin.B, lam)], axis=-1)

@@ -27,10 +27,12 @@ import jax.tree_util as jtu
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._continuous_descent import continuous_descent
 from ._jit import jit
-from ._linearize import costate, lagrangian_weights, linearize, metric_weights
+from ._linearize import (Linearization, costate, lagrangian_gradients, lagrangian_weights, linearize,
+                         metric_weights, stacked)
 from ._misc import check_positive_definite, check_positive_semidefinite, check_square
 from ._problem import Problem
 from ._projection import projection
+from ._quasi_newton import damped_bfgs
 from ._riccati import LQSolution, lq_solve, riccati
 from ._search import Armijo
 from ._solution import RESULTS, Solution, Stats
@@ -94,7 +96,7 @@ class _State(eqx.Module):
     result: RESULTS
     done: jax.Array
     stats: Stats
-    reused: tuple | None  # with hessian_every > 1: Newton's (W_k, W_P), iterations since computed
+    model: tuple | None  # Newton's weights carried between iterations (see `_iterate`)
 
 
 def _as_guess(problem: Problem, guess) -> Trajectory:
@@ -226,9 +228,11 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     regulator and the projection each appear once in the traced loop (they dominate the
     compile time of a solve), and once in the solve: the loop carries its last regulator
     gains out (`Solution.gains`). A guess whose projection is not finite costs the search's
-    backtracks before the solve stops with `RESULTS.nonfinite`. With `hessian_every` = k > 1
-    the loop carries Newton's Lagrangian weights and computes them again at every k-th Newton
-    iteration only."""
+    backtracks before the solve stops with `RESULTS.nonfinite`. The loop carries Newton's
+    weights between iterations in two cases: with `hessian_every` = k > 1, (W_k, W_P, the
+    iterations since they were computed), computed again at every k-th Newton iteration only;
+    with `hessian="bfgs"`, (W_k, the stacked (x_k, u_k) they were updated at and the
+    linearization there, whether they started), updated at every iteration (`_quasi_newton`)."""
     slots = max(max_steps, 1)  # the per-iteration records; with max_steps=0 one of padding
     zeros = jnp.zeros(slots, guess.xs.dtype)
     stats = Stats(
@@ -236,10 +240,17 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros,
     )
     N, n, m = guess.xs.shape[0], guess.n, guess.m
-    reused = (jnp.zeros((N - 1, n + m, n + m), guess.xs.dtype), jnp.zeros((n, n), guess.xs.dtype),
-              jnp.array(hessian_every)) if hessian_every > 1 else None
+    empty = lambda *shape: jnp.zeros(shape, guess.xs.dtype)
+    if order == 2 and hessian == "bfgs":
+        before = Linearization(A=empty(N - 1, n, n), B=empty(N - 1, n, m), q=empty(N - 1, n), r=empty(N - 1, m),
+                               p=empty(n))
+        model = (empty(N - 1, n + m, n + m), empty(N - 1, n + m), before, jnp.array(False))
+    elif hessian_every > 1:
+        model = (empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
+    else:
+        model = None
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
-                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, reused)
+                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, model)
 
     def projected(s: _State):
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
@@ -258,11 +269,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
 
     def reused_weights(s, lin, gains, first_pass):
         """With `hessian_every` > 1: Newton's weights for this iteration, and the state's
-        `reused` after it. Under `jax.vmap` of the solver they are computed when any member
+        `model` after it. Under `jax.vmap` of the solver they are computed when any member
         needs them (each member takes them only if it does)."""
-        if s.reused is None:
-            return None, None
-        W, WP, age = s.reused
+        W, WP, age = s.model
         newton_step = ~first_pass & (s.step >= first_order_steps)
         fresh = newton_step & (age >= hessian_every)
         new = jax.lax.cond(eqxi.unvmap_any(fresh),
@@ -272,11 +281,31 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
         return (W, WP), (W, WP, age)
 
+    def bfgs_weights(s, lin, gains, first_pass):
+        """With `hessian="bfgs"`: the quasi-Newton weights for this iteration, and the state's
+        `model` after it. The blocks start as the first-order metric's along the first
+        projected iterate and take a damped BFGS update at every iteration after it, first-order
+        steps included; W_P is the terminal cost's Hessian."""
+        W, xu_before, lin_before, started = s.model
+        xu = stacked(s.trajectory)
+        lam = costate(lin, gains)[1:]
+        y = lagrangian_gradients(lin, lam) - lagrangian_gradients(lin_before, lam)
+        W = jnp.where(started, damped_bfgs(W, xu - xu_before, y), metric_weights(problem, s.trajectory, metric)[0])
+        WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
+        return (W, WP), (W, xu, lin, started | ~first_pass)
+
+    def carried_weights(s, lin, gains, first_pass):
+        if s.model is None:
+            return None, None
+        if hessian == "bfgs":
+            return bfgs_weights(s, lin, gains, first_pass)
+        return reused_weights(s, lin, gains, first_pass)
+
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
         first_pass = ~projected(s)
-        weights, reused = reused_weights(s, lin, gains, first_pass)
+        weights, model = carried_weights(s, lin, gains, first_pass)
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
                                  lambda: direction(s, lin, gains, weights))
         dh = _dh_zeta(lin, desc)
@@ -309,7 +338,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                     i=i, c=cost, d=dh, g=found.step, o=tau),
             )
-        return _State(trajectory, gains, cost, step, result, ~take, stats, reused)
+        return _State(trajectory, gains, cost, step, result, ~take, stats, model)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))
@@ -361,7 +390,15 @@ def pronto(
     - `hessian`: the second-order model: `"exact"` (the default: the discrete problem's own
       Hessian, exact Newton steps, quadratic convergence) or `"sampled"` (continuous PRONTO's
       Hessian of l + lambda' f at the grid points: no second derivatives through the
-      integrator's stages, but only linear convergence).
+      integrator's stages, but only linear convergence) or `"bfgs"` (no second derivatives at
+      all: each interval's block of the Lagrangian Hessian estimated from the change of its
+      gradient between iterates by a damped BFGS update, `_quasi_newton`; a convex model, so
+      no damping towards the first-order step, superlinear convergence at best). On the
+      vehicle's sensitivity problem from the standard optimum `"bfgs"` reached the exact
+      Newton optimum (to 1e-10 relative) in about 1.5x the iterations at a third of their
+      cost, with neither the exact Hessian's compile nor its memory (`benchmarks/run_all.py`);
+      from zero controls on the standard problem it ended in a worse minimum (49.97 against
+      45.67): a method for warm starts.
     - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
       every this many Newton iterations and reuse it in between (the linearization, gradient
       and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where
@@ -404,8 +441,8 @@ def pronto(
         raise ValueError(f"`descent` must be 'discrete' or 'continuous', got {descent!r}.")
     if descent == "continuous" and order != 1:
         raise ValueError("`descent='continuous'` is a first-order method: pass `order=1`.")
-    if hessian not in ("sampled", "exact"):
-        raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
+    if hessian not in ("sampled", "exact", "bfgs"):
+        raise ValueError(f"`hessian` must be 'exact', 'sampled' or 'bfgs', got {hessian!r}.")
     if isinstance(tol, numbers.Real) and tol < 0:
         raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
     if not isinstance(first_order_steps, numbers.Integral) or first_order_steps < 0:
@@ -416,6 +453,9 @@ def pronto(
         raise ValueError(f"`hessian_every` must be a positive Python int, got {hessian_every!r}.")
     if hessian_every > 1 and order != 2:
         raise ValueError("`hessian_every` reuses Newton's Hessian: pass `order=2`.")
+    if hessian_every > 1 and hessian == "bfgs":
+        raise ValueError("`hessian_every` sets how often Newton's Hessian is computed, and `hessian='bfgs'` "
+                         "never computes it: leave `hessian_every` at 1.")
     guess = _as_guess(problem, guess)
     problem.check_functions(guess.m)
     regulator.check_shapes(problem.n, guess.m)

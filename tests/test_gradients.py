@@ -75,6 +75,22 @@ def test_unrolled_gradient_through_damped_newton_steps_equals_finite_differences
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
+def test_unrolled_gradient_through_bfgs_updates_equals_finite_differences():
+    """Reverse mode through four iterations of `hessian="bfgs"` (three damped BFGS updates of
+    the blocks, each depending on g) equals central differences of the same truncated solve."""
+    base = pendulum_problem(101)
+
+    @jax.jit
+    def cost(g):
+        prob = eqx.tree_at(lambda p: p.params["g"], base, g)
+        return js.pronto(prob, jnp.zeros((101, 1)), order=2, hessian="bfgs", max_steps=4, throw=False,
+                         adjoint=js.UnrolledAdjoint()).cost
+
+    g, h = 9.81, 1e-5
+    fd = (cost(g + h) - cost(g - h)) / (2 * h)
+    np.testing.assert_allclose(jax.grad(cost)(g), fd, rtol=1e-6)
+
+
 def test_vmap_over_problems_equals_loop_with_one_trace():
     """`jax.vmap(pronto)` over 8 problems (x0, parameters and reference weights differ) equals
     solving them one by one, and traces once."""

@@ -267,6 +267,62 @@ def test_reused_hessians_reach_the_same_swing_up_by_another_path(problem):
             js.pronto(problem, jnp.zeros((201, 1)), **{"order": 2, **bad})
 
 
+def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypatch):
+    """`hessian="bfgs"`: the exact Newton optimum (to the tolerance's 1e-9) with no Lagrangian
+    Hessian evaluated, a convex model (tau = 1) at every iteration, iterates of its own (not
+    order 1's, which its blocks start from), also after first-order steps and under vmap;
+    `hessian_every` with it is refused."""
+    newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
+    first = js.pronto(problem, jnp.zeros((201, 1)), order=1)
+
+    def no_hessian(*args, **kwargs):
+        raise AssertionError("the exact Hessian was evaluated")
+
+    monkeypatch.setattr(js._pronto, "lagrangian_weights", no_hessian)
+    solve = lambda prob, **kwargs: js.pronto(prob, jnp.zeros((201, 1)), order=2, hessian="bfgs", **kwargs)
+    for kwargs in ({}, {"first_order_steps": 2}, {"metric": "identity"}):
+        sol = solve(problem, **kwargs)
+        n = int(sol.stats.iterations)
+        np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-9, err_msg=str(kwargs))
+        assert np.all(np.asarray(sol.stats.curvature[kwargs.get("first_order_steps", 0):n]) == 1.0), kwargs
+        assert not np.array_equal(sol.stats.cost, first.stats.cost, equal_nan=True), kwargs
+    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
+    batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, problem, x0), throw=False))(x0s)
+    for x0, cost in zip(x0s, batched.cost):
+        np.testing.assert_allclose(cost, solve(eqx.tree_at(lambda p: p.x0, problem, x0)).cost, rtol=1e-12)
+    with pytest.raises(ValueError, match="hessian_every"):
+        solve(problem, hessian_every=2)
+    with pytest.raises(ValueError, match="'bfgs'"):
+        js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="newton")
+
+
+def test_damped_bfgs_meets_the_secant_equation_and_stays_positive_definite():
+    """Each block: W+ s = y where s'y >= 0.2 s'Ws (the plain BFGS update); otherwise Powell's
+    damped y, W+ s = r with s'r = 0.2 s'Ws, and W+ positive definite although s'y < 0; a
+    block whose iterate did not move (s = 0) is kept; all against numpy's formula."""
+    from jaxsens._quasi_newton import damped_bfgs
+
+    rng = np.random.default_rng(0)
+    d = 5
+    M = rng.standard_normal((3, d, d))
+    W = np.einsum("kij,klj->kil", M, M) + d * np.eye(d)
+    s = rng.standard_normal((3, d))
+    s[2] = 0.0
+    y = np.stack([W[0] @ s[0] + 0.3 * s[0], -s[1], rng.standard_normal(d)])
+    assert s[0] @ y[0] >= 0.2 * s[0] @ W[0] @ s[0] and s[1] @ y[1] < 0
+    Wn = np.asarray(damped_bfgs(jnp.asarray(W), jnp.asarray(s), jnp.asarray(y)))
+    np.testing.assert_allclose(Wn[0] @ s[0], y[0], rtol=1e-12)
+    sWs = s[1] @ W[1] @ s[1]
+    theta = 0.8 * sWs / (sWs - s[1] @ y[1])
+    r = theta * y[1] + (1 - theta) * W[1] @ s[1]
+    np.testing.assert_allclose(Wn[1] @ s[1], r, rtol=1e-12)
+    np.testing.assert_allclose(s[1] @ r, 0.2 * sWs, rtol=1e-12)
+    Ws = W[1] @ s[1]
+    np.testing.assert_allclose(Wn[1], W[1] - np.outer(Ws, Ws) / sWs + np.outer(r, r) / (s[1] @ r), rtol=1e-12)
+    assert np.all(np.linalg.eigvalsh(Wn[:2]) > 0)
+    np.testing.assert_array_equal(Wn[2], W[2])
+
+
 def test_reused_hessians_are_skipped_under_vmap_too(problem, monkeypatch):
     """Under `jax.vmap` of the solver the Hessian is computed only where some member needs it
     (a batched `lax.cond` would compute it at every iteration): counted at run time."""
