@@ -13,6 +13,8 @@ stopped at the loose tolerance -Dh.zeta < `START_TOL` (exact Newton steps). From
   problem; the same compiled solve made the start (the tolerance is an argument of it);
 - `order 2, sampled Hessian`: `pronto(order=2, hessian="sampled")`, continuous PRONTO's
   Hessian sampled at the nodes (cheaper per step, not the discrete problem's own);
+- `order 2, BFGS`: `pronto(order=2, hessian="bfgs")`, the Hessian's blocks estimated by damped
+  BFGS updates from the first-order metric (no second derivatives; a convex model);
 - `order 1`: `pronto(order=1)`, the paper's step.
 
 Each record has the cost, iterations, `compile_s`, `run_s` (median of `repeats`), `peak_mem_mb`
@@ -44,6 +46,7 @@ START_TOL = 1.0
 TOL = 1e-10
 VARIANTS = {"order 2, exact Hessian": dict(order=2, hessian="exact", max_steps=300),
             "order 2, sampled Hessian": dict(order=2, hessian="sampled", max_steps=300),
+            "order 2, BFGS": dict(order=2, hessian="bfgs", max_steps=1000),
             "order 1": dict(order=1, max_steps=3000)}
 MAKES_START = "order 2, exact Hessian"
 PROBLEMS = ("standard", "sensitivity")

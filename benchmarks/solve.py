@@ -13,6 +13,8 @@ Implementations (each in its own process, see `common.isolated`):
   of `repeats` calls of the compiled solve;
 - `jaxsens order 2, Hessian every 2` (sensitivity problem): `pronto(order=2, hessian_every=2)`,
   Newton's Lagrangian Hessian computed at every second iteration and reused at the next;
+- `jaxsens order 2, BFGS`: `pronto(order=2, hessian="bfgs")`, each interval's block of the
+  Lagrangian Hessian estimated by damped BFGS updates (no second derivatives);
 - `jaxsens order 2, persistent cache`: the order-2 solve with JAX's persistent compilation
   cache (the CLI's settings) in a folder of its own, which a first process (one run, not
   timed) fills and a second one, timed, reads: its `compile_s` is what a warm cache leaves to
@@ -42,6 +44,7 @@ from jaxsens.models import viv  # noqa: E402
 MAX_STEPS = 1000
 CACHED = "jaxsens order 2, persistent cache"
 REUSED = "jaxsens order 2, Hessian every 2"
+BFGS = "jaxsens order 2, BFGS"
 
 
 def config(quick):
@@ -63,7 +66,8 @@ def standard_optimum(workdir, n_intervals):
 
 
 def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess_file=None, save_file=None,
-                  max_steps=MAX_STEPS, tol=1e-8, cache_dir=None, hessian_every=1):
+                  max_steps=MAX_STEPS, tol=1e-8, cache_dir=None, hessian_every=1,
+                  hessian="exact"):
     """Worker: compile the PRONTO solve, then time `repeats` runs of it (fewer once they took
     `budget_s` seconds). With `cache_dir`, JAX's persistent compilation cache in that folder
     (with `jaxsens reproduce`'s settings) is read and written."""
@@ -75,7 +79,8 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
     else:
         guess = problem.simulate(jnp.asarray(np.load(guess_file)["us"]))
     solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
-        problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False, hessian_every=hessian_every),
+        problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False, hessian=hessian,
+        hessian_every=hessian_every),
         compiler_options=jaxsens.compiler_options())
     compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)
     times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats, budget_s)
@@ -97,12 +102,14 @@ def plan(workdir, n, repeats, budget_s):
     return [
         ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve", dict(std2, save_file=standard)),
         ("solve/standard", CACHED, "solve", "jaxsens_solve", cached(std2, "standard")),
+        ("solve/standard", BFGS, "solve", "jaxsens_solve", dict(std2, hessian="bfgs")),
         ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
         ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
          dict(n_intervals=n, sensitivity=False, save_file=ipopt_standard)),
         ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve", sens2),
         ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", cached(sens2, "sensitivity")),
         ("solve/sensitivity", REUSED, "solve", "jaxsens_solve", dict(sens2, hessian_every=2)),
+        ("solve/sensitivity", BFGS, "solve", "jaxsens_solve", dict(sens2, hessian="bfgs")),
         ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
          dict(jx, sensitivity=True, order=1, guess_file=standard)),
         ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",
