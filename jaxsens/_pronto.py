@@ -394,11 +394,12 @@ def pronto(
       all: each interval's block of the Lagrangian Hessian estimated from the change of its
       gradient between iterates by a damped BFGS update, `_quasi_newton`; a convex model, so
       no damping towards the first-order step, superlinear convergence at best). On the
-      vehicle's sensitivity problem from the standard optimum `"bfgs"` reached the exact
-      Newton optimum (to 1e-10 relative) in about 1.5x the iterations at a third of their
-      cost, with neither the exact Hessian's compile nor its memory (`benchmarks/run_all.py`);
-      from zero controls on the standard problem it ended in a worse minimum (49.97 against
-      45.67): a method for warm starts.
+      vehicle's sensitivity problem from the standard optimum `"bfgs"` took 69 iterations
+      instead of exact Newton's 39, each about a fifth of the cost, to a neighbouring minimum
+      6e-5 lower, with neither the exact Hessian's compile nor its memory
+      (`benchmarks/README.md`, section 2: 3.7 against 10 s, built in 8.6 against 33 s); from
+      zero controls on the standard problem it ended in a worse minimum (49.54 against
+      45.62): a method for warm starts where the exact Hessian is expensive.
     - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
       every this many Newton iterations and reuse it in between (the linearization, gradient
       and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where

@@ -68,19 +68,23 @@ MANOEUVRES = {"front, front": (1, 1), "front, back": (1, -1), "back, front": (-1
 VEHICLE = scalarize(viv.dynamics)
 
 
-# The sensitivity solves compute Newton's Hessian (most of each of their iterations) at every
-# second iteration only: on the benchmark's start 5.7 against 8.4 s (`benchmarks/README.md`,
-# section 2), on the four warm starts here the same minima (costs within 4e-9).
-SENSITIVITY_HESSIAN_EVERY = 2
+# The sensitivity solves' second-order model: damped BFGS blocks instead of Newton's exact
+# Hessian, which needs third derivatives of the vehicle and was most of each iteration. Paired
+# reproductions (701 points, a quiet machine): 42.4 s cold and 33.1 s warm against 61.0 and
+# 42.6 s with the exact Hessian at every second iteration; the four warm starts end in
+# neighbouring minima (60.5914, 61.2169, 59.5336, 59.7836 against 60.5940, 61.2149, 59.5289,
+# 59.7891: the best 0.008% higher), the same manoeuvres.
+SENSITIVITY_HESSIAN = "bfgs"
 
 
 @jit
-def _solve(problem, guess, max_steps, hessian_every=1):
-    """Exact Newton PRONTO, the faster order on both problems once compiled (`benchmarks/README.md`,
-    section 2, 701 points: 1.4 s against 9.6 s for the standard solve, 8.4 s against 26 s for
-    the sensitivity solve, 5.7 s with `hessian_every=2`); the CLI keeps compiled solves in JAX's
-    persistent cache."""
-    return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian_every=hessian_every,
+def _solve(problem, guess, max_steps, hessian="exact"):
+    """Second-order PRONTO, the faster order on both problems once compiled: with `hessian`
+    "exact" (Newton's steps; the standard solves) or "bfgs" (`SENSITIVITY_HESSIAN`). Measured
+    in `benchmarks/README.md`, section 2, 701 points: the standard solve 1.4-2.2 s against
+    9.6-17 s for order 1; the sensitivity solve 3.7 s with "bfgs", 8.4-10 s exact, 26 s order 1.
+    The CLI keeps compiled solves in JAX's persistent cache."""
+    return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian=hessian,
                           throw=False)
 
 
@@ -128,7 +132,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     the cheapest optimum kept. The sensitivity problem's best manoeuvre is not the standard
     problem's, so it is solved from each manoeuvre's standard optimum (the
     `config(quick)["sensitivity_starts"]` cheapest manoeuvres) taken whole, states and
-    sensitivity included (`_sensitivity_guess`), the cheapest kept.
+    sensitivity included (`_sensitivity_guess`), by second-order PRONTO with BFGS blocks
+    (`SENSITIVITY_HESSIAN`), the cheapest kept.
     """
     cfg = config(quick)
     problems = _problems(cfg)
@@ -148,7 +153,7 @@ def solve(quick: bool = False, progress=print) -> dict:
     like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
     t_build = time.perf_counter()
     lowered = _solve.lower(standard, zeros, cfg["max_steps"])
-    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], SENSITIVITY_HESSIAN_EVERY)
+    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], SENSITIVITY_HESSIAN)
     solve_standard = lowered.compile()
     compile_s = time.perf_counter() - t_build
 
@@ -188,7 +193,7 @@ def solve(quick: bool = False, progress=print) -> dict:
 
     def warm_start(k):
         return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"],
-                    SENSITIVITY_HESSIAN_EVERY)
+                    SENSITIVITY_HESSIAN)
 
     warm = {k: pool.submit(warm_start, k) for k in starts}
     warm = {k: f.result() for k, f in warm.items()}
