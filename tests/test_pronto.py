@@ -269,9 +269,10 @@ def test_reused_hessians_reach_the_same_swing_up_by_another_path(problem):
 
 def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypatch):
     """`hessian="bfgs"`: the exact Newton optimum (to the tolerance's 1e-9) with no Lagrangian
-    Hessian evaluated, a convex model (tau = 1) at every iteration, iterates of its own (not
-    order 1's, which its blocks start from), also after first-order steps and under vmap;
-    `hessian_every` with it is refused."""
+    Hessian evaluated, a convex model (tau = 1) at every iteration; its first step is order 1's
+    (the blocks start as the first-order metric), its second is not (they were updated), also
+    after first-order steps and under vmap; `hessian_every` with it, and `descent_profile` of
+    it, are refused."""
     newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
     first = js.pronto(problem, jnp.zeros((201, 1)), order=1)
 
@@ -285,6 +286,9 @@ def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypat
         n = int(sol.stats.iterations)
         np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-9, err_msg=str(kwargs))
         assert np.all(np.asarray(sol.stats.curvature[kwargs.get("first_order_steps", 0):n]) == 1.0), kwargs
+        if kwargs == {}:
+            assert float(sol.stats.cost[1]) == float(first.stats.cost[1])
+            assert float(sol.stats.cost[2]) != float(first.stats.cost[2])
         assert not np.array_equal(sol.stats.cost, first.stats.cost, equal_nan=True), kwargs
     x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
     batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, problem, x0), throw=False))(x0s)
@@ -294,6 +298,23 @@ def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypat
         solve(problem, hessian_every=2)
     with pytest.raises(ValueError, match="'bfgs'"):
         js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="newton")
+    with pytest.raises(ValueError, match="bfgs"):
+        js.descent_profile(problem, newton.trajectory, jnp.array([0.1]), order=2, hessian="bfgs")
+
+
+def test_lagrangian_gradients_from_the_linearization_equal_autodiff(problem):
+    """The BFGS secant's gradients, q_k + A_k' lambda_{k+1} and r_k + B_k' lambda_{k+1}, equal
+    `jax.grad` of each interval's discrete Lagrangian term, on the sensitivity-augmented swing-up
+    (4 states) at a trajectory off the optimum and a random costate."""
+    from jaxsens._linearize import discrete_lagrangian, lagrangian_gradients, linearize, stacked
+
+    augmented = js.with_sensitivity(problem, 1.0, wrt=lambda p: p["c"])
+    xi = augmented.simulate(0.3 * jnp.sin(jnp.linspace(0.0, 6.0, 201))[:, None])
+    lam = jnp.asarray(np.random.default_rng(0).standard_normal((200, 4)))
+    lagrangian = discrete_lagrangian(augmented, 4)
+    expected = jax.vmap(jax.grad(lambda k, xu, l: lagrangian(k, xu, l)[0], argnums=1))(
+        jnp.arange(200), stacked(xi), lam)
+    np.testing.assert_allclose(lagrangian_gradients(linearize(augmented, xi), lam), expected, rtol=1e-12, atol=1e-12)
 
 
 def test_damped_bfgs_meets_the_secant_equation_and_stays_positive_definite():
