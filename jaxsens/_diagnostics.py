@@ -35,7 +35,13 @@ class DescentProfile(eqx.Module):
 
 def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hessian="exact",
                     regulator=Regulator(), search=Armijo()) -> DescentProfile:
-    """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`."""
+    """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`.
+
+    **Raises:** `ValueError` for `hessian="bfgs"`, whose model depends on the iterates before
+    (pass "exact" or "sampled")."""
+    if order == 2 and hessian == "bfgs":
+        raise ValueError("`descent_profile` evaluates one iterate's model, and `hessian='bfgs'` builds its "
+                         "model from the iterates before: pass hessian='exact' or 'sampled'.")
     gammas = jnp.asarray(gammas)
     lin = linearize(problem, trajectory)
     gains = _regulator_gains(problem, trajectory, lin, regulator)

@@ -7,7 +7,8 @@ Each iteration, from the feasible trajectory xi_i (DESIGN.md, steps 2-5):
        min Dh(xi).zeta + 1/2 sum_k zeta_k' W_k zeta_k,   z_{k+1} = A_k z_k + B_k v_k, z_0 = 0,
    with W the first-order metric ("cost" or "identity") or, at `order=2`, the Hessian of the
    Lagrangian (Newton's step), blended back towards the first-order metric by the largest
-   fraction tau of its curvature for which the Riccati recursion is positive definite;
+   fraction tau of its curvature for which the Riccati recursion is positive definite, or
+   (`hessian="bfgs"`) that Hessian's blocks estimated by damped BFGS updates (`_quasi_newton`);
 4. stop if -Dh(xi).zeta < tol;
 5. Armijo backtracking on h(P(xi + gamma zeta)), P the projection with K_r.
 The loop is one bounded `while_loop`, so `pronto` is jittable, vmappable and pure. The
@@ -96,7 +97,7 @@ class _State(eqx.Module):
     result: RESULTS
     done: jax.Array
     stats: Stats
-    model: tuple | None  # Newton's weights carried between iterations (see `_iterate`)
+    model: tuple | None  # the second-order weights carried between iterations (see `_iterate`)
 
 
 def _as_guess(problem: Problem, guess) -> Trajectory:
@@ -232,7 +233,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     weights between iterations in two cases: with `hessian_every` = k > 1, (W_k, W_P, the
     iterations since they were computed), computed again at every k-th Newton iteration only;
     with `hessian="bfgs"`, (W_k, the stacked (x_k, u_k) they were updated at and the
-    linearization there, whether they started), updated at every iteration (`_quasi_newton`)."""
+    linearization there), updated at every iteration (`_quasi_newton`)."""
     slots = max(max_steps, 1)  # the per-iteration records; with max_steps=0 one of padding
     zeros = jnp.zeros(slots, guess.xs.dtype)
     stats = Stats(
@@ -244,7 +245,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     if order == 2 and hessian == "bfgs":
         before = Linearization(A=empty(N - 1, n, n), B=empty(N - 1, n, m), q=empty(N - 1, n), r=empty(N - 1, m),
                                p=empty(n))
-        model = (empty(N - 1, n + m, n + m), empty(N - 1, n + m), before, jnp.array(False))
+        model = (empty(N - 1, n + m, n + m), empty(N - 1, n + m), before)
     elif hessian_every > 1:
         model = (empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
     else:
@@ -283,16 +284,16 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
 
     def bfgs_weights(s, lin, gains, first_pass):
         """With `hessian="bfgs"`: the quasi-Newton weights for this iteration, and the state's
-        `model` after it. The blocks start as the first-order metric's along the first
-        projected iterate and take a damped BFGS update at every iteration after it, first-order
-        steps included; W_P is the terminal cost's Hessian."""
-        W, xu_before, lin_before, started = s.model
+        `model` after it. The blocks start as the first-order metric's at the first iteration
+        (s.step = 0: every later pass follows an accepted step) and take a damped BFGS update at
+        every iteration after it, first-order steps included; W_P is the terminal cost's Hessian."""
+        W, xu_before, lin_before = s.model
         xu = stacked(s.trajectory)
         lam = costate(lin, gains)[1:]
         y = lagrangian_gradients(lin, lam) - lagrangian_gradients(lin_before, lam)
-        W = jnp.where(started, damped_bfgs(W, xu - xu_before, y), metric_weights(problem, s.trajectory, metric)[0])
+        W = jnp.where(s.step > 0, damped_bfgs(W, xu - xu_before, y), metric_weights(problem, s.trajectory, metric)[0])
         WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
-        return (W, WP), (W, xu, lin, started | ~first_pass)
+        return (W, WP), (W, xu, lin)
 
     def carried_weights(s, lin, gains, first_pass):
         if s.model is None:
@@ -392,8 +393,11 @@ def pronto(
       Hessian of l + lambda' f at the grid points: no second derivatives through the
       integrator's stages, but only linear convergence) or `"bfgs"` (no second derivatives at
       all: each interval's block of the Lagrangian Hessian estimated from the change of its
-      gradient between iterates by a damped BFGS update, `_quasi_newton`; a convex model, so
-      no damping towards the first-order step, superlinear convergence at best). On the
+      gradient between iterates by a damped BFGS update, `_quasi_newton`, from the first-order
+      metric's weights, so the first step is the first-order one; a convex model where those
+      weights and the terminal cost's Hessian are positive definite (the paper's Q, R), so no
+      damping towards the first-order step; superlinear convergence at best; derivatives of
+      the solution, `ImplicitAdjoint`, still use the exact Hessian at the optimum). On the
       vehicle's sensitivity problem from the standard optimum `"bfgs"` took 69 iterations
       instead of exact Newton's 39, each about a fifth of the cost, to a neighbouring minimum
       6e-5 lower, with neither the exact Hessian's compile nor its memory

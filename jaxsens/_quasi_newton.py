@@ -16,9 +16,10 @@ by Powell's damped BFGS update:
     W_k <- W_k - (W_k s_k)(W_k s_k)' / (s_k' W_k s_k) + r_k r_k' / (s_k' r_k).
 
 It meets the secant equation W_k s_k = r_k (= y_k where the pair has enough positive
-curvature) and keeps every block positive definite (s_k' r_k >= 0.2 s_k' W_k s_k > 0), so the
-LQ model is convex and its step always a descent direction; a block whose s_k' W_k s_k is not
-positive (s_k = 0: the iterate did not move there) is kept. The price: the model is not the
+curvature) and keeps a positive definite block positive definite (s_k' r_k >= 0.2 s_k' W_k s_k
+> 0), so from positive definite first blocks the LQ model stays convex and its step a descent
+direction; a block whose s_k' W_k s_k is not positive (s_k = 0, where the iterate did not move,
+or s_k in the null space of a semidefinite first block) is kept. The price: the model is not the
 Hessian, where the Lagrangian is indefinite it is a convex stand-in for it, and the
 iterations converge superlinearly at best rather than quadratically.
 """

@@ -70,7 +70,7 @@ VEHICLE = scalarize(viv.dynamics)
 
 # The sensitivity solves' second-order model: damped BFGS blocks instead of Newton's exact
 # Hessian, which needs third derivatives of the vehicle and was most of each iteration. Paired
-# reproductions (701 points, a quiet machine): 42.4 s cold and 33.1 s warm against 61.0 and
+# reproductions (701 points, load average 0.2-1.8): 42.4 s cold and 33.1 s warm against 61.0 and
 # 42.6 s with the exact Hessian at every second iteration; the four warm starts end in
 # neighbouring minima (60.5914, 61.2169, 59.5336, 59.7836 against 60.5940, 61.2149, 59.5289,
 # 59.7891: the best 0.008% higher), the same manoeuvres.
@@ -226,7 +226,8 @@ def load_solutions(path, quick: bool = False) -> dict:
     cfg = config(quick)
     problems = _problems(cfg)
     N = problems["standard"].ts.shape[0]
-    like = tuple(eqx.filter_eval_shape(_solve, problems[m], jnp.zeros((N, 3)), cfg["max_steps"])
+    hessians = {"standard": "exact", "sensitivity": SENSITIVITY_HESSIAN}
+    like = tuple(eqx.filter_eval_shape(_solve, problems[m], jnp.zeros((N, 3)), cfg["max_steps"], hessians[m])
                  for m in METHODS)
     loaded = eqx.tree_deserialise_leaves(path, like)
     return {"problems": problems, **{m: (sol, None, None) for m, sol in zip(METHODS, loaded)}}
