@@ -295,6 +295,23 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
         return (W, WP), (W, xu, lin)
 
+    def first_order_where_bfgs_stops(s, lin, gains, desc, tau, first_pass):
+        """With `hessian="bfgs"`: the first-order step, and whether to restart the blocks
+        from the first-order metric, wherever the BFGS step's decrement -Dh.zeta falls below
+        `tol`. That decrement depends on the blocks, which can overstate the curvature and so
+        stop a solve that has not converged (on the vehicle's sensitivity problem, at points
+        exact Newton then descended from: 61.3372 to 61.3294 in 13 iterations, 3.6e-4 lower on
+        `solve.py`'s start); the first-order decrement, order 1's stopping test, decides
+        instead. Measured there (701 points): 126 iterations, 2 of them first-order, to the
+        minimum exact Newton confirms in one step; without the restart 230."""
+        check = ~first_pass & (-_dh_zeta(lin, desc) < tol)
+        first, _ = jax.lax.cond(
+            eqxi.unvmap_any(check),
+            lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2],
+            lambda: (desc, tau))
+        pick = lambda a, b: jnp.where(check, a, b)
+        return jax.tree.map(pick, first, desc), jnp.where(check, 0.0, tau), check
+
     def carried_weights(s, lin, gains, first_pass):
         if s.model is None:
             return None, None
@@ -309,6 +326,10 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         weights, model = carried_weights(s, lin, gains, first_pass)
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
                                  lambda: direction(s, lin, gains, weights))
+        if order == 2 and hessian == "bfgs":
+            desc, tau, restart = first_order_where_bfgs_stops(s, lin, gains, desc, tau, first_pass)
+            W, xu_before, lin_before = model
+            model = (jnp.where(restart, metric_weights(problem, s.trajectory, metric)[0], W), xu_before, lin_before)
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
 

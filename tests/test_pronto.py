@@ -271,8 +271,9 @@ def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypat
     """`hessian="bfgs"`: the exact Newton optimum (to the tolerance's 1e-9) with no Lagrangian
     Hessian evaluated, a convex model (tau = 1) at every iteration; its first step is order 1's
     (the blocks start as the first-order metric), its second is not (they were updated), also
-    after first-order steps and under vmap; `hessian_every` with it, and `descent_profile` of
-    it, are refused."""
+    after first-order steps and under vmap; where its blocks overstate the curvature, the
+    first-order decrement decides when to stop; `hessian_every` with it, and `descent_profile`
+    of it, are refused."""
     newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
     first = js.pronto(problem, jnp.zeros((201, 1)), order=1)
 
@@ -294,6 +295,12 @@ def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypat
     batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, problem, x0), throw=False))(x0s)
     for x0, cost in zip(x0s, batched.cost):
         np.testing.assert_allclose(cost, solve(eqx.tree_at(lambda p: p.x0, problem, x0)).cost, rtol=1e-12)
+    # Blocks that overstate the curvature a millionfold make tiny steps whose decrement is below
+    # tol at once: the first-order test must keep the solve going, to the same optimum.
+    monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 1e6 * W)
+    stiff = solve(problem, max_steps=99)  # another max_steps: traced again, with the stiff blocks
+    np.testing.assert_allclose(stiff.cost, newton.cost, rtol=1e-9)
+    assert np.any(np.asarray(stiff.stats.curvature[1:int(stiff.stats.iterations)]) == 0.0)
     with pytest.raises(ValueError, match="hessian_every"):
         solve(problem, hessian_every=2)
     with pytest.raises(ValueError, match="'bfgs'"):
