@@ -300,7 +300,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         from the first-order metric, wherever the BFGS step's decrement -Dh.zeta falls below
         `tol`. That decrement depends on the blocks, which can overstate the curvature and so
         stop a solve that has not converged (on the vehicle's sensitivity problem, at points
-        exact Newton then descended from: 61.3372 to 61.3294 in 13 iterations, 3.6e-4 lower on
+        exact Newton then descended from: 61.3372 to 61.3294 in 13 iterations, and by 3.6e-4 on
         `solve.py`'s start); the first-order decrement, order 1's stopping test, decides
         instead. Measured there (701 points): 126 iterations, 2 of them first-order, to the
         minimum exact Newton confirms in one step; without the restart 230."""
@@ -416,15 +416,17 @@ def pronto(
       all: each interval's block of the Lagrangian Hessian estimated from the change of its
       gradient between iterates by a damped BFGS update, `_quasi_newton`, from the first-order
       metric's weights, so the first step is the first-order one; a convex model where those
-      weights and the terminal cost's Hessian are positive definite (the paper's Q, R), so no
-      damping towards the first-order step; superlinear convergence at best; derivatives of
-      the solution, `ImplicitAdjoint`, still use the exact Hessian at the optimum). On the
-      vehicle's sensitivity problem from the standard optimum `"bfgs"` took 69 iterations
-      instead of exact Newton's 39, each about a fifth of the cost, to a neighbouring minimum
-      6e-5 lower, with neither the exact Hessian's compile nor its memory
-      (`benchmarks/README.md`, section 2: 3.7 against 10 s, built in 8.6 against 33 s); from
-      zero controls on the standard problem it ended in a worse minimum (49.54 against
-      45.62): a method for warm starts where the exact Hessian is expensive.
+      weights are positive definite and the terminal cost's Hessian semidefinite (the paper's
+      Q, R, P), so no damping towards the first-order step; superlinear convergence at best; derivatives of
+      the solution, `ImplicitAdjoint`, still use the exact Hessian at the optimum; where the
+      BFGS step's decrement falls below `tol`, the first-order step is taken and the blocks
+      restarted, so the solve stops on the first-order decrement). On the vehicle's
+      sensitivity problem from the standard optimum `"bfgs"` took 126 iterations instead of
+      exact Newton's 39, each about a seventh of the cost, to a neighbouring minimum 6.9e-5
+      lower, with neither the exact Hessian's compile nor its memory (`benchmarks/README.md`,
+      section 2: 5.2 against 10.9 s, 6.7 s with `hessian_every=2`; built in 7.5 against 31 s;
+      659 MB against 1.9 GB); from zero controls on the standard problem it ended in a worse
+      minimum (49.54 against 45.62): a method for warm starts where the exact Hessian is expensive.
     - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
       every this many Newton iterations and reuse it in between (the linearization, gradient
       and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where
