@@ -282,7 +282,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
         return (W, WP), (W, WP, age)
 
-    def bfgs_weights(s, lin, gains, first_pass):
+    def bfgs_weights(s, lin, gains):
         """With `hessian="bfgs"`: the quasi-Newton weights for this iteration, and the state's
         `model` after it. The blocks start as the first-order metric's at the first iteration
         (s.step = 0: every later pass follows an accepted step) and take a damped BFGS update at
@@ -316,7 +316,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         if s.model is None:
             return None, None
         if hessian == "bfgs":
-            return bfgs_weights(s, lin, gains, first_pass)
+            return bfgs_weights(s, lin, gains)
         return reused_weights(s, lin, gains, first_pass)
 
     def body(s: _State) -> _State:
@@ -417,8 +417,9 @@ def pronto(
       gradient between iterates by a damped BFGS update, `_quasi_newton`, from the first-order
       metric's weights, so the first step is the first-order one; a convex model where those
       weights are positive definite and the terminal cost's Hessian semidefinite (the paper's
-      Q, R, P), so no damping towards the first-order step; superlinear convergence at best; derivatives of
-      the solution, `ImplicitAdjoint`, still use the exact Hessian at the optimum; where the
+      Q, R, P), so no damping towards the first-order step; superlinear convergence at best;
+      derivatives of the solution, `ImplicitAdjoint`, still use the exact Hessian at the
+      optimum; where the
       BFGS step's decrement falls below `tol`, the first-order step is taken and the blocks
       restarted, so the solve stops on the first-order decrement). On the vehicle's
       sensitivity problem from the standard optimum `"bfgs"` took 126 iterations instead of
