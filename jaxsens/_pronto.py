@@ -127,9 +127,9 @@ NEWTON_DAMPING = (1.0, 0.99, 0.97, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax",
              descent="discrete", newton_weights=None):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
-    model's weights (W_k, W_P) at that tau. `newton_weights`: the Lagrangian's weights
-    (`lagrangian_weights`) to use at `order=2`, if computed already (default: along
-    `trajectory`).
+    model's weights (W_k, W_P) at that tau. `newton_weights`: the second-order weights to use
+    at `order=2` where the loop carries them (reused Newton weights, or BFGS's); default: the
+    Lagrangian's Hessian along `trajectory` (`lagrangian_weights`).
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
     tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
@@ -229,8 +229,8 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     regulator and the projection each appear once in the traced loop (they dominate the
     compile time of a solve), and once in the solve: the loop carries its last regulator
     gains out (`Solution.gains`). A guess whose projection is not finite costs the search's
-    backtracks before the solve stops with `RESULTS.nonfinite`. The loop carries Newton's
-    weights between iterations in two cases: with `hessian_every` = k > 1, (W_k, W_P, the
+    backtracks before the solve stops with `RESULTS.nonfinite`. The loop carries the
+    second-order weights between iterations in two cases: with `hessian_every` = k > 1, (W_k, W_P, the
     iterations since they were computed), computed again at every k-th Newton iteration only;
     with `hessian="bfgs"`, (W_k, the stacked (x_k, u_k) they were updated at and the
     linearization there), updated at every iteration (`_quasi_newton`)."""
@@ -282,16 +282,16 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
         return (W, WP), (W, WP, age)
 
-    def bfgs_weights(s, lin, gains):
+    def bfgs_weights(s, lin, gains, W1):
         """With `hessian="bfgs"`: the quasi-Newton weights for this iteration, and the state's
-        `model` after it. The blocks start as the first-order metric's at the first iteration
+        `model` after it. The blocks start as the first-order metric's, `W1`, at the first iteration
         (s.step = 0: every later pass follows an accepted step) and take a damped BFGS update at
         every iteration after it, first-order steps included; W_P is the terminal cost's Hessian."""
         W, xu_before, lin_before = s.model
         xu = stacked(s.trajectory)
         lam = costate(lin, gains)[1:]
         y = lagrangian_gradients(lin, lam) - lagrangian_gradients(lin_before, lam)
-        W = jnp.where(s.step > 0, damped_bfgs(W, xu - xu_before, y), metric_weights(problem, s.trajectory, metric)[0])
+        W = jnp.where(s.step > 0, damped_bfgs(W, xu - xu_before, y), W1)
         WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
         return (W, WP), (W, xu, lin)
 
@@ -312,24 +312,24 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         pick = lambda a, b: jnp.where(check, a, b)
         return jax.tree.map(pick, first, desc), jnp.where(check, 0.0, tau), check
 
-    def carried_weights(s, lin, gains, first_pass):
-        if s.model is None:
-            return None, None
-        if hessian == "bfgs":
-            return bfgs_weights(s, lin, gains)
-        return reused_weights(s, lin, gains, first_pass)
-
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
         first_pass = ~projected(s)
-        weights, model = carried_weights(s, lin, gains, first_pass)
+        bfgs = order == 2 and hessian == "bfgs"
+        if bfgs:
+            W1 = metric_weights(problem, s.trajectory, metric)[0]
+            weights, model = bfgs_weights(s, lin, gains, W1)
+        elif s.model is not None:
+            weights, model = reused_weights(s, lin, gains, first_pass)
+        else:
+            weights, model = None, None
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
                                  lambda: direction(s, lin, gains, weights))
-        if order == 2 and hessian == "bfgs":
+        if bfgs:
             desc, tau, restart = first_order_where_bfgs_stops(s, lin, gains, desc, tau, first_pass)
             W, xu_before, lin_before = model
-            model = (jnp.where(restart, metric_weights(problem, s.trajectory, metric)[0], W), xu_before, lin_before)
+            model = (jnp.where(restart, W1, W), xu_before, lin_before)
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
 

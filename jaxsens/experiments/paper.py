@@ -70,7 +70,8 @@ VEHICLE = scalarize(viv.dynamics)
 
 # The sensitivity solves' second-order model: damped BFGS blocks instead of Newton's exact
 # Hessian, which needs third derivatives of the vehicle and was most of each iteration. Paired
-# reproductions (701 points, load average 0.2-1.8): 42.4 s cold and 33.1 s warm against 61.0 and
+# reproductions (701 points, load average 0.2-1.8; a draft whose four solves took the same
+# iterations): 42.4 s cold and 33.1 s warm against 61.0 and
 # 42.6 s with the exact Hessian at every second iteration; the four warm starts end in
 # neighbouring minima (60.5914, 61.2169, 59.5336, 59.7836 against 60.5940, 61.2149, 59.5289,
 # 59.7891: the best 0.008% higher), the same manoeuvres.
@@ -82,7 +83,8 @@ def _solve(problem, guess, max_steps, hessian="exact"):
     """Second-order PRONTO, the faster order on both problems once compiled: with `hessian`
     "exact" (Newton's steps; the standard solves) or "bfgs" (`SENSITIVITY_HESSIAN`). Measured
     in `benchmarks/README.md`, section 2, 701 points: the standard solve 1.4-2.2 s against
-    9.6-17 s for order 1; the sensitivity solve 3.7 s with "bfgs", 8.4-10 s exact, 26 s order 1.
+    9.6-17 s for order 1; the sensitivity solve 5.2 s with "bfgs", 8.0-10.9 s exact, 22-26 s
+    order 1.
     The CLI keeps compiled solves in JAX's persistent cache."""
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian=hessian,
                           throw=False)
