@@ -97,7 +97,24 @@ class _State(eqx.Module):
     result: RESULTS
     done: jax.Array
     stats: Stats
-    model: tuple | None  # the second-order weights carried between iterations (see `_iterate`)
+    model: "_ReusedHessian | _BFGSBlocks | None"  # second-order weights carried between iterations
+
+
+class _ReusedHessian(eqx.Module):
+    """With `hessian_every` > 1: Newton's weights and the Newton iterations since they were computed."""
+
+    W: jax.Array
+    WP: jax.Array
+    age: jax.Array
+
+
+class _BFGSBlocks(eqx.Module):
+    """With `hessian="bfgs"`: the blocks W_k, the stacked (x_k, u_k) of their last update and the
+    linearization there (`_quasi_newton`)."""
+
+    W: jax.Array
+    xu: jax.Array
+    lin: Linearization
 
 
 def _as_guess(problem: Problem, guess) -> Trajectory:
@@ -230,10 +247,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     compile time of a solve), and once in the solve: the loop carries its last regulator
     gains out (`Solution.gains`). A guess whose projection is not finite costs the search's
     backtracks before the solve stops with `RESULTS.nonfinite`. The loop carries the
-    second-order weights between iterations in two cases: with `hessian_every` = k > 1, (W_k, W_P, the
-    iterations since they were computed), computed again at every k-th Newton iteration only;
-    with `hessian="bfgs"`, (W_k, the stacked (x_k, u_k) they were updated at and the
-    linearization there), updated at every iteration (`_quasi_newton`)."""
+    second-order weights between iterations in two cases: with `hessian_every` = k > 1
+    (`_ReusedHessian`), computed again at every k-th Newton iteration only; with
+    `hessian="bfgs"` (`_BFGSBlocks`), updated at every iteration (`_quasi_newton`)."""
     slots = max(max_steps, 1)  # the per-iteration records; with max_steps=0 one of padding
     zeros = jnp.zeros(slots, guess.xs.dtype)
     stats = Stats(
@@ -245,9 +261,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     if order == 2 and hessian == "bfgs":
         before = Linearization(A=empty(N - 1, n, n), B=empty(N - 1, n, m), q=empty(N - 1, n), r=empty(N - 1, m),
                                p=empty(n))
-        model = (empty(N - 1, n + m, n + m), empty(N - 1, n + m), before)
+        model = _BFGSBlocks(empty(N - 1, n + m, n + m), empty(N - 1, n + m), before)
     elif hessian_every > 1:
-        model = (empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
+        model = _ReusedHessian(empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
     else:
         model = None
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
@@ -272,7 +288,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         """With `hessian_every` > 1: Newton's weights for this iteration, and the state's
         `model` after it. Under `jax.vmap` of the solver they are computed when any member
         needs them (each member takes them only if it does)."""
-        W, WP, age = s.model
+        W, WP, age = s.model.W, s.model.WP, s.model.age
         newton_step = ~first_pass & (s.step >= first_order_steps)
         fresh = newton_step & (age >= hessian_every)
         new = jax.lax.cond(eqxi.unvmap_any(fresh),
@@ -280,20 +296,20 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                            lambda: (W, WP))
         W, WP = (jnp.where(fresh, a, b) for a, b in zip(new, (W, WP)))
         age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
-        return (W, WP), (W, WP, age)
+        return (W, WP), _ReusedHessian(W, WP, age)
 
     def bfgs_weights(s, lin, gains, W1):
         """With `hessian="bfgs"`: the quasi-Newton weights for this iteration, and the state's
         `model` after it. The blocks start as the first-order metric's, `W1`, at the first iteration
         (s.step = 0: every later pass follows an accepted step) and take a damped BFGS update at
         every iteration after it, first-order steps included; W_P is the terminal cost's Hessian."""
-        W, xu_before, lin_before = s.model
+        before = s.model
         xu = stacked(s.trajectory)
         lam = costate(lin, gains)[1:]
-        y = lagrangian_gradients(lin, lam) - lagrangian_gradients(lin_before, lam)
-        W = jnp.where(s.step > 0, damped_bfgs(W, xu - xu_before, y), W1)
+        y = lagrangian_gradients(lin, lam) - lagrangian_gradients(before.lin, lam)
+        W = jnp.where(s.step > 0, damped_bfgs(before.W, xu - before.xu, y), W1)
         WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
-        return (W, WP), (W, xu, lin)
+        return (W, WP), _BFGSBlocks(W, xu, lin)
 
     def first_order_where_bfgs_stops(s, lin, gains, desc, tau, first_pass):
         """With `hessian="bfgs"`: the first-order step, and whether to restart the blocks
@@ -328,8 +344,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                                  lambda: direction(s, lin, gains, weights))
         if bfgs:
             desc, tau, restart = first_order_where_bfgs_stops(s, lin, gains, desc, tau, first_pass)
-            W, xu_before, lin_before = model
-            model = (jnp.where(restart, W1, W), xu_before, lin_before)
+            model = eqx.tree_at(lambda b: b.W, model, jnp.where(restart, W1, model.W))
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
 

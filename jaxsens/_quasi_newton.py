@@ -19,7 +19,10 @@ It meets the secant equation W_k s_k = r_k (= y_k where the pair has enough posi
 curvature) and keeps a positive definite block positive definite (s_k' r_k >= 0.2 s_k' W_k s_k
 > 0), so from positive definite first blocks the LQ model stays convex and its step a descent
 direction; a block whose s_k' W_k s_k is not positive (s_k = 0, where the iterate did not move,
-or s_k in the null space of a semidefinite first block) is kept. The price: the model is not the
+or s_k in the null space of a semidefinite first block) is kept. The blocks stay exactly
+symmetric (each term is), and no pair is skipped for its size: a pair whose y_k is mostly
+rounding misestimates its block (still positive definite), which can slow the solve but not
+end it early (`pronto` stops on the first-order decrement). The price: the model is not the
 Hessian, where the Lagrangian is indefinite it is a convex stand-in for it, and the
 iterations converge superlinearly at best rather than quadratically.
 """
