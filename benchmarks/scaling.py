@@ -51,7 +51,7 @@ def sweep_records(cfg, workdir, progress):
     for B in cfg["batches"]:
         paths = {"nominal_file": nominal, "reference_file": sweep.reference_file(workdir, nominal, B),
                  "substeps": SUBSTEPS}
-        repeats = cfg["repeats"] if B <= 1000 else 1  # 10000 rollouts take a minute or two
+        repeats = cfg["repeats"] if B <= 1000 else 1  # 10000 rollouts: about 4 s (jaxsens) and 10 s (numpy)
         for name, module, function in (("jaxsens", "sweep", "jaxsens_sweep"),
                                        ("numpy batched", "numpy_viv", "batched")):
             result = common.isolated(module, function, **paths, repeats=repeats)
