@@ -7,9 +7,13 @@ simulates the same sample-and-hold law U = u*_k + K_k (x*_k - x_k) for r in
 linspace(0.55, 1.75, 1000) and returns all the states (1000, 1001, 8):
 
 - `jaxsens`: `jax.jit(jax.vmap(jaxsens.rollout))` over the frictions, one compiled call, with
-  the vehicle's dynamics scalarized (`jaxsens.scalarize(viv.dynamics)`) and RK4's stages
-  unrolled (`rollout`'s default) (`compile_s` is the time to trace and compile it, `run_s`
-  the compiled call's);
+  the vehicle's dynamics scalarized with sin and cos that XLA vectorizes
+  (`jaxsens.scalarize(viv.dynamics, trig="polynomial")`) and RK4's stages unrolled
+  (`rollout`'s default) (`compile_s` is the time to trace and compile it, `run_s` the
+  compiled call's);
+- `jaxsens, JAX's sin and cos` (one step per interval only): the same with
+  `jaxsens.scalarize(viv.dynamics)`, whose float64 sin and cos XLA computes by a scalar call per
+  element;
 - `jaxsens.sweep, 2 devices`: the same rollouts through `jaxsens.sweep`, sharded over two host
   devices (`--xla_force_host_platform_device_count=2`: one per core of this machine; XLA runs
   a single vmapped call on one core; `compile_s` is its first call's time less `run_s`);
@@ -80,13 +84,13 @@ def reference_file(workdir, nominal_path, n_rollouts):
     return path
 
 
-def _rollouts(nominal_file, reference_file, substeps):
+def _rollouts(nominal_file, reference_file, substeps, trig):
     """What both jaxsens workers share: the nominal, its gains, the frictions, the reference
-    and `simulate(mu, trajectory, K)`, one rollout's states."""
+    and `simulate(mu, trajectory, K)`, one rollout's states (`trig`: `scalarize`'s)."""
     nominal, ref = np.load(nominal_file), np.load(reference_file)
     traj = jaxsens.Trajectory(nominal["ts"], nominal["xs"], nominal["us"])
     base = viv.Params()
-    dynamics = jaxsens.scalarize(viv.dynamics)
+    dynamics = jaxsens.scalarize(viv.dynamics, trig=trig)
 
     def simulate(mu, traj, K):
         params = eqx.tree_at(lambda p: p.mu, base, mu)
@@ -95,9 +99,9 @@ def _rollouts(nominal_file, reference_file, substeps):
     return traj, jnp.asarray(nominal["K"]), jnp.asarray(ref["mus"]), ref, simulate
 
 
-def jaxsens_sweep(nominal_file, reference_file, substeps, repeats):
+def jaxsens_sweep(nominal_file, reference_file, substeps, repeats, trig="polynomial"):
     """Worker: every rollout in one `jax.jit(jax.vmap(rollout))` call."""
-    traj, K, mus, ref, simulate = _rollouts(nominal_file, reference_file, substeps)
+    traj, K, mus, ref, simulate = _rollouts(nominal_file, reference_file, substeps, trig)
     compile_times, compiled = common.timed(
         lambda: jax.jit(jax.vmap(simulate, in_axes=(0, None, None)), compiler_options=jaxsens.compiler_options())
         .lower(mus, traj, K).compile(), 1)
@@ -111,7 +115,7 @@ SHARDED_DEVICES = 2
 
 def jaxsens_sharded(nominal_file, reference_file, substeps, repeats):
     """Worker: every rollout through `jaxsens.sweep`, sharded over the host devices."""
-    traj, K, mus, ref, simulate = _rollouts(nominal_file, reference_file, substeps)
+    traj, K, mus, ref, simulate = _rollouts(nominal_file, reference_file, substeps, "polynomial")
     assert len(jax.devices()) == SHARDED_DEVICES, jax.devices()
     chunk = len(mus) // SHARDED_DEVICES
     run = lambda: jax.block_until_ready(jaxsens.sweep(simulate, mus, (traj, K), chunk_size=chunk))
@@ -127,10 +131,12 @@ def implementations(nominal, reference, repeats):
     out = []
     for substeps, integrator in INTEGRATORS.items():
         rk4 = dict(paths, substeps=substeps)
-        out += [("jaxsens", integrator, "sweep", "jaxsens_sweep", dict(rk4, repeats=repeats["jaxsens"])),
-                ("jaxsens.sweep, 2 devices", integrator, "sweep", "jaxsens_sharded",
-                 dict(rk4, repeats=repeats["jaxsens"],
-                      env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"})),
+        jx = dict(rk4, repeats=repeats["jaxsens"])
+        out.append(("jaxsens", integrator, "sweep", "jaxsens_sweep", jx))
+        if substeps == 1:
+            out.append(("jaxsens, JAX's sin and cos", integrator, "sweep", "jaxsens_sweep", dict(jx, trig="jax")))
+        out += [("jaxsens.sweep, 2 devices", integrator, "sweep", "jaxsens_sharded",
+                 dict(jx, env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"})),
                 ("numpy batched", integrator, "numpy_viv", "batched", dict(rk4, repeats=repeats["numpy"])),
                 ("numpy loop", integrator, "numpy_viv", "looped", dict(rk4, repeats=repeats["numpy"]))]
     out.append(("scipy solve_ivp", "RK45 adaptive, rtol = atol = 1e-8", "numpy_viv", "scipy_ivp",

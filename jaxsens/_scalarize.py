@@ -28,6 +28,7 @@ import numpy as np
 from jax.extend import core
 
 from ._misc import is_concrete
+from ._trig import sincos
 
 _ELEMENTWISE = {
     "abs", "acos", "add", "add_any", "and", "asin", "atan", "atan2", "ceil", "convert_element_type",
@@ -42,17 +43,19 @@ _INLINED = {"jit": "jaxpr", "pjit": "jaxpr", "closed_call": "call_jaxpr", "core_
             "custom_jvp_call": "call_jaxpr", "remat": "jaxpr", "checkpoint": "jaxpr"}
 
 
-def scalarize(fn, *, max_size: int = 1024) -> "Scalarized":
+def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
     """`fn`, evaluated with one JAX operation per array element and its constants folded.
 
     The result computes the same values as `fn` (to rounding: the same operations in the same
-    order, less the ones whose result is known) and is jit-, vmap- and grad-compatible. Use it
-    on small functions that run many times, such as the dynamics of a friction sweep:
-    `jaxsens.rollout(jaxsens.scalarize(dynamics), ...)`. Operations it does not split (loops,
+    order, less the ones whose result is known; with `trig="polynomial"`, sin and cos to 2 ulp)
+    and is jit-, vmap- and grad-compatible. Use it on small functions that run many times, such
+    as the dynamics of a friction sweep:
+    `jaxsens.rollout(jaxsens.scalarize(dynamics, trig="polynomial"), ...)`. Operations it does not split (loops,
     gathers, scatters, linear solves, ...) run whole on their reassembled operands.
 
     - Its derivatives are those of the operations that compute its values: a `custom_jvp` rule
-      inside `fn` is not kept (a `custom_vjp` call runs whole, with its rule).
+      inside `fn` is not kept (a `custom_vjp` call runs whole, with its rule; the sin and cos
+      of `trig="polynomial"` bring their own, d sin = cos dx and d cos = -sin dx).
     - `0 * x` folds to 0 even where x is inf or nan, and `0 / x` even at x = 0, as JAX's
       symbolic zeros do; a folded zero may have the other sign (x + 0 is x even for x = -0).
     - Every argument is traced: pass a Python value that `fn` branches on by closure.
@@ -70,11 +73,19 @@ def scalarize(fn, *, max_size: int = 1024) -> "Scalarized":
     - `fn`: a JAX-traceable function of pytrees of arrays.
     - `max_size`: the largest array (in elements) that `fn` may create or take; a larger one
       raises, since scalarizing it would make a very large program.
+    - `trig`: how float64 sin and cos are computed: `"jax"` (JAX's own) or `"polynomial"`
+      (one argument reduction and fdlibm's polynomials, arithmetic that XLA vectorizes under
+      `jax.vmap`, where its own are a scalar call per element: the vehicle's friction sweep runs
+      1.3-1.4x faster; within 2 ulp of numpy's away from their zeros, nan beyond
+      |x| = 2^19 pi/2, see `_trig`). Other dtypes keep JAX's. For sweeps: in Newton solves
+      of the vehicle it was slower (the standard one 1.4x), so `viv.problem` keeps JAX's.
 
-    **Raises:** `ValueError` when called (traced), if an array of `fn` has more than `max_size`
-    elements.
+    **Raises:** `ValueError` for a `trig` other than these two, and when called (traced), if an
+    array of `fn` has more than `max_size` elements.
     """
-    return Scalarized(fn, max_size)
+    if trig not in ("jax", "polynomial"):
+        raise ValueError(f"`trig` must be 'jax' or 'polynomial', got {trig!r}.")
+    return Scalarized(fn, max_size, trig)
 
 
 class Scalarized(eqx.Module):
@@ -83,19 +94,20 @@ class Scalarized(eqx.Module):
 
     fn: Callable
     max_size: int = eqx.field(static=True)
+    trig: str = eqx.field(static=True, default="jax")
 
     def __call__(self, *args, **kwargs):
         leaves, treedef = jax.tree.flatten((args, kwargs))
         avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
                       for a in map(jax.typeof, leaves))
-        closed, out_tree, replay = _program(self.fn, self.max_size, treedef, avals, _mesh())
+        closed, out_tree, replay = _program(self.fn, self.max_size, self.trig, treedef, avals, _mesh())
         if is_concrete(leaves):
             replay = core.jaxpr_as_fun(closed)  # called outside any trace: run it as it is, uncompiled
         outs = [jnp.asarray(x) for x in replay(*leaves)]
         return jax.tree.unflatten(out_tree, outs)
 
 
-# The scalarized programs made so far, by (fn's `_callable_key`, max_size, argument tree,
+# The scalarized programs made so far, by (fn's `_callable_key`, max_size, trig, argument tree,
 # argument types, `_mesh`): a solve calls its dynamics under several transformations, and
 # scalarizing the vehicle's sensitivity dynamics takes about 0.6 s each time. The oldest is
 # dropped beyond `_KEEP` (the entries hold their fn, and what it holds, alive: tens of MB for a
@@ -112,7 +124,7 @@ def _mesh():
     return getattr(jax.sharding, "get_abstract_mesh", lambda: None)()
 
 
-def _program(fn, max_size, treedef, avals, mesh):
+def _program(fn, max_size, trig, treedef, avals, mesh):
     """The scalarized jaxpr of `fn` for arguments of these types under `mesh`, the tree of its
     outputs, and the jaxpr as a jitted function of the flat arguments: made once where fn's key
     is hashable and closes over no traced value, else at every call.
@@ -124,15 +136,15 @@ def _program(fn, max_size, treedef, avals, mesh):
     vehicle's solves (701 points) traced and lowered in 5.7 instead of 7.0 s (sensitivity) and
     2.5 instead of 3.0 s (standard), to the same program and run time (`benchmarks/README.md`,
     section 5)."""
-    key = (_callable_key(fn), max_size, treedef, avals, mesh)
+    key = (_callable_key(fn), max_size, trig, treedef, avals, mesh)
     try:
         with _LOCK:
             found = _PROGRAMS.get(key)
     except (TypeError, ValueError):  # fn or the arguments' static parts not hashable or comparable
-        return _scalarized_program(fn, max_size, treedef, avals)
+        return _scalarized_program(fn, max_size, trig, treedef, avals)
     if found is not None:
         return found
-    program = _scalarized_program(fn, max_size, treedef, avals)
+    program = _scalarized_program(fn, max_size, trig, treedef, avals)
     if is_concrete(program[0].consts):
         with _LOCK:
             _PROGRAMS[key] = program
@@ -154,7 +166,7 @@ def _callable_key(fn):
                             for x in leaves)
 
 
-def _scalarized_program(fn, max_size, treedef, avals):
+def _scalarized_program(fn, max_size, trig, treedef, avals):
     """`fn` traced and evaluated one element at a time, as a jaxpr of the flat arguments."""
 
     def scalarized(*leaves):
@@ -165,13 +177,14 @@ def _scalarized_program(fn, max_size, treedef, avals):
         closed, out_shape = jax.make_jaxpr(flat_fn, return_shape=True)(*leaves)
         for v in closed.jaxpr.invars:
             _check_size(v, max_size)
-        outer, _traced.cache = getattr(_traced, "cache", None), {}
+        outer = getattr(_traced, "cache", None), getattr(_traced, "trig", None)
+        _traced.cache, _traced.trig = {}, trig
         try:
             ins = [_split(x, v.aval) for x, v in zip(leaves, closed.jaxpr.invars)]
             outs = _evaluate(closed.jaxpr, closed.consts, ins, max_size)
             outs = [_join(x, v.aval) for x, v in zip(outs, closed.jaxpr.outvars)]
         finally:
-            _traced.cache = outer
+            _traced.cache, _traced.trig = outer
         return jax.tree.unflatten(jax.tree.structure(out_shape), outs)
 
     closed, out_shape = jax.make_jaxpr(scalarized, return_shape=True)(*avals)
@@ -195,7 +208,7 @@ except ImportError:  # a JAX without it: the results stay strongly typed
         return x
 
 
-# The traced operations of the call in progress, in this thread (`_apply`).
+# The call in progress, in this thread: its traced operations (`_apply`) and its `trig`.
 _traced = threading.local()
 
 # An array is held as a numpy object array of its elements: numpy scalars (known constants) or
@@ -302,6 +315,21 @@ def _elementwise(primitive, ins, params, dtype):
     return out
 
 
+def _sin_or_cos(name, x):
+    """sin or cos of each element by `_trig.sincos`, whose pair is traced once per operand
+    (the other of the two reuses it); constants are computed outright."""
+    out = np.empty(x.shape, object)
+    for i in np.ndindex(x.shape):
+        if _is_const(x[i]):
+            out[i] = (np.sin if name == "sin" else np.cos)(x[i])
+            continue
+        key = ("sincos", id(x[i]))
+        if key not in _traced.cache:
+            _traced.cache[key] = sincos(x[i]), x[i]  # holding the operand keeps its id unique
+        out[i] = _traced.cache[key][0][0 if name == "sin" else 1]
+    return out
+
+
 def _dot_general(lhs, rhs, params, dtype):
     """sum_c lhs[b, i, c] rhs[b, c, j], products and sums folded."""
     (lc, rc), (lb, rb) = params["dimension_numbers"]
@@ -376,6 +404,8 @@ def _equation(eqn, ins, max_size):
         if isinstance(body, core.ClosedJaxpr):
             return _evaluate(body.jaxpr, body.consts, ins, max_size)
         return _evaluate(body, [], ins, max_size)
+    if name in ("sin", "cos") and _traced.trig == "polynomial" and dtype == np.float64:
+        return [_sin_or_cos(name, ins[0])]
     if name in _ELEMENTWISE:
         return [_elementwise(eqn.primitive, ins, params, dtype)]
     if name in _STRUCTURAL:

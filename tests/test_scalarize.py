@@ -220,3 +220,46 @@ def test_scalarized_rollouts_match_the_plain_ones():
     plain = sweep(viv.dynamics)
     assert jnp.all(jnp.isfinite(plain)) and jnp.max(jnp.abs(plain[0] - plain[1])) > 0.1
     assert jnp.max(jnp.abs(sweep(jaxsens.scalarize(viv.dynamics)) - plain)) < 1e-12
+
+
+def test_polynomial_sine_and_cosine_within_2_ulp_of_numpy():
+    from jaxsens._trig import LIMIT, sincos
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-s, s, 200_000) for s in (1.0, 10.0, 1e3, LIMIT)]
+                       + [np.pi / 4 * np.arange(-9, 10, 2), [0.0, -0.0, 1e-300, -3e-9]])
+    sin, cos = (np.asarray(a) for a in jax.jit(sincos)(x))
+    for ours, exact in ((sin, np.sin(x)), (cos, np.cos(x))):
+        assert np.all(np.abs(ours - exact) <= 2 * np.spacing(np.abs(exact))), np.max(np.abs(ours - exact) / np.spacing(np.abs(exact)))
+    assert sin[-2] == 1e-300 and np.signbit(sin[-3])  # sin(-0) = -0
+    # near the zeros (x = k pi/2 in float64, where sin or cos is 1e-19 to 1e-10), absolutely
+    x = np.pi / 2 * np.concatenate([np.arange(-40, 41), [1001, 99999, 2**19 - 1]])
+    for ours, exact in zip(jax.jit(sincos)(x), (np.sin(x), np.cos(x))):
+        assert np.all(np.abs(np.asarray(ours) - exact) <= 1e-30 * (1 + np.abs(x)))
+    # beyond the reduction's range, and at inf and nan, the result is nan
+    assert np.all(np.isnan(np.asarray(sincos(jnp.array([1.01 * LIMIT, -2 * LIMIT, np.inf, np.nan])))))
+    # the derivatives are the pair itself: d sin = cos dx, d cos = -sin dx, to any order
+    x0 = jnp.array(2.3)
+    np.testing.assert_allclose(jax.grad(lambda x: sincos(x)[0])(x0), np.cos(2.3), rtol=1e-15)
+    np.testing.assert_allclose(jax.grad(jax.grad(lambda x: sincos(x)[1]))(x0), -np.cos(2.3), rtol=1e-15)
+
+
+def test_polynomial_trig_leaves_no_scalar_sine_and_keeps_values_and_derivatives():
+    params = viv.Params(mu=0.55)
+    x = jnp.array([0.3, -0.2, 0.9, 0.04, 0.6, 0.1, -0.4, 0.2])
+    u = jnp.array([1.5, 0.2, -0.3])
+    f = lambda x, u: viv.dynamics(0.0, x, u, params)
+    fast, plain = jaxsens.scalarize(f, trig="polynomial"), jaxsens.scalarize(f)  # plain: tested against f above
+    assert {"sin", "cos"} <= set(_primitives(plain, x, u))
+    assert not {"sin", "cos"} & set(_primitives(fast, x, u))
+    assert jnp.max(jnp.abs(jax.jit(fast)(x, u) - plain(x, u))) < 1e-13
+    jac = lambda g: jax.jit(jax.jacfwd(g, argnums=(0, 1)))(x, u)
+    for a, b in zip(jac(fast), jac(plain)):
+        assert jnp.max(jnp.abs(a - b)) < 1e-12
+    hessian = lambda g: jax.jit(jax.hessian(lambda x: g(x, u)[6]))(x)
+    assert jnp.max(jnp.abs(hessian(fast) - hessian(plain))) < 1e-11
+    # float32 keeps JAX's sin and cos; a bad `trig` is refused by name
+    x32 = x.astype(jnp.float32)
+    assert "sin" in _primitives(jaxsens.scalarize(lambda x: jnp.sin(x), trig="polynomial"), x32)
+    with pytest.raises(ValueError, match="trig"):
+        jaxsens.scalarize(f, trig="fast")
