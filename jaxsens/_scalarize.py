@@ -47,11 +47,12 @@ def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
     """`fn`, evaluated with one JAX operation per array element and its constants folded.
 
     The result computes the same values as `fn` (to rounding: the same operations in the same
-    order, less the ones whose result is known; with `trig="polynomial"`, sin and cos to 2 ulp)
-    and is jit-, vmap- and grad-compatible. Use it on small functions that run many times, such
-    as the dynamics of a friction sweep:
-    `jaxsens.rollout(jaxsens.scalarize(dynamics, trig="polynomial"), ...)`. Operations it does not split (loops,
-    gathers, scatters, linear solves, ...) run whole on their reassembled operands.
+    order, less the ones whose result is known; with `trig="polynomial"`, sin and cos to 2 ulp
+    away from their zeros) and is jit-, vmap- and grad-compatible. Use it on small functions
+    that run many times, such as the dynamics of a friction sweep:
+    `jaxsens.rollout(jaxsens.scalarize(dynamics, trig="polynomial"), ...)`. Operations it does
+    not split (loops, gathers, scatters, linear solves, ...) run whole on their reassembled
+    operands.
 
     - Its derivatives are those of the operations that compute its values: a `custom_jvp` rule
       inside `fn` is not kept (a `custom_vjp` call runs whole, with its rule; the sin and cos
@@ -78,7 +79,7 @@ def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
       `jax.vmap`, where its own are a scalar call per element: the vehicle's friction sweep runs
       1.3-1.4x faster; within 2 ulp of numpy's away from their zeros, nan beyond
       |x| = 2^19 pi/2, see `_trig`). Other dtypes keep JAX's. For sweeps: in Newton solves
-      of the vehicle it was slower (the standard one 1.4x), so `viv.problem` keeps JAX's.
+      of the vehicle it was slower (the standard one about 1.4x), so `viv.problem` keeps JAX's.
 
     **Raises:** `ValueError` for a `trig` other than these two, and when called (traced), if an
     array of `fn` has more than `max_size` elements.
@@ -94,7 +95,7 @@ class Scalarized(eqx.Module):
 
     fn: Callable
     max_size: int = eqx.field(static=True)
-    trig: str = eqx.field(static=True, default="jax")
+    trig: str = eqx.field(static=True)
 
     def __call__(self, *args, **kwargs):
         leaves, treedef = jax.tree.flatten((args, kwargs))
