@@ -77,9 +77,11 @@ def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
     - `trig`: how float64 sin and cos are computed: `"jax"` (JAX's own) or `"polynomial"`
       (one argument reduction and fdlibm's polynomials, arithmetic that XLA vectorizes under
       `jax.vmap`, where its own are a scalar call per element: the vehicle's friction sweep runs
-      1.3-1.4x faster; within 2 ulp of numpy's away from their zeros, nan beyond
-      |x| = 2^19 pi/2, see `_trig`). Other dtypes keep JAX's. For sweeps: in Newton solves
-      of the vehicle it was slower (the standard one about 1.4x), so `viv.problem` keeps JAX's.
+      1.3-1.4x faster, while the vehicle's Newton solves ran slower, the standard one about
+      1.4x, so `viv.problem` keeps JAX's; within 2 ulp of numpy's away from their zeros, nan
+      beyond |x| = 2^19 pi/2, see `_trig`; JAX's `accuracy` parameter is not honoured). Other
+      dtypes keep JAX's, and so do the sin and cos inside the operations that run whole
+      (loops, conditionals, `custom_vjp` calls).
 
     **Raises:** `ValueError` for a `trig` other than these two, and when called (traced), if an
     array of `fn` has more than `max_size` elements.
@@ -318,16 +320,18 @@ def _elementwise(primitive, ins, params, dtype):
 
 def _sin_or_cos(name, x):
     """sin or cos of each element by `_trig.sincos`, whose pair is traced once per operand
-    (the other of the two reuses it); constants are computed outright."""
+    (the other of the two reuses it); on constants it is computed outright."""
+    which = int(name == "cos")
     out = np.empty(x.shape, object)
     for i in np.ndindex(x.shape):
         if _is_const(x[i]):
-            out[i] = (np.sin if name == "sin" else np.cos)(x[i])
+            with jax.ensure_compile_time_eval():
+                out[i] = np.asarray(sincos(jnp.asarray(x[i]))[which])[()]
             continue
         key = ("sincos", id(x[i]))
         if key not in _traced.cache:
             _traced.cache[key] = sincos(x[i]), x[i]  # holding the operand keeps its id unique
-        out[i] = _traced.cache[key][0][0 if name == "sin" else 1]
+        out[i] = _traced.cache[key][0][which]
     return out
 
 

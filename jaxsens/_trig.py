@@ -8,25 +8,26 @@ polynomials, all elementwise arithmetic (fdlibm's method and coefficients):
 
     k = round(x 2/pi),   r = ((x - k c_1) - k c_2) - k c_3   (|r| <= pi/4),
 
-with pi/2 = c_1 + c_2 + c_3 split so that k c_1 and k c_2 are exact for |k| <= 2^19 (Cody and
-Waite), then, with z = r^2,
+with pi/2 = c_1 + c_2 + c_3 split so that k c_1 and k c_2 are exact (Cody and Waite; for
+|k| < 2^21), then, with z = r^2,
 
     sin r = r + r z S(z),   cos r = 1 - z/2 + z^2 C(z)   (S, C: fdlibm's degree-5 kernels),
 
 and (sin x, cos x) = (sin r, cos r), (cos r, -sin r), (-sin r, -cos r), (-cos r, sin r) for
 k mod 4 = 0, 1, 2, 3. Measured (`tests/test_scalarize.py`): within 2 ulp of numpy's on
-random arguments over the whole range; near a zero of sin or cos (x within about 1e-10 of a
-multiple of pi/2), where the reduction's rounding is no longer small against r, an absolute
-error below 1e-30 (1 + |x|) instead (numpy's: correctly rounded). Beyond |x| = 2^19 pi/2 (about 8.2e5) the reduction would
-lose digits, and the result is nan. The derivative rule is d(sin x, cos x) = (cos x, -sin x) dx
-from the same pair, so derivatives do not differentiate the polynomials.
+random arguments; near a zero of sin or cos (x within about 1e-10 of a multiple of pi/2),
+where the reduction's rounding is no longer small against r, within 2 ulp or within
+1e-30 (1 + |x|) absolutely. Beyond |x| = 2^19 pi/2 (about 8.2e5; a conservative bound, fdlibm's
+for this reduction) the result is nan. The derivative rule is d(sin x, cos x) = (cos x,
+-sin x) dx from the same pair, so derivatives do not differentiate the polynomials (nested
+inside another `scalarize`, which inlines `custom_jvp` rules, they do).
 """
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-LIMIT = 2.0**19 * np.pi / 2  # the largest |x| for which the reduction is exact to working precision
+LIMIT = 2.0**19 * np.pi / 2  # beyond it, nan (see the module docstring)
 _PIO2 = (1.57079632673412561417e+00, 6.07710050630396597660e-11, 2.02226624871116645580e-21)
 _S = (-1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04,
       2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10)
@@ -44,6 +45,9 @@ def _horner(z, coefficients):
 @jax.custom_jvp
 def sincos(x):
     """(sin x, cos x) for float64 x (see the module docstring); nan where |x| > `LIMIT`."""
+    if jnp.result_type(x) != jnp.float64:
+        raise TypeError(f"`sincos` computes float64 only (its constants are float64), "
+                        f"got {jnp.result_type(x)}.")
     k = jnp.round(x * (2 / np.pi))
     r = ((x - k * _PIO2[0]) - k * _PIO2[1]) - k * _PIO2[2]
     z = r * r

@@ -230,7 +230,8 @@ def test_polynomial_sine_and_cosine_within_2_ulp_of_numpy():
                        + [np.pi / 4 * np.arange(-9, 10, 2), [0.0, -0.0, 1e-300, -3e-9]])
     sin, cos = (np.asarray(a) for a in jax.jit(sincos)(x))
     for ours, exact in ((sin, np.sin(x)), (cos, np.cos(x))):
-        assert np.all(np.abs(ours - exact) <= 2 * np.spacing(np.abs(exact))), np.max(np.abs(ours - exact) / np.spacing(np.abs(exact)))
+        ulps = np.abs(ours - exact) / np.spacing(np.abs(exact))
+        assert np.all(ulps <= 2), np.max(ulps)
     assert sin[-2] == 1e-300 and np.signbit(sin[-3])  # sin(-0) = -0
     # near the zeros (x = k pi/2 in float64, where sin or cos is 1e-19 to 1e-10), absolutely
     x = np.pi / 2 * np.concatenate([np.arange(-40, 41), [1001, 99999, 2**19 - 1]])
@@ -238,10 +239,14 @@ def test_polynomial_sine_and_cosine_within_2_ulp_of_numpy():
         assert np.all(np.abs(np.asarray(ours) - exact) <= 1e-30 * (1 + np.abs(x)))
     # beyond the reduction's range, and at inf and nan, the result is nan
     assert np.all(np.isnan(np.asarray(sincos(jnp.array([1.01 * LIMIT, -2 * LIMIT, np.inf, np.nan])))))
-    # the derivatives are the pair itself: d sin = cos dx, d cos = -sin dx, to any order
+    # the derivatives are the pair itself: d sin = cos dx, d cos = -sin dx, to any order (so
+    # beyond the range they are nan too, where the polynomials' own would be 0)
     x0 = jnp.array(2.3)
     np.testing.assert_allclose(jax.grad(lambda x: sincos(x)[0])(x0), np.cos(2.3), rtol=1e-15)
     np.testing.assert_allclose(jax.grad(jax.grad(lambda x: sincos(x)[1]))(x0), -np.cos(2.3), rtol=1e-15)
+    assert jnp.isnan(jax.grad(lambda x: sincos(x)[0])(jnp.array(2 * LIMIT)))
+    with pytest.raises(TypeError, match="float64"):
+        sincos(jnp.float32(1.0))
 
 
 def test_polynomial_trig_leaves_no_scalar_sine_and_keeps_values_and_derivatives():
@@ -249,7 +254,8 @@ def test_polynomial_trig_leaves_no_scalar_sine_and_keeps_values_and_derivatives(
     x = jnp.array([0.3, -0.2, 0.9, 0.04, 0.6, 0.1, -0.4, 0.2])
     u = jnp.array([1.5, 0.2, -0.3])
     f = lambda x, u: viv.dynamics(0.0, x, u, params)
-    fast, plain = jaxsens.scalarize(f, trig="polynomial"), jaxsens.scalarize(f)  # plain: tested against f above
+    # `plain`, the default scalarization, is tested against f above
+    fast, plain = jaxsens.scalarize(f, trig="polynomial"), jaxsens.scalarize(f)
     assert {"sin", "cos"} <= set(_primitives(plain, x, u))
     assert not {"sin", "cos"} & set(_primitives(fast, x, u))
     assert jnp.max(jnp.abs(jax.jit(fast)(x, u) - plain(x, u))) < 1e-13
@@ -258,6 +264,14 @@ def test_polynomial_trig_leaves_no_scalar_sine_and_keeps_values_and_derivatives(
         assert jnp.max(jnp.abs(a - b)) < 1e-12
     hessian = lambda g: jax.jit(jax.hessian(lambda x: g(x, u)[6]))(x)
     assert jnp.max(jnp.abs(hessian(fast) - hessian(plain))) < 1e-11
+    batch = x + jnp.linspace(-1, 1, 5)[:, None]
+    batched = lambda g: jax.jit(jax.vmap(g, in_axes=(0, None)))(batch, u)
+    assert jnp.max(jnp.abs(batched(fast) - batched(plain))) < 1e-13
+    # the rule survives the replay (beyond the range the derivative is cos's nan, not 0), and
+    # constants are folded by the same sine
+    assert jnp.isnan(jax.grad(jaxsens.scalarize(jnp.sin, trig="polynomial"))(jnp.array(1e7)))
+    beyond = jaxsens.scalarize(lambda x: jnp.sin(x) + jnp.sin(jnp.asarray(1e7)), trig="polynomial")
+    assert jnp.isnan(beyond(jnp.array(0.0)))
     # float32 keeps JAX's sin and cos; a bad `trig` is refused by name
     x32 = x.astype(jnp.float32)
     assert "sin" in _primitives(jaxsens.scalarize(lambda x: jnp.sin(x), trig="polynomial"), x32)
