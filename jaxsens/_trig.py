@@ -17,10 +17,10 @@ and (sin x, cos x) = (sin r, cos r), (cos r, -sin r), (-sin r, -cos r), (-cos r,
 k mod 4 = 0, 1, 2, 3. Measured (`tests/test_scalarize.py`): within 2 ulp of numpy's on
 random arguments; near a zero of sin or cos (x within about 1e-10 of a multiple of pi/2),
 where the reduction's rounding is no longer small against r, within 2 ulp or within
-1e-30 (1 + |x|) absolutely. Beyond |x| = 2^19 pi/2 (about 8.2e5; a conservative bound, fdlibm's
-for this reduction) the result is nan. The derivative rule is d(sin x, cos x) = (cos x,
--sin x) dx from the same pair, so derivatives do not differentiate the polynomials (nested
-inside another `scalarize`, which inlines `custom_jvp` rules, they do).
+1e-30 (1 + |x|) absolutely. Beyond |x| = 2^19 pi/2 (about 8.2e5; a conservative bound,
+fdlibm's for this reduction) the result is nan. The derivative rule is d(sin x, cos x) =
+(cos x, -sin x) dx from the same pair, so derivatives do not differentiate the polynomials
+(nested inside another `scalarize`, which inlines `custom_jvp` rules, they do).
 """
 
 import jax
