@@ -77,7 +77,7 @@ def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
     - `trig`: how float64 sin and cos are computed: `"jax"` (JAX's own) or `"polynomial"`
       (one argument reduction and fdlibm's polynomials, arithmetic that XLA vectorizes under
       `jax.vmap`, where its own are a scalar call per element: the vehicle's friction sweep runs
-      1.3-1.4x faster, while the vehicle's Newton solves ran slower, the standard one about
+      1.3-1.5x faster, while the vehicle's Newton solves ran slower, the standard one about
       1.4x, so `viv.problem` keeps JAX's; within 2 ulp of numpy's away from their zeros, nan
       beyond |x| = 2^19 pi/2, see `_trig`; JAX's `accuracy` parameter is not honoured). Other
       dtypes keep JAX's, and so do the sin and cos inside the operations that run whole

@@ -2,7 +2,7 @@
 
 XLA's CPU backend computes a float64 sin or cos by calling a scalar routine once per element,
 so in a vmapped sweep, whose every other operation runs on vectors over the batch, they are a
-large part of its time (the vehicle's friction sweep runs about 1.3-1.4x faster without them:
+large part of its time (the vehicle's friction sweep runs about 1.3-1.5x faster without them:
 `benchmarks/README.md`, section 1). Here both come from one argument reduction and two
 polynomials, all elementwise arithmetic (fdlibm's method and coefficients):
 

@@ -83,7 +83,7 @@ def _solve(problem, guess, max_steps, hessian="exact"):
     """Second-order PRONTO, the faster order on both problems once compiled: with `hessian`
     "exact" (Newton's steps; the standard solves) or "bfgs" (`SENSITIVITY_HESSIAN`). Measured
     in `benchmarks/README.md`, section 2, 701 points: the standard solve 1.4-2.2 s against
-    9.6-17 s for order 1; the sensitivity solve 5.2-5.7 s with "bfgs", 8.0-10.9 s exact, 20-26 s
+    9.6-17 s for order 1; the sensitivity solve 5.2-6.3 s with "bfgs", 8.0-10.9 s exact, 20-27 s
     order 1.
     The CLI keeps compiled solves in JAX's persistent cache."""
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian=hessian,
