@@ -434,9 +434,8 @@ def pronto(
       weights are positive definite and the terminal cost's Hessian semidefinite (the paper's
       Q, R, P), so no damping towards the first-order step; superlinear convergence at best;
       derivatives of the solution, `ImplicitAdjoint`, still use the exact Hessian at the
-      optimum; where the
-      BFGS step's decrement falls below `tol`, the first-order step is taken and the blocks
-      restarted, so the solve stops on the first-order decrement). On the vehicle's
+      optimum; where the BFGS step's decrement falls below `tol`, the first-order step is
+      taken and the blocks restarted, so the solve stops on the first-order decrement). On the vehicle's
       sensitivity problem from the standard optimum `"bfgs"` took 126 iterations instead of
       exact Newton's 39, each a fifth to a seventh of the cost, to a neighbouring minimum 6.9e-5
       lower (relative), with neither the exact Hessian's compile nor its memory
