@@ -15,6 +15,8 @@ Implementations (each in its own process, see `common.isolated`):
   Newton's Lagrangian Hessian computed at every second iteration and reused at the next;
 - `jaxsens order 2, BFGS`: `pronto(order=2, hessian="bfgs")`, each interval's block of the
   Lagrangian Hessian estimated by damped BFGS updates (no second derivatives);
+- `jaxsens order 2, BFGS, extrapolating search`: the same with `search=Armijo(max_step=4)`
+  (after a full step, one trial at the quadratic fit's minimizer along the step);
 - `jaxsens order 2, persistent cache`: the order-2 solve with JAX's persistent compilation
   cache (the CLI's settings) in a folder of its own, which a first process (one run, not
   timed) fills and a second one, timed, reads: its `compile_s` is what a warm cache leaves to
@@ -45,6 +47,9 @@ MAX_STEPS = 1000
 CACHED = "jaxsens order 2, persistent cache"
 REUSED = "jaxsens order 2, Hessian every 2"
 BFGS = "jaxsens order 2, BFGS"
+EXTRAPOLATING = "jaxsens order 2, BFGS, extrapolating search"
+# The extrapolating search's largest step (`jaxsens.Armijo(max_step=...)`).
+MAX_STEP = 4.0
 
 
 def config(quick):
@@ -67,7 +72,7 @@ def standard_optimum(workdir, n_intervals):
 
 def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess_file=None, save_file=None,
                   max_steps=MAX_STEPS, tol=1e-8, cache_dir=None, hessian_every=1,
-                  hessian="exact"):
+                  hessian="exact", max_step=1.0):
     """Worker: compile the PRONTO solve, then time `repeats` runs of it (fewer once they took
     `budget_s` seconds). With `cache_dir`, JAX's persistent compilation cache in that folder
     (with `jaxsens reproduce`'s settings) is read and written."""
@@ -80,7 +85,7 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
         guess = problem.simulate(jnp.asarray(np.load(guess_file)["us"]))
     solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
         problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False, hessian=hessian,
-        hessian_every=hessian_every),
+        hessian_every=hessian_every, search=jaxsens.Armijo(max_step=max_step)),
         compiler_options=jaxsens.compiler_options())
     compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)
     times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats, budget_s)
@@ -103,6 +108,7 @@ def plan(workdir, n, repeats, budget_s):
         ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve", dict(std2, save_file=standard)),
         ("solve/standard", CACHED, "solve", "jaxsens_solve", cached(std2, "standard")),
         ("solve/standard", BFGS, "solve", "jaxsens_solve", dict(std2, hessian="bfgs")),
+        ("solve/standard", EXTRAPOLATING, "solve", "jaxsens_solve", dict(std2, hessian="bfgs", max_step=MAX_STEP)),
         ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
         ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
          dict(n_intervals=n, sensitivity=False, save_file=ipopt_standard)),
@@ -110,6 +116,8 @@ def plan(workdir, n, repeats, budget_s):
         ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", cached(sens2, "sensitivity")),
         ("solve/sensitivity", REUSED, "solve", "jaxsens_solve", dict(sens2, hessian_every=2)),
         ("solve/sensitivity", BFGS, "solve", "jaxsens_solve", dict(sens2, hessian="bfgs")),
+        ("solve/sensitivity", EXTRAPOLATING, "solve", "jaxsens_solve",
+         dict(sens2, hessian="bfgs", max_step=MAX_STEP)),
         ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
          dict(jx, sensitivity=True, order=1, guess_file=standard)),
         ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",
@@ -126,12 +134,16 @@ def compare_to_ipopt(records):
     return records
 
 
-def run(quick, workdir, progress=print):
-    """Every solve: a list of records (benchmarks "solve/standard", "solve/sensitivity")."""
+def run(quick, workdir, progress=print, only=None):
+    """Every solve: a list of records (benchmarks "solve/standard", "solve/sensitivity"). With
+    `only` (implementation names), those and what they are compared with or started from:
+    IPOPT and the standard order-2 solve."""
     cfg = config(quick)
     n = cfg["n_intervals"]
     records = []
     for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"], cfg["budget_s"]):
+        if only is not None and name not in only and module != "solve_ipopt" and "save_file" not in kwargs:
+            continue
         progress(f"{benchmark}: {name} ({n + 1}-point grid)")
         if "cache_dir" in kwargs:  # an empty cache, filled by a process of its own
             shutil.rmtree(kwargs["cache_dir"], ignore_errors=True)
@@ -142,3 +154,20 @@ def run(quick, workdir, progress=print):
         progress(f"  cost {r['cost']:.6f} in {r['iterations']} iterations ({r['status']}), "
                  f"run {r['run_s']:.2f} s, compile {r['compile_s']:.1f} s, {r['peak_mem_mb']:.0f} MB")
     return compare_to_ipopt(records)
+
+
+if __name__ == "__main__":
+    import argparse
+    import tempfile
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the 141-point grid")
+    parser.add_argument("--only", nargs="+", metavar="IMPLEMENTATION",
+                        help="these implementations (with IPOPT and the standard order-2 solve), e.g. "
+                             f"--only '{BFGS}' '{EXTRAPOLATING}'")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="jaxsens-solve-") as workdir:
+        records = run(args.quick, workdir, only=args.only)
+    for r in records:
+        print(f"{r['benchmark']}, {r['implementation']}: cost {r['cost']:.6f} ({100 * r['cost_vs_ipopt']:+.3f}% "
+              f"vs IPOPT), run {r['run_s']:.2f} s, IPOPT time / this {r['ipopt_speedup']:.1f}x")

@@ -34,14 +34,20 @@ class DescentProfile(eqx.Module):
 
 
 def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hessian="exact",
-                    regulator=Regulator(), search=Armijo()) -> DescentProfile:
+                    regulator=None, search=None) -> DescentProfile:
     """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`.
 
-    **Raises:** `ValueError` for `hessian="bfgs"`, whose model depends on the iterates before
-    (pass "exact" or "sampled")."""
-    if order == 2 and hessian == "bfgs":
+    **Raises:** `ValueError` for an `order` other than 1 or 2, and for `hessian="bfgs"`, whose
+    model depends on the iterates before (pass "exact" or "sampled")."""
+    if order not in (1, 2):
+        raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
+    if order == 1 and hessian != "exact":
+        raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
+    if hessian == "bfgs":
         raise ValueError("`descent_profile` evaluates one iterate's model, and `hessian='bfgs'` builds its "
                          "model from the iterates before: pass hessian='exact' or 'sampled'.")
+    regulator = Regulator() if regulator is None else regulator
+    search = Armijo() if search is None else search
     gammas = jnp.asarray(gammas)
     lin = linearize(problem, trajectory)
     gains = _regulator_gains(problem, trajectory, lin, regulator)

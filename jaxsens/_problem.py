@@ -1,5 +1,7 @@
 """The optimal control problem: minimize h(xi) subject to x' = f(t, x, u, p), x(T0) = x0."""
 
+import numbers
+
 import diffrax
 import equinox as eqx
 import jax
@@ -57,11 +59,15 @@ class Problem(eqx.Module):
         self.x0, self.ts = x0.astype(dtype), ts.astype(dtype)
         if isinstance(cost, QuadraticCost) and cost.T is None:
             cost = eqx.tree_at(lambda c: c.T, cost, self.ts[-1], is_leaf=lambda x: x is None)
+        if not isinstance(cost, AbstractCost):
+            raise TypeError(f"`cost` must be a `QuadraticCost` or another `AbstractCost`, got {type(cost).__name__}.")
+        if not isinstance(solver, diffrax.AbstractSolver):
+            raise TypeError(f"`solver` must be a diffrax solver such as `jaxsens.RK4()`, got {type(solver).__name__}.")
         self.cost = cost
         self.params = params
         self.solver = solver
-        if int(substeps) < 1:
-            raise ValueError(f"`substeps` must be a positive integer, got {substeps}.")
+        if not isinstance(substeps, numbers.Integral) or substeps < 1:
+            raise ValueError(f"`substeps` must be a positive integer, got {substeps!r}.")
         self.substeps = int(substeps)
 
     def __check_init__(self):
@@ -106,6 +112,9 @@ class Problem(eqx.Module):
                 )
         if running.shape != ():
             raise ValueError(f"the cost's `running(t, x, u)` returned shape {running.shape}; it must return a scalar.")
+        terminal = jax.eval_shape(self.cost.terminal, self.x0)
+        if terminal.shape != ():
+            raise ValueError(f"the cost's `terminal(x)` returned shape {terminal.shape}; it must return a scalar.")
 
     def interval(self, k, x, u, params=None):
         """(x_{k+1}, c_k) = Phi_k(x, u): the state and running cost over interval k."""

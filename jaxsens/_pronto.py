@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import jax.tree_util as jtu
+import numpy as np
 
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._continuous_descent import continuous_descent
@@ -400,8 +401,8 @@ def pronto(
     hessian: str = "exact",
     hessian_every: int = 1,
     descent: str = "discrete",
-    regulator: Regulator = Regulator(),
-    search: Armijo = Armijo(),
+    regulator: Regulator | None = None,
+    search: Armijo | None = None,
     max_steps: int = 100,
     first_order_steps: int = 0,
     tol: float = 1e-8,
@@ -454,8 +455,11 @@ def pronto(
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
       affine and z ODEs integrated by diffrax; `order=1` only).
-    - `regulator`: the projection's LQR weights (`Regulator`).
-    - `search`: the line search (`Armijo`).
+    - `regulator`: the projection's LQR weights (`Regulator`; None: `Regulator()`).
+    - `search`: the line search (`Armijo`; None: `Armijo()`, backtracking from gamma = 1;
+      `Armijo(max_step=4)` also extrapolates after a full step, which on the vehicle's
+      sensitivity problem halved the iterations of `hessian="bfgs"`, whose blocks overstate
+      the curvature along its steps: see `Armijo`).
     - `max_steps`: the most descent iterations (0: only project the guess; as for any solve
       stopped by `max_steps`, the result is then `pronto_max_steps_reached`: pass `throw=False`).
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
@@ -487,7 +491,20 @@ def pronto(
         raise ValueError("`descent='continuous'` is a first-order method: pass `order=1`.")
     if hessian not in ("sampled", "exact", "bfgs"):
         raise ValueError(f"`hessian` must be 'exact', 'sampled' or 'bfgs', got {hessian!r}.")
-    if isinstance(tol, numbers.Real) and tol < 0:
+    if hessian != "exact" and order != 2:
+        raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
+    regulator = Regulator() if regulator is None else regulator
+    search = Armijo() if search is None else search
+    if not isinstance(regulator, Regulator):
+        raise TypeError(f"`regulator` must be a `jaxsens.Regulator`, got {type(regulator).__name__}.")
+    if not isinstance(search, Armijo):
+        raise TypeError(f"`search` must be a `jaxsens.Armijo`, got {type(search).__name__}.")
+    if not isinstance(adjoint, AbstractAdjoint):
+        raise TypeError(f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
+                        f"got {type(adjoint).__name__}.")
+    if not isinstance(tol, (numbers.Real, jax.Array, np.ndarray)):
+        raise TypeError(f"`tol` must be a number, got {type(tol).__name__}.")
+    if isinstance(tol, numbers.Real) and not tol >= 0:
         raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
     if not isinstance(first_order_steps, numbers.Integral) or first_order_steps < 0:
         raise ValueError(f"`first_order_steps` must be a non-negative Python int, got {first_order_steps!r}.")

@@ -6,6 +6,17 @@ A step gamma along the descent direction zeta is accepted when
 
 trying gamma = 1, beta, beta^2, ... at most `max_backtracks` times. A trial whose cost is not
 finite (the closed loop blew up) is rejected like any other.
+
+With `max_step` > 1, where gamma = 1 is accepted at once, one more trial extrapolates: the
+minimizer of the quadratic through h(0), its slope Dh(xi).zeta and h(1),
+
+    gamma* = -Dh.zeta / (2 (h(1) - h(0) - Dh.zeta))     (max_step where that curvature is <= 0),
+
+clipped to `max_step`, is tried where it exceeds 1 by more than `EXTRAPOLATE_ABOVE`, and taken
+if its cost is lower. For steps whose model overstates the curvature along them: quasi-Newton
+blocks (`pronto(hessian="bfgs")`) on the vehicle's sensitivity problem, whose full steps
+decreased the cost 1.3-1.6 times as much as the model predicted, and in half as many iterations
+with it (`benchmarks/README.md`, section 5, eighteenth session).
 """
 
 import numbers
@@ -14,6 +25,10 @@ import equinox as eqx
 import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
+
+
+# The extrapolated trial is skipped where gamma* <= 1 + this: the gain would not pay for a projection.
+EXTRAPOLATE_ABOVE = 0.1
 
 
 class SearchResult(eqx.Module):
@@ -29,6 +44,11 @@ def _python_int(value):
     return int(value) if isinstance(value, numbers.Integral) else value
 
 
+def _python_float(value):
+    """A real number as a Python float (a static field must not hold an array)."""
+    return float(value) if isinstance(value, numbers.Real) else value
+
+
 class Armijo(eqx.Module):
     """Armijo backtracking (PRONTO's usual alpha = 0.4, beta = 0.7).
 
@@ -36,11 +56,14 @@ class Armijo(eqx.Module):
     - `alpha`: the sufficient-decrease fraction, in (0, 1/2).
     - `beta`: the reduction factor of gamma, in (0, 1).
     - `max_backtracks`: how many reductions to try before giving up.
+    - `max_step`: the largest step tried: 1 (the default, backtracking only) or more, for one
+      extrapolated trial after a full step is accepted (see the module docstring).
     """
 
     alpha: float = 0.4
     beta: float = 0.7
     max_backtracks: int = eqx.field(static=True, default=25, converter=_python_int)
+    max_step: float = eqx.field(static=True, default=1.0, converter=_python_float)
 
     def __check_init__(self):
         if not 0 < self.alpha < 0.5:
@@ -49,6 +72,8 @@ class Armijo(eqx.Module):
             raise ValueError(f"`Armijo(beta=...)` must lie in (0, 1), got {self.beta}.")
         if not isinstance(self.max_backtracks, numbers.Integral) or self.max_backtracks < 0:
             raise ValueError(f"`Armijo(max_backtracks=...)` must be a non-negative integer, got {self.max_backtracks!r}.")
+        if not isinstance(self.max_step, numbers.Real) or not self.max_step >= 1:
+            raise ValueError(f"`Armijo(max_step=...)` must be a number >= 1 (1: no extrapolation), got {self.max_step!r}.")
 
     def __call__(self, trial, cost, dh_zeta, loop_kind="lax") -> SearchResult:
         """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost`
@@ -74,4 +99,21 @@ class Armijo(eqx.Module):
         init = (jnp.ones_like(cost), jnp.array(-1), *untried)
         gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks + 1,
                                             kind=loop_kind)
-        return SearchResult(traj, c, gamma, i, accepted(gamma, c))
+        found = SearchResult(traj, c, gamma, i, accepted(gamma, c))
+        return found if self.max_step == 1 else self._extrapolated(trial, cost, dh_zeta, found)
+
+    def _extrapolated(self, trial, cost, dh_zeta, found: SearchResult) -> SearchResult:
+        """`found`, or the trial at the quadratic fit's minimizer where that is lower (see the
+        module docstring). Under `jax.vmap` the trial runs when any member tries it."""
+        curvature = found.cost - cost - dh_zeta
+        gamma = jnp.where(curvature > 0, -dh_zeta / (2 * curvature), self.max_step)
+        gamma = jnp.clip(gamma, 1.0, self.max_step)
+        tried = found.accepted & (found.backtracks == 0) & (gamma > 1 + EXTRAPOLATE_ABOVE)
+
+        def extrapolate():
+            traj, c = trial(gamma)
+            lower = tried & jnp.isfinite(c) & (c < found.cost)
+            further = SearchResult(traj, c, gamma, found.backtracks, found.accepted)
+            return jax.tree.map(lambda a, b: jnp.where(lower, a, b), further, found)
+
+        return jax.lax.cond(eqxi.unvmap_any(tried), extrapolate, lambda: found)

@@ -29,6 +29,15 @@ from ._problem import Problem
 def _parameter_split(params, wrt):
     """The flat vector of the chosen parameters, and the map back to a full parameter pytree."""
     chosen = params if wrt is None else wrt(params)
+    if not jax.tree.leaves(chosen):
+        raise ValueError("the sensitivity has no parameters to differentiate by: `params` (or what `wrt` "
+                         "selects) has no leaves; give the problem `params`, or a `wrt` that selects some.")
+    if wrt is not None:
+        try:
+            eqx.tree_at(wrt, params, chosen)
+        except (TypeError, ValueError) as e:
+            raise ValueError("`wrt` must select parts of `params` (like `eqx.tree_at`'s `where`, e.g. "
+                             "`lambda p: p.mu`), not compute new values from them.") from e
     if not all(jnp.issubdtype(jnp.result_type(leaf), jnp.inexact) for leaf in jax.tree.leaves(chosen)):
         raise ValueError("the parameters of the sensitivity (all of `params`, or those `wrt` selects) must "
                          "be floating point, e.g. `2.0` rather than `2`; select the others out with `wrt`.")

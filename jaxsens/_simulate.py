@@ -19,7 +19,14 @@ from ._projection import closed_loop
 from ._trajectory import Trajectory, same_grid
 
 
-@jit
+def _check_state_mask(*args, state_mask=None, **kwargs):
+    """A `state_mask`, where it is concrete, of 0s and 1s only."""
+    if state_mask is not None and is_concrete(state_mask) and not np.all(np.isin(np.asarray(state_mask), (0, 1))):
+        raise ValueError(f"`state_mask` must hold only 0s and 1s (or booleans), got {np.asarray(state_mask)}; "
+                         "to scale the gains, scale `gains` itself.")
+
+
+@jit(check=_check_state_mask)
 def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_mask=None,
             solver=RK4(unroll=True), substeps: int = 1) -> Trajectory:
     """Simulate the tracking law U = u* + K (x* - x) about `trajectory`.

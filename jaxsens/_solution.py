@@ -35,7 +35,8 @@ class Stats(eqx.Module):
     - `cost`: `cost[i]` is h(xi_i), the cost of the i-th feasible iterate (`cost[0]` is the
       projected guess).
     - `dh_zeta`: `dh_zeta[i]` is the directional derivative Dh(xi_i).zeta_i (negative).
-    - `step`: the Armijo step gamma accepted at iteration i.
+    - `step`: the Armijo step gamma accepted at iteration i (above 1 where
+      `Armijo(max_step=...)` extrapolated).
     - `backtracks`: how many times gamma was reduced at iteration i.
     - `curvature`: the fraction tau of the Lagrangian's curvature in the model at iteration i:
       1 for Newton's step, 0 for the first-order step (see `pronto(order=2)`).

@@ -64,8 +64,9 @@ def tvlqr(
 
     **Returns:** gains of shape (N, m, n), for the feedback u = u*(t) + K(t) (x*(t) - x).
 
-    **Raises:** `ValueError` for weights of the wrong shape, a non-positive-definite R, a Q or
-    P that is not positive semidefinite, or an unknown `method`.
+    **Raises:** `ValueError` for weights of the wrong shape, an unknown `method`, and (where
+    the weights are concrete, not traced under `jax.jit` or `jax.vmap`: there a bad R gives nan
+    gains) a non-positive-definite R or a Q or P that is not positive semidefinite.
     """
     cost = QuadraticCost(Q, R, P)
     if method == "discrete":

@@ -91,6 +91,28 @@ def test_unrolled_gradient_through_bfgs_updates_equals_finite_differences():
     np.testing.assert_allclose(jax.grad(cost)(g), fd, rtol=1e-6)
 
 
+def test_unrolled_gradient_through_extrapolated_steps_equals_finite_differences(monkeypatch):
+    """Reverse mode through six BFGS iterations whose blocks overstate the curvature (4 times
+    their update), three of them extrapolated by `Armijo(max_step=4)` (the step then depends
+    on the costs of the trials), equals central differences of the same truncated solve."""
+    from jaxsens._quasi_newton import damped_bfgs
+
+    monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 4 * damped_bfgs(W, s, y))
+    base = pendulum_problem(101)
+
+    @jax.jit
+    def cost(g):
+        prob = eqx.tree_at(lambda p: p.params["g"], base, g)
+        sol = js.pronto(prob, jnp.zeros((101, 1)), order=2, hessian="bfgs", max_steps=6, throw=False,
+                        search=js.Armijo(max_step=4.0), adjoint=js.UnrolledAdjoint())
+        return sol.cost, sol.stats.step
+
+    g, h = 9.81, 1e-5
+    assert np.sum(np.asarray(cost(g)[1]) > 1) >= 2
+    fd = (cost(g + h)[0] - cost(g - h)[0]) / (2 * h)
+    np.testing.assert_allclose(jax.grad(lambda g: cost(g)[0])(g), fd, rtol=1e-6)
+
+
 def test_vmap_over_problems_equals_loop_with_one_trace():
     """`jax.vmap(pronto)` over 8 problems (x0, parameters and reference weights differ) equals
     solving them one by one, and traces once."""

@@ -111,11 +111,22 @@ def test_bad_shapes_raise_named_errors(problem):
         js.pronto(problem, jnp.zeros((201, 1)), max_steps=-1)
 
 
+class _VectorTerminalCost(js.AbstractCost):
+    """A cost whose terminal term is a vector of shape (1,) instead of a scalar."""
+
+    def running(self, t, x, u):
+        return x @ x + u @ u
+
+    def terminal(self, x):
+        return jnp.array([x @ x])
+
+
 def test_bad_values_raise_named_errors(problem):
     """Arguments whose values (not shapes) are wrong are refused up front, naming the argument."""
     guess = jnp.zeros((201, 1))
     cases = [
         (lambda: js.Armijo(max_backtracks=-1), "max_backtracks"),
+        (lambda: js.Armijo(max_step=0.5), "max_step"),
         (lambda: js.Regulator(Q=np.eye(2), R=-np.eye(1)), r"Regulator\(R"),
         (lambda: js.pronto(problem, guess, regulator=js.Regulator(Q=np.eye(3), R=np.eye(1))), r"Regulator\(Q"),
         (lambda: js.pronto(problem, guess, tol=-1.0), "tol"),
@@ -134,6 +145,23 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.l2_error(problem.simulate(guess), problem.simulate(guess), states=(5,)), "states"),
         (lambda: js.l2_error(problem.simulate(guess), js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "grid"),
         (lambda: js.augment_sensitivity(pendulum)(0.0, jnp.zeros(4), jnp.zeros(1), {"g": 9, "c": 0.1}), "floating point"),
+        (lambda: js.with_sensitivity(eqx.tree_at(lambda p: p.params, problem, {}), weight=1.0), "no parameters"),
+        (lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: 2 * p["c"]), "wrt"),
+        (lambda: js.pronto(problem, guess, tol=float("nan")), "tol"),
+        (lambda: js.pronto(problem, guess, tol="1e-8"), "tol"),
+        (lambda: js.pronto(problem, guess, order=1, hessian="bfgs"), "order=2"),
+        (lambda: js.pronto(problem, guess, search="armijo"), "search"),
+        (lambda: js.pronto(problem, guess, regulator="lqr"), "regulator"),
+        (lambda: js.pronto(problem, guess, adjoint="implicit"), "adjoint"),
+        (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), order=3), "order"),
+        (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), hessian="sampled"), "order=2"),
+        (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, substeps=1.5), "substeps"),
+        (lambda: js.Problem(pendulum, "cost", problem.x0, problem.ts, problem.params), "cost"),
+        (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver="rk4"), "solver"),
+        (lambda: js.pronto(js.Problem(pendulum, _VectorTerminalCost(), problem.x0, problem.ts, problem.params), guess),
+         "terminal"),
+        (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([0.5, 1.0])),
+         "state_mask"),
     ]
     for make, match in cases:
         with pytest.raises((ValueError, TypeError), match=match):
@@ -141,6 +169,8 @@ def test_bad_values_raise_named_errors(problem):
     # and what they must still accept: numpy integers, a float32 copy of the grid, references
     # that broadcast, `l2_error` under jit with its states traced
     js.Armijo(max_backtracks=np.int64(10))
+    js.pronto(problem, guess, regulator=None, search=None, max_steps=2, throw=False)  # DESIGN.md's defaults
+    js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([True, False]))
     f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
     scalar_u_ref = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: 0.0)
     js.pronto(js.Problem(pendulum, scalar_u_ref, problem.x0, problem.ts, problem.params), f32_grid,
@@ -228,7 +258,7 @@ def test_descent_profile_matches_model_to_first_order(problem, tmp_path):
     """phi(gamma) - m(gamma) = O(gamma^2), and O(gamma^3) for the exact Newton model."""
     start = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False).trajectory
     gammas = jnp.array([1e-3, 2e-3])
-    for order, hessian, power in ((1, "sampled", 2), (2, "exact", 3)):
+    for order, hessian, power in ((1, "exact", 2), (2, "exact", 3)):
         prof = js.descent_profile(problem, start, gammas, order=order, hessian=hessian)
         gap = np.abs(np.asarray(prof.cost - prof.model))
         assert 2 ** (power - 0.5) < gap[1] / gap[0] < 2 ** (power + 0.5), (order, gap)
@@ -307,6 +337,48 @@ def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypat
         js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="newton")
     with pytest.raises(ValueError, match="bfgs"):
         js.descent_profile(problem, newton.trajectory, jnp.array([0.1]), order=2, hessian="bfgs")
+
+
+def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
+    """`Armijo(max_step=...)`: after a full step is accepted at once, one trial at the
+    minimizer of the quadratic through h(0), Dh.zeta and h(1) (clipped to `max_step`), kept
+    only if lower; none after a backtrack, and none with the default `max_step=1`."""
+    def search(a, max_step, blowup_beyond=np.inf):
+        # h(gamma) = 10 - gamma + a gamma^2 along a direction with Dh.zeta = -1; the trial's
+        # "trajectory" is gamma itself, so the result shows which trial was kept
+        h = lambda g: jnp.where(g > blowup_beyond, jnp.inf, 10.0 - g + a * g**2)
+        found = js.Armijo(max_step=max_step)(lambda g: (g, h(g)), jnp.array(10.0), jnp.array(-1.0))
+        assert float(found.trajectory) == float(found.step) and float(found.cost) == float(h(found.step))
+        return float(found.step), int(found.backtracks)
+
+    assert search(0.25, 4.0) == (2.0, 0)  # the minimizer 1 / (2 a)
+    assert search(0.25, 1.5) == (1.5, 0)  # clipped
+    assert search(0.25, 1.0) == (1.0, 0)  # backtracking only
+    assert search(-0.05, 3.0) == (3.0, 0)  # concave: max_step
+    assert search(0.25, 4.0, blowup_beyond=1.5) == (1.0, 0)  # a non-finite trial is not kept
+    assert search(0.48, 4.0) == (1.0, 0)  # minimizer 1.04: not worth a trial
+    assert search(0.9, 4.0)[0] < 1.0  # gamma = 1 fails Armijo: backtracking, no extrapolation
+    steps = jax.vmap(lambda a: js.Armijo(max_step=4.0)(lambda g: (g, 10.0 - g + a * g**2), 10.0, -1.0).step)(
+        jnp.array([0.25, 0.48, 0.125]))
+    np.testing.assert_array_equal(steps, [2.0, 1.0, 4.0])
+
+
+def test_extrapolating_search_makes_up_for_overstated_curvature(problem, monkeypatch):
+    """BFGS blocks scaled to 4 times their update (a model that overstates the curvature, as
+    BFGS's did on the vehicle's sensitivity problem): with `max_step=4` the solve takes steps
+    above 1 and reaches the same swing-up in fewer iterations than backtracking alone."""
+    newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
+    from jaxsens._quasi_newton import damped_bfgs
+    monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 4 * damped_bfgs(W, s, y))
+    sols = {ms: js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="bfgs", max_steps=300,
+                          search=js.Armijo(max_step=ms)) for ms in (1.0, 4.0)}
+    for sol in sols.values():
+        np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-8)
+        n = int(sol.stats.iterations)
+        c, dh, step = (np.asarray(a) for a in (sol.stats.cost[:n + 1], sol.stats.dh_zeta[:n], sol.stats.step[:n]))
+        assert np.all(np.diff(c) < 0)
+    assert np.max(np.asarray(sols[1.0].stats.step)) <= 1.0 < np.max(np.asarray(sols[4.0].stats.step))
+    assert int(sols[4.0].stats.iterations) < int(sols[1.0].stats.iterations)
 
 
 def test_lagrangian_gradients_from_the_linearization_equal_autodiff(problem):

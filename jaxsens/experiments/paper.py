@@ -25,6 +25,7 @@ import numpy as np
 from .. import _pronto
 from .._jit import jit
 from .._scalarize import scalarize
+from .._search import Armijo
 from .._simulate import l2_error, rollout
 from .._solution import RESULTS
 from .._trajectory import Trajectory
@@ -76,18 +77,23 @@ VEHICLE = scalarize(viv.dynamics)
 # neighbouring minima (60.5914, 61.2169, 59.5336, 59.7836 against 60.5940, 61.2149, 59.5289,
 # 59.7891: the best 0.008% higher), the same manoeuvres.
 SENSITIVITY_HESSIAN = "bfgs"
+# Their line search extrapolates after a full step (`Armijo(max_step=...)`): along BFGS's steps
+# the cost fell 1.3-1.6 times as much as the blocks predicted (`benchmarks/README.md`, section 5,
+# eighteenth session).
+SENSITIVITY_SEARCH = Armijo(max_step=4.0)
 
 
 @jit
-def _solve(problem, guess, max_steps, hessian="exact"):
+def _solve(problem, guess, max_steps, hessian="exact", search=None):
     """Second-order PRONTO, the faster order on both problems once compiled: with `hessian`
-    "exact" (Newton's steps; the standard solves) or "bfgs" (`SENSITIVITY_HESSIAN`). Measured
+    "exact" (Newton's steps; the standard solves) or "bfgs" (`SENSITIVITY_HESSIAN`, with
+    `SENSITIVITY_SEARCH` as `search`; None: `Armijo()`). Measured
     in `benchmarks/README.md`, section 2, 701 points: the standard solve 1.4-2.2 s against
     9.6-17 s for order 1; the sensitivity solve 5.2-6.3 s with "bfgs", 8.0-10.9 s exact, 20-27 s
     order 1.
     The CLI keeps compiled solves in JAX's persistent cache."""
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian=hessian,
-                          throw=False)
+                          search=search, throw=False)
 
 
 def _cheapest_first(solutions) -> list[int]:
@@ -135,7 +141,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     problem's, so it is solved from each manoeuvre's standard optimum (the
     `config(quick)["sensitivity_starts"]` cheapest manoeuvres) taken whole, states and
     sensitivity included (`_sensitivity_guess`), by second-order PRONTO with BFGS blocks
-    (`SENSITIVITY_HESSIAN`), the cheapest kept.
+    (`SENSITIVITY_HESSIAN`) and the extrapolating line search (`SENSITIVITY_SEARCH`), the
+    cheapest kept.
     """
     cfg = config(quick)
     problems = _problems(cfg)
@@ -155,7 +162,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
     t_build = time.perf_counter()
     lowered = _solve.lower(standard, zeros, cfg["max_steps"])
-    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], SENSITIVITY_HESSIAN)
+    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], SENSITIVITY_HESSIAN,
+                              SENSITIVITY_SEARCH)
     solve_standard = lowered.compile()
     compile_s = time.perf_counter() - t_build
 
@@ -195,7 +203,7 @@ def solve(quick: bool = False, progress=print) -> dict:
 
     def warm_start(k):
         return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"],
-                    SENSITIVITY_HESSIAN)
+                    SENSITIVITY_HESSIAN, SENSITIVITY_SEARCH)
 
     warm = {k: pool.submit(warm_start, k) for k in starts}
     warm = {k: f.result() for k, f in warm.items()}
@@ -228,8 +236,8 @@ def load_solutions(path, quick: bool = False) -> dict:
     cfg = config(quick)
     problems = _problems(cfg)
     N = problems["standard"].ts.shape[0]
-    hessians = {"standard": "exact", "sensitivity": SENSITIVITY_HESSIAN}
-    like = tuple(eqx.filter_eval_shape(_solve, problems[m], jnp.zeros((N, 3)), cfg["max_steps"], hessians[m])
+    models = {"standard": ("exact", None), "sensitivity": (SENSITIVITY_HESSIAN, SENSITIVITY_SEARCH)}
+    like = tuple(eqx.filter_eval_shape(_solve, problems[m], jnp.zeros((N, 3)), cfg["max_steps"], *models[m])
                  for m in METHODS)
     loaded = eqx.tree_deserialise_leaves(path, like)
     return {"problems": problems, **{m: (sol, None, None) for m, sol in zip(METHODS, loaded)}}
