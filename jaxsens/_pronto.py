@@ -10,7 +10,8 @@ Each iteration, from the feasible trajectory xi_i (DESIGN.md, steps 2-5):
    fraction tau of its curvature for which the Riccati recursion is positive definite, or
    (`hessian="bfgs"`) that Hessian's blocks estimated by damped BFGS updates (`_quasi_newton`);
 4. stop if -Dh(xi).zeta < tol;
-5. Armijo backtracking on h(P(xi + gamma zeta)), P the projection with K_r.
+5. Armijo backtracking on h(P(xi + gamma zeta)), P the projection with K_r (with
+   `Armijo(max_step > 1)`, one extrapolated trial after a full step, `_search`).
 The loop is one bounded `while_loop`, so `pronto` is jittable, vmappable and pure. The
 first-order step has a continuous-time variant (`descent="continuous"`, `_continuous_descent`);
 derivatives of the solution come from `_adjoint` (implicit at the optimum, or unrolled).
@@ -438,8 +439,8 @@ def pronto(
       optimum; where the BFGS step's decrement falls below `tol`, the first-order step is
       taken and the blocks restarted, so the solve stops on the first-order decrement). On the vehicle's
       sensitivity problem from the standard optimum `"bfgs"` took 126 iterations instead of
-      exact Newton's 39, each a fifth to a seventh of the cost, to a neighbouring minimum 6.9e-5
-      lower (relative), with neither the exact Hessian's compile nor its memory
+      exact Newton's 39 (56 with `search=Armijo(max_step=4)`), each a fifth to a seventh of
+      the cost, to a neighbouring minimum 6.9e-5 lower (relative), with neither the exact Hessian's compile nor its memory
       (`benchmarks/README.md`, section 2, the last three runs: 5.2-6.3 against 9.7-10.9 s,
       6.0-7.1 s with `hessian_every=2`; built in 7.5-9.0 against 27-34 s; 660 MiB against
       1.9 GB); from zero controls on the standard problem it ended in a worse minimum (49.54
