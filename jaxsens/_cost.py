@@ -68,7 +68,9 @@ class QuadraticCost(AbstractCost):
     - `R`: (m, m) control weight, positive definite.
     - `P`: (n, n) terminal weight, positive semidefinite (default: zero).
     - `x_ref`: the desired state, a jit-traceable callable of t returning (n,), a
-      `Trajectory` (its interpolated states) or a constant vector (n,); default zero.
+      `Trajectory` (its interpolated states, held at its first and last values outside its
+      grid, as `Trajectory.evaluate` does: one that covers less than the problem's horizon is
+      not refused) or a constant vector (n,); default zero.
     - `u_ref`: the desired control, likewise (a `Trajectory` gives its controls); default zero.
     - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
       to its grid's last time.
