@@ -37,9 +37,11 @@ class Problem(eqx.Module):
     - `solver`: the diffrax Runge-Kutta solver used on each interval (default `RK4()`).
     - `substeps`: Runge-Kutta steps per grid interval (default 1).
 
-    **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, or the
-    cost's weights do not match `x0`; `pronto` raises if `dynamics` does not return a vector of
-    the state's shape and dtype, or the running cost a scalar of that dtype.
+    **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, the
+    cost's weights do not match `x0`, or `substeps` is not a positive integer; `TypeError` if
+    `cost` is not an `AbstractCost` or `solver` not a diffrax solver; `pronto` raises if
+    `dynamics` does not return a vector of the state's shape and dtype, or the running or
+    terminal cost a scalar of that dtype.
     """
 
     dynamics: object

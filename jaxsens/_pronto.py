@@ -477,8 +477,9 @@ def pronto(
     **Raises:** `ValueError` for a guess of the wrong shape or (where concrete) off the
     problem's grid, dynamics or a running cost of the wrong output shape or dtype, references
     of the wrong size, regulator weights of the wrong shape, or a bad `order`, `metric`,
-    `hessian`, `hessian_every`, `descent`, `max_steps`, `first_order_steps` or `tol`; with `throw=True`, an
-    error naming the `RESULTS` code.
+    `hessian` (or one other than "exact" without `order=2`), `hessian_every`, `descent`,
+    `max_steps`, `first_order_steps` or `tol`; `TypeError` for a `regulator`, `search`,
+    `adjoint` or `tol` of the wrong type; with `throw=True`, an error naming the `RESULTS` code.
     """
     if not isinstance(max_steps, numbers.Integral) or max_steps < 0:
         raise ValueError(f"`max_steps` must be a non-negative Python int (0 projects the guess), got {max_steps!r}.")

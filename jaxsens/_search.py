@@ -13,10 +13,12 @@ minimizer of the quadratic through h(0), its slope Dh(xi).zeta and h(1),
     gamma* = -Dh.zeta / (2 (h(1) - h(0) - Dh.zeta))     (max_step where that curvature is <= 0),
 
 clipped to `max_step`, is tried where it exceeds 1 by more than `EXTRAPOLATE_ABOVE`, and taken
-if its cost is lower. For steps whose model overstates the curvature along them: quasi-Newton
-blocks (`pronto(hessian="bfgs")`) on the vehicle's sensitivity problem, whose full steps
-decreased the cost 1.3-1.6 times as much as the model predicted, and in half as many iterations
-with it (`benchmarks/README.md`, section 5, eighteenth session).
+if its cost is lower. It is for steps whose model overstates the curvature along them, such as
+the quasi-Newton blocks of `pronto(hessian="bfgs")` on the vehicle's sensitivity problem: there
+full steps decreased the cost 1.3-1.5 times as much as the model predicted (quartiles), and
+with `max_step=4` the solve took 56 iterations instead of 126 (`benchmarks/README.md`, section
+5, eighteenth session). A trial whose cost is lower is taken without Armijo's test at its
+step: the accepted gamma = 1 already gave a sufficient decrease.
 """
 
 import numbers

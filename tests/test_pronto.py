@@ -366,7 +366,8 @@ def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
 def test_extrapolating_search_makes_up_for_overstated_curvature(problem, monkeypatch):
     """BFGS blocks scaled to 4 times their update (a model that overstates the curvature, as
     BFGS's did on the vehicle's sensitivity problem): with `max_step=4` the solve takes steps
-    above 1 and reaches the same swing-up in fewer iterations than backtracking alone."""
+    above 1 and reaches the same swing-up in fewer iterations than backtracking alone (24
+    against 38)."""
     newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
     from jaxsens._quasi_newton import damped_bfgs
     monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 4 * damped_bfgs(W, s, y))
@@ -376,7 +377,8 @@ def test_extrapolating_search_makes_up_for_overstated_curvature(problem, monkeyp
         np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-8)
         n = int(sol.stats.iterations)
         c, dh, step = (np.asarray(a) for a in (sol.stats.cost[:n + 1], sol.stats.dh_zeta[:n], sol.stats.step[:n]))
-        assert np.all(np.diff(c) < 0)
+        # every step decreases the cost at least as Armijo asks of the step it extrapolated from
+        assert np.all(c[1:] <= c[:-1] + SEARCH.alpha * np.minimum(step, 1.0) * dh)
     assert np.max(np.asarray(sols[1.0].stats.step)) <= 1.0 < np.max(np.asarray(sols[4.0].stats.step))
     assert int(sols[4.0].stats.iterations) < int(sols[1.0].stats.iterations)
 

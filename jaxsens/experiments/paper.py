@@ -78,7 +78,7 @@ VEHICLE = scalarize(viv.dynamics)
 # 59.7891: the best 0.008% higher), the same manoeuvres.
 SENSITIVITY_HESSIAN = "bfgs"
 # Their line search extrapolates after a full step (`Armijo(max_step=...)`): along BFGS's steps
-# the cost fell 1.3-1.6 times as much as the blocks predicted (`benchmarks/README.md`, section 5,
+# the cost fell 1.3-1.5 times as much as the blocks predicted (`benchmarks/README.md`, section 5,
 # eighteenth session).
 SENSITIVITY_SEARCH = Armijo(max_step=4.0)
 
