@@ -32,7 +32,7 @@ from ._continuous_descent import continuous_descent
 from ._jit import jit
 from ._linearize import (Linearization, costate, lagrangian_gradients, lagrangian_weights, linearize,
                          metric_weights, stacked)
-from ._misc import check_positive_definite, check_positive_semidefinite, check_square
+from ._misc import check_positive_definite, check_positive_semidefinite, check_square, is_concrete
 from ._problem import Problem
 from ._projection import projection
 from ._quasi_newton import damped_bfgs
@@ -358,6 +358,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         result = RESULTS.where(converged | take, RESULTS.successful, RESULTS.line_search_failed)
         result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
         result = RESULTS.where(jnp.isfinite(dh) & (take | ~first_pass), result, RESULTS.nonfinite)
+        # a regulator whose recursion broke down on a finite linearization (a bad R under jit)
+        finite = lambda *arrays: jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in arrays]))
+        result = RESULTS.where(finite(lin.A, lin.B) & ~finite(gains), RESULTS.riccati_failed, result)
         i = s.step
         step = i + (take & ~first_pass).astype(int)
         record = lambda history, value: history.at[i].set(jnp.where(first_pass, history[i], value))
@@ -386,10 +389,14 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
 
 
 def _check_grid_of_guess(problem, guess, **kwargs):
-    """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding)."""
+    """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding), and a
+    concrete guess finite."""
     if isinstance(guess, Trajectory) and not same_grid(guess.ts, problem.ts):
         raise ValueError("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that "
                          "grid (e.g. `problem.simulate(us)`), or the controls alone.")
+    arrays = (guess.xs, guess.us) if isinstance(guess, Trajectory) else (guess,)
+    if is_concrete(*arrays) and not all(np.all(np.isfinite(np.asarray(a))) for a in arrays):
+        raise ValueError("`guess` holds nan or inf values: pass finite controls (or a finite Trajectory).")
 
 
 @jit(check=_check_grid_of_guess)
@@ -475,7 +482,7 @@ def pronto(
     **Returns:** a `Solution`.
 
     **Raises:** `ValueError` for a guess of the wrong shape or (where concrete) off the
-    problem's grid, dynamics or a running cost of the wrong output shape or dtype, references
+    problem's grid or not finite, dynamics or a running cost of the wrong output shape or dtype, references
     of the wrong size, regulator weights of the wrong shape, or a bad `order`, `metric`,
     `hessian` (or one other than "exact" without `order=2`), `hessian_every`, `descent`,
     `max_steps`, `first_order_steps` or `tol`; `TypeError` for a `regulator`, `search`,

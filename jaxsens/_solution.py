@@ -18,8 +18,9 @@ class RESULTS(diffrax.RESULTS):
         "raise `substeps`; or loosen `tol`."
     )
     riccati_failed = (
-        "The Riccati recursion of the descent direction broke down (its control Hessian is not "
-        "positive definite). Check that the cost's R is positive definite, or pass `order=1`."
+        "A Riccati recursion (the descent direction's, or the projection regulator's) broke down "
+        "(its control Hessian is not positive definite). Check that the cost's R (and "
+        "`Regulator(R=...)`) is positive definite, or pass `order=1`."
     )
     pronto_max_steps_reached = (
         "PRONTO reached `max_steps` before -Dh.zeta fell below `tol`. The returned trajectory "

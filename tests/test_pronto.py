@@ -224,6 +224,17 @@ def test_nan_and_blowup_give_result_codes(problem):
     sol = js.pronto(blow, jnp.zeros((201, 1)), max_steps=20, throw=False)
     assert bool(jnp.all(jnp.isfinite(sol.trajectory.xs)))
     assert sol.result != js.RESULTS.successful or bool(jnp.isfinite(sol.cost))
+    # A concrete guess with a nan is refused by name; a traced R that is not positive definite
+    # (which only concrete weights are checked for) breaks the regulator's Riccati recursion.
+    with pytest.raises(ValueError, match="`guess` holds nan"):
+        js.pronto(problem, jnp.zeros((201, 1)).at[3].set(jnp.nan))
+
+    def with_R(r):
+        cost = eqx.tree_at(lambda c: c.R, problem.cost, r * jnp.eye(1))
+        return js.pronto(eqx.tree_at(lambda p: p.cost, problem, cost), jnp.zeros((201, 1)), max_steps=3,
+                         throw=False)
+
+    assert list(jax.vmap(with_R)(jnp.array([0.01, -0.01])).status) == ["pronto_max_steps_reached", "riccati_failed"]
 
 
 def test_max_steps_is_reported(problem):
