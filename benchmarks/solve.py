@@ -166,6 +166,9 @@ if __name__ == "__main__":
                         help="these implementations (with IPOPT and the standard order-2 solve), e.g. "
                              f"--only '{BFGS}' '{EXTRAPOLATING}'")
     args = parser.parse_args()
+    known = {name for _, name, *_ in plan("", 0, 1, None)}
+    if args.only is not None and not set(args.only) <= known:
+        parser.error(f"unknown implementation(s) {sorted(set(args.only) - known)}; known: {sorted(known)}")
     with tempfile.TemporaryDirectory(prefix="jaxsens-solve-") as workdir:
         records = run(args.quick, workdir, only=args.only)
     for r in records:

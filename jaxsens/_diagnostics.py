@@ -41,11 +41,11 @@ def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hess
     model depends on the iterates before (pass "exact" or "sampled")."""
     if order not in (1, 2):
         raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
-    if order == 1 and hessian != "exact":
-        raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
     if hessian == "bfgs":
         raise ValueError("`descent_profile` evaluates one iterate's model, and `hessian='bfgs'` builds its "
                          "model from the iterates before: pass hessian='exact' or 'sampled'.")
+    if order == 1 and hessian != "exact":
+        raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
     regulator = Regulator() if regulator is None else regulator
     search = Armijo() if search is None else search
     gammas = jnp.asarray(gammas)

@@ -1,7 +1,5 @@
 """The optimal control problem: minimize h(xi) subject to x' = f(t, x, u, p), x(T0) = x0."""
 
-import numbers
-
 import diffrax
 import equinox as eqx
 import jax
@@ -39,9 +37,9 @@ class Problem(eqx.Module):
 
     **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, the
     cost's weights do not match `x0`, or `substeps` is not a positive integer; `TypeError` if
-    `cost` is not an `AbstractCost` or `solver` not a diffrax solver; `pronto` raises if
-    `dynamics` does not return a vector of the state's shape and dtype, or the running or
-    terminal cost a scalar of that dtype.
+    `cost` has no `running` and `terminal` methods or `solver` is not a diffrax solver; `pronto`
+    raises if `dynamics` does not return a vector of the state's shape and dtype, the running
+    cost a scalar of that dtype, or the terminal cost a scalar.
     """
 
     dynamics: object
@@ -61,14 +59,19 @@ class Problem(eqx.Module):
         self.x0, self.ts = x0.astype(dtype), ts.astype(dtype)
         if isinstance(cost, QuadraticCost) and cost.T is None:
             cost = eqx.tree_at(lambda c: c.T, cost, self.ts[-1], is_leaf=lambda x: x is None)
-        if not isinstance(cost, AbstractCost):
-            raise TypeError(f"`cost` must be a `QuadraticCost` or another `AbstractCost`, got {type(cost).__name__}.")
+        if not all(callable(getattr(cost, name, None)) for name in ("running", "terminal")):
+            raise TypeError(f"`cost` must be a `QuadraticCost`, another `AbstractCost`, or an object with "
+                            f"`running(t, x, u)` and `terminal(x)` methods; got {type(cost).__name__}.")
         if not isinstance(solver, diffrax.AbstractSolver):
             raise TypeError(f"`solver` must be a diffrax solver such as `jaxsens.RK4()`, got {type(solver).__name__}.")
         self.cost = cost
         self.params = params
         self.solver = solver
-        if not isinstance(substeps, numbers.Integral) or substeps < 1:
+        try:
+            whole = int(substeps) == substeps and substeps >= 1
+        except (TypeError, ValueError):
+            whole = False
+        if not whole:
             raise ValueError(f"`substeps` must be a positive integer, got {substeps!r}.")
         self.substeps = int(substeps)
 

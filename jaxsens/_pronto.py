@@ -445,8 +445,8 @@ def pronto(
       derivatives of the solution, `ImplicitAdjoint`, still use the exact Hessian at the
       optimum; where the BFGS step's decrement falls below `tol`, the first-order step is
       taken and the blocks restarted, so the solve stops on the first-order decrement). On the vehicle's
-      sensitivity problem from the standard optimum `"bfgs"` took 126 iterations instead of
-      exact Newton's 39 (56 with `search=Armijo(max_step=4)`), each a fifth to a seventh of
+      sensitivity problem from the standard optimum `"bfgs"` took 126 iterations (56 with
+      `search=Armijo(max_step=4)`) instead of exact Newton's 39, each a fifth to a seventh of
       the cost, to a neighbouring minimum 6.9e-5 lower (relative), with neither the exact Hessian's compile nor its memory
       (`benchmarks/README.md`, section 2, the last three runs: 5.2-6.3 against 9.7-10.9 s,
       6.0-7.1 s with `hessian_every=2`; built in 7.5-9.0 against 27-34 s; 660 MiB against

@@ -59,7 +59,8 @@ class Armijo(eqx.Module):
     - `beta`: the reduction factor of gamma, in (0, 1).
     - `max_backtracks`: how many reductions to try before giving up.
     - `max_step`: the largest step tried: 1 (the default, backtracking only) or more, for one
-      extrapolated trial after a full step is accepted (see the module docstring).
+      extrapolated trial after a full step is accepted (see the module docstring; up to
+      1 + `EXTRAPOLATE_ABOVE` it never extrapolates).
     """
 
     alpha: float = 0.4
@@ -108,9 +109,14 @@ class Armijo(eqx.Module):
         """`found`, or the trial at the quadratic fit's minimizer where that is lower (see the
         module docstring). Under `jax.vmap` the trial runs when any member tries it."""
         curvature = found.cost - cost - dh_zeta
-        gamma = jnp.where(curvature > 0, -dh_zeta / (2 * curvature), self.max_step)
+        convex = curvature > 0
+        # (the division is made safe where its result is not used, so that its derivative is finite)
+        gamma = jnp.where(convex, -dh_zeta / (2 * jnp.where(convex, curvature, 1.0)), self.max_step)
         gamma = jnp.clip(gamma, 1.0, self.max_step)
-        tried = found.accepted & (found.backtracks == 0) & (gamma > 1 + EXTRAPOLATE_ABOVE)
+        # not from an infinite cost (the projection of a guess), nor along a direction of no descent
+        tried = (found.accepted & (found.backtracks == 0) & jnp.isfinite(cost) & (dh_zeta < 0)
+                 & (gamma > 1 + EXTRAPOLATE_ABOVE))
+        gamma = jnp.where(tried, gamma, 1.0)  # members of a vmapped search that do not try it repeat gamma = 1
 
         def extrapolate():
             traj, c = trial(gamma)

@@ -121,6 +121,16 @@ class _VectorTerminalCost(js.AbstractCost):
         return jnp.array([x @ x])
 
 
+class _DuckCost(eqx.Module):
+    """A cost with `running` and `terminal` that does not derive from `AbstractCost`."""
+
+    def running(self, t, x, u):
+        return x @ x + u @ u
+
+    def terminal(self, x):
+        return x @ x
+
+
 def test_bad_values_raise_named_errors(problem):
     """Arguments whose values (not shapes) are wrong are refused up front, naming the argument."""
     guess = jnp.zeros((201, 1))
@@ -170,6 +180,7 @@ def test_bad_values_raise_named_errors(problem):
     # that broadcast, `l2_error` under jit with its states traced
     js.Armijo(max_backtracks=np.int64(10))
     js.pronto(problem, guess, regulator=None, search=None, max_steps=2, throw=False)  # DESIGN.md's defaults
+    js.Problem(pendulum, _DuckCost(), problem.x0, problem.ts, problem.params, substeps=2.0)  # not an AbstractCost
     js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([True, False]))
     f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
     scalar_u_ref = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: 0.0)
@@ -372,6 +383,12 @@ def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
     steps = jax.vmap(lambda a: js.Armijo(max_step=4.0)(lambda g: (g, 10.0 - g + a * g**2), 10.0, -1.0).step)(
         jnp.array([0.25, 0.48, 0.125]))
     np.testing.assert_array_equal(steps, [2.0, 1.0, 4.0])
+    # none from an infinite cost (PRONTO's first pass projects the guess) or along Dh.zeta = 0
+    assert float(js.Armijo(max_step=4.0)(lambda g: (g, 5.0 - g), jnp.array(jnp.inf), jnp.array(0.0)).step) == 1.0
+    assert float(js.Armijo(max_step=4.0)(lambda g: (g, 5.0 - g), jnp.array(5.0), jnp.array(0.0)).step) == 1.0
+    # reverse mode where the fit's curvature is zero (h linear: gamma = max_step, h = 10 + 4 s)
+    slope = jax.grad(lambda s: js.Armijo(max_step=4.0)(lambda g: (g, 10.0 + s * g), 10.0, s, "bounded").cost)
+    assert float(slope(-1.0)) == 4.0
 
 
 def test_extrapolating_search_makes_up_for_overstated_curvature(problem, monkeypatch):
