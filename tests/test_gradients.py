@@ -75,26 +75,11 @@ def test_unrolled_gradient_through_damped_newton_steps_equals_finite_differences
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
-def test_unrolled_gradient_through_bfgs_updates_equals_finite_differences():
-    """Reverse mode through four iterations of `hessian="bfgs"` (three damped BFGS updates of
-    the blocks, each depending on g) equals central differences of the same truncated solve."""
-    base = pendulum_problem(101)
-
-    @jax.jit
-    def cost(g):
-        prob = eqx.tree_at(lambda p: p.params["g"], base, g)
-        return js.pronto(prob, jnp.zeros((101, 1)), order=2, hessian="bfgs", max_steps=4, throw=False,
-                         adjoint=js.UnrolledAdjoint()).cost
-
-    g, h = 9.81, 1e-5
-    fd = (cost(g + h) - cost(g - h)) / (2 * h)
-    np.testing.assert_allclose(jax.grad(cost)(g), fd, rtol=1e-6)
-
-
-def test_unrolled_gradient_through_extrapolated_steps_equals_finite_differences(monkeypatch):
-    """Reverse mode through six BFGS iterations whose blocks overstate the curvature (4 times
-    their update), three of them extrapolated by `Armijo(max_step=4)` (the step then depends
-    on the costs of the trials), equals central differences of the same truncated solve."""
+def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_finite_differences(monkeypatch):
+    """Reverse mode through six iterations of `hessian="bfgs"` (five damped BFGS updates of the
+    blocks, each depending on g, here scaled to 4 times the update so that they overstate the
+    curvature), three of them extrapolated by `Armijo(max_step=4)` (the step then depends on the
+    costs of the trials), equals central differences of the same truncated solve."""
     from jaxsens._quasi_newton import damped_bfgs
 
     monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 4 * damped_bfgs(W, s, y))
