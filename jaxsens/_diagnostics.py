@@ -18,7 +18,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._linearize import linearize
-from ._pronto import Regulator, _descent, _dh_zeta, _regulator_gains, _trial
+from ._pronto import Regulator, _check_model, _descent, _dh_zeta, _regulator_gains, _trial
 from ._search import Armijo
 
 
@@ -37,15 +37,13 @@ def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hess
                     regulator=None, search=None) -> DescentProfile:
     """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`.
 
-    **Raises:** `ValueError` for an `order` other than 1 or 2, and for `hessian="bfgs"`, whose
-    model depends on the iterates before (pass "exact" or "sampled")."""
-    if order not in (1, 2):
-        raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
+    **Raises:** `ValueError` for an `order` other than 1 or 2, an unknown `hessian` or one other
+    than "exact" without `order=2`, and for `hessian="bfgs"`, whose model depends on the
+    iterates before (pass "exact" or "sampled")."""
     if hessian == "bfgs":
         raise ValueError("`descent_profile` evaluates one iterate's model, and `hessian='bfgs'` builds its "
                          "model from the iterates before: pass hessian='exact' or 'sampled'.")
-    if order == 1 and hessian != "exact":
-        raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
+    _check_model(order, hessian)
     regulator = Regulator() if regulator is None else regulator
     search = Armijo() if search is None else search
     gammas = jnp.asarray(gammas)

@@ -388,7 +388,18 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     return eqxi.while_loop(cond, body, init, max_steps=max_steps + 1, kind=loop_kind)
 
 
-def _check_grid_of_guess(problem, guess, **kwargs):
+def _check_model(order, hessian):
+    """Raise `ValueError` for an `order` other than 1 or 2, an unknown `hessian`, or one other
+    than "exact" (the default) without `order=2` (`pronto`'s and `descent_profile`'s check)."""
+    if order not in (1, 2):
+        raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
+    if hessian not in ("sampled", "exact", "bfgs"):
+        raise ValueError(f"`hessian` must be 'exact', 'sampled' or 'bfgs', got {hessian!r}.")
+    if hessian != "exact" and order != 2:
+        raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
+
+
+def _check_guess(problem, guess, **kwargs):
     """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding), and a
     concrete guess finite."""
     if isinstance(guess, Trajectory) and not same_grid(guess.ts, problem.ts):
@@ -399,7 +410,7 @@ def _check_grid_of_guess(problem, guess, **kwargs):
         raise ValueError("`guess` holds nan or inf values: pass finite controls (or a finite Trajectory).")
 
 
-@jit(check=_check_grid_of_guess)
+@jit(check=_check_guess)
 def pronto(
     problem: Problem,
     guess,
@@ -490,18 +501,13 @@ def pronto(
     """
     if not isinstance(max_steps, numbers.Integral) or max_steps < 0:
         raise ValueError(f"`max_steps` must be a non-negative Python int (0 projects the guess), got {max_steps!r}.")
-    if order not in (1, 2):
-        raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
+    _check_model(order, hessian)
     if metric not in ("cost", "identity"):
         raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
     if descent not in ("discrete", "continuous"):
         raise ValueError(f"`descent` must be 'discrete' or 'continuous', got {descent!r}.")
     if descent == "continuous" and order != 1:
         raise ValueError("`descent='continuous'` is a first-order method: pass `order=1`.")
-    if hessian not in ("sampled", "exact", "bfgs"):
-        raise ValueError(f"`hessian` must be 'exact', 'sampled' or 'bfgs', got {hessian!r}.")
-    if hessian != "exact" and order != 2:
-        raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
     regulator = Regulator() if regulator is None else regulator
     search = Armijo() if search is None else search
     if not isinstance(regulator, Regulator):
