@@ -131,11 +131,13 @@ def test_values_captured_by_closures_are_differentiated(transform):
     an outer jit they had come out zero; without it JAX had raised)."""
     base = pendulum_problem(101)
     Q, R, P = base.cost.Q, base.cost.R, base.cost.P
-    # unrolled: the derivative of 6 iterations (both ways alike), which is cheaper to compile
-    adjoint, max_steps = (js.UnrolledAdjoint(), 6) if transform == "unrolled" else (js.ImplicitAdjoint(), 30)
+    # unrolled: the derivative of 6 first-order iterations (both ways alike), which is cheaper to
+    # compile (the derivative through Newton's steps has its own tests)
+    adjoint, order, max_steps = ((js.UnrolledAdjoint(), 1, 6) if transform == "unrolled"
+                                 else (js.ImplicitAdjoint(), 2, 30))
 
     def solve(problem):
-        return js.pronto(problem, jnp.zeros((101, 1)), order=2, max_steps=max_steps, throw=False,
+        return js.pronto(problem, jnp.zeros((101, 1)), order=order, max_steps=max_steps, throw=False,
                          adjoint=adjoint).cost
 
     def captured(theta):
