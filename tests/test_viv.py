@@ -115,7 +115,7 @@ def test_scalar_coordinates_give_the_same_derivatives():
     xu = jnp.asarray(np.concatenate([rng.normal(size=(5, 8)) * 0.5, rng.normal(size=(5, 3))], axis=1))
     forms = [lambda xu, f=f: f(0.0, xu[:8], xu[8:], p) for f in (viv.dynamics, array_form)]
     for derivative in (lambda F: F, jax.jacfwd, lambda F: jax.hessian(lambda xu: lam @ F(xu))):
-        a, b = (jax.jit(jax.vmap(derivative(F)))(xu) for F in forms)
+        a, b = (jax.jit(jax.vmap(derivative(F)), compiler_options=js.compiler_options())(xu) for F in forms)
         np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11)
 
 
