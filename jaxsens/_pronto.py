@@ -458,19 +458,19 @@ def pronto(
       taken and the blocks restarted, so the solve stops on the first-order decrement). On the vehicle's
       sensitivity problem from the standard optimum `"bfgs"` took 126 iterations (56 with
       `search=Armijo(max_step=4)`) instead of exact Newton's 39, each a fifth to a seventh of
-      the cost, to a neighbouring minimum 6.9e-5 lower (relative), with neither the exact Hessian's compile nor its memory
-      (`benchmarks/README.md`, section 2, the last three runs: 5.2-6.3 against 9.7-10.9 s,
-      6.0-7.1 s with `hessian_every=2`; built in 7.5-9.0 against 27-34 s; 660 MiB against
-      1.9 GB); from zero controls on the standard problem it ended in a worse minimum (49.54
-      against 45.62): a method for warm starts where the exact Hessian is expensive.
+      the cost, to a neighbouring minimum 6.9e-5 lower (relative), with neither the exact
+      Hessian's compile nor its memory (a third to a sixth of the build time, about a third of
+      the peak memory: `benchmarks/README.md`, section 2); from zero controls on the standard
+      problem it ended in a worse minimum (49.54 against 45.62): a method for warm starts where
+      the exact Hessian is expensive.
     - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
       every this many Newton iterations and reuse it in between (the linearization, gradient
       and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where
       the Hessian is most of an iteration, as on the vehicle's sensitivity problem (third
-      derivatives of the dynamics), 2 made the solve from the standard optimum 1.4-1.7x
-      faster (the last three `benchmarks/run_all.py`: 6.0-7.1 against 9.7-10.9 s, 37 iterations
-      instead of 39, to a minimum 2.6e-4 lower in absolute terms); on the standard problem from
-      zero controls it took more iterations to worse minima.
+      derivatives of the dynamics), 2 made the solve from the standard optimum 1.4-2.8x
+      faster (`benchmarks/run_all.py` on two machines: 37 iterations instead of 39, to a
+      minimum 2.6e-4 lower in absolute terms); on the standard problem from zero controls it
+      took more iterations to worse minima.
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
       affine and z ODEs integrated by diffrax; `order=1` only).
