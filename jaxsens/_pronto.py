@@ -52,6 +52,13 @@ class Regulator(eqx.Module):
     - `method`: `"discrete"` (the exact discretization's Riccati recursion) or `"continuous"`
       (the differential Riccati equation integrated by diffrax, `tvlqr(method="continuous")`;
       needs `Q` and `R`).
+
+    Concrete weights are checked here (R positive definite, Q and P semidefinite). Traced ones
+    (a `Regulator` built inside `jax.jit` or `jax.vmap`) cannot be: the solve then ends with
+    `RESULTS.riccati_failed` where the discrete recursion's control Hessian R dt + B' P B is
+    not positive definite (the continuous method's where R is not), and runs with that
+    recursion's gains where it is (as it can be for R = 0: a valid projection, but not the
+    regulator asked for).
     """
 
     Q: object = None
@@ -484,7 +491,10 @@ def pronto(
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
     - `tol`: stop when -Dh(xi).zeta < tol.
-    - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`).
+    - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`). The
+      error is equinox's `EquinoxRuntimeError` with the `RESULTS` message, also inside your
+      own `equinox.filter_jit`; inside a plain `jax.jit` JAX reports it as a `JaxRuntimeError`
+      from a callback: use `equinox.filter_jit`, or `throw=False` and `Solution.status`.
     - `verbose`: print each iteration from inside jit.
     - `adjoint`: how derivatives of the solution are computed: `ImplicitAdjoint()` (the
       default: the implicit function theorem at the optimum, one LQ solve per direction) or

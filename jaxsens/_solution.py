@@ -65,7 +65,8 @@ class Solution(eqx.Module):
     - `result`: a `RESULTS` code.
     - `stats`: a `Stats` history.
 
-    `converged` is `result == RESULTS.successful`; `status` the name of `result`.
+    `converged` is `result == RESULTS.successful`; `status` the name of `result` (which prints
+    as its message, an empty one on success: equinox's enumerations carry messages, not names).
     """
 
     trajectory: Trajectory
