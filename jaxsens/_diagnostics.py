@@ -18,8 +18,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._linearize import linearize
-from ._pronto import Regulator, _check_model, _descent, _dh_zeta, _regulator_gains, _trial
-from ._search import Armijo
+from ._pronto import _check_model, _descent, _dh_zeta, _regulator_and_search, _regulator_gains, _trial
 
 
 class DescentProfile(eqx.Module):
@@ -44,8 +43,7 @@ def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hess
         raise ValueError("`descent_profile` evaluates one iterate's model, and `hessian='bfgs'` builds its "
                          "model from the iterates before: pass hessian='exact' or 'sampled'.")
     _check_model(order, hessian)
-    regulator = Regulator() if regulator is None else regulator
-    search = Armijo() if search is None else search
+    regulator, search = _regulator_and_search(regulator, search)
     gammas = jnp.asarray(gammas)
     lin = linearize(problem, trajectory)
     gains = _regulator_gains(problem, trajectory, lin, regulator)

@@ -406,6 +406,18 @@ def _check_model(order, hessian):
         raise ValueError(f"`hessian={hessian!r}` sets the second-order model: pass `order=2`.")
 
 
+def _regulator_and_search(regulator, search):
+    """`regulator` and `search`, None made the defaults `Regulator()` and `Armijo()`; `TypeError`
+    for any other type (`pronto`'s and `descent_profile`'s check)."""
+    regulator = Regulator() if regulator is None else regulator
+    search = Armijo() if search is None else search
+    if not isinstance(regulator, Regulator):
+        raise TypeError(f"`regulator` must be a `jaxsens.Regulator`, got {type(regulator).__name__}.")
+    if not isinstance(search, Armijo):
+        raise TypeError(f"`search` must be a `jaxsens.Armijo`, got {type(search).__name__}.")
+    return regulator, search
+
+
 def _check_guess(problem, guess, **kwargs):
     """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding), and a
     concrete guess finite."""
@@ -518,12 +530,7 @@ def pronto(
         raise ValueError(f"`descent` must be 'discrete' or 'continuous', got {descent!r}.")
     if descent == "continuous" and order != 1:
         raise ValueError("`descent='continuous'` is a first-order method: pass `order=1`.")
-    regulator = Regulator() if regulator is None else regulator
-    search = Armijo() if search is None else search
-    if not isinstance(regulator, Regulator):
-        raise TypeError(f"`regulator` must be a `jaxsens.Regulator`, got {type(regulator).__name__}.")
-    if not isinstance(search, Armijo):
-        raise TypeError(f"`search` must be a `jaxsens.Armijo`, got {type(search).__name__}.")
+    regulator, search = _regulator_and_search(regulator, search)
     if not isinstance(adjoint, AbstractAdjoint):
         raise TypeError(f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
                         f"got {type(adjoint).__name__}.")
