@@ -75,14 +75,11 @@ def test_unrolled_gradient_through_damped_newton_steps_equals_finite_differences
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
-def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_finite_differences(monkeypatch):
+def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_finite_differences(overstated_bfgs):
     """Reverse mode through six iterations of `hessian="bfgs"` (five damped BFGS updates of the
     blocks, each depending on g, here scaled to 4 times the update so that they overstate the
     curvature), three of them extrapolated by `Armijo(max_step=4)` (the step then depends on the
     costs of the trials), equals central differences of the same truncated solve."""
-    from jaxsens._quasi_newton import damped_bfgs
-
-    monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 4 * damped_bfgs(W, s, y))
     base = pendulum_problem(101)
 
     @jax.jit

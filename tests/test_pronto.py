@@ -392,14 +392,12 @@ def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
     assert float(slope(-1.0)) == 4.0
 
 
-def test_extrapolating_search_makes_up_for_overstated_curvature(problem, monkeypatch):
+def test_extrapolating_search_makes_up_for_overstated_curvature(problem, overstated_bfgs):
     """BFGS blocks scaled to 4 times their update (a model that overstates the curvature, as
     BFGS's did on the vehicle's sensitivity problem): with `max_step=4` the solve takes steps
     above 1 and reaches the same swing-up in fewer iterations than backtracking alone (24
     against 38)."""
     newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
-    from jaxsens._quasi_newton import damped_bfgs
-    monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 4 * damped_bfgs(W, s, y))
     sols = {ms: js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="bfgs", max_steps=300,
                           search=js.Armijo(max_step=ms)) for ms in (1.0, 4.0)}
     for sol in sols.values():
