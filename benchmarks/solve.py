@@ -1,6 +1,8 @@
 """Benchmark 2, optimization: jaxsens's PRONTO against CasADi + IPOPT on the vehicle's problems.
 
-Both solve MODEL.md's problems on the same 701-point grid (141 with --quick) and discretization:
+Both solve MODEL.md's problems on the same 701-point grid (141 with --quick) and discretization
+(jaxsens: `viv.problem(...).with_constant_params()`, the vehicle's parameters compiled in as
+constants, as they are in CasADi's expressions):
 - "solve/standard": the tracking problem, from zero controls;
 - "solve/sensitivity": the sensitivity-augmented problem (state [X, dX/dmu]), warm-started from
   the standard optimum's controls simulated open loop with dX/dmu (jaxsens: its order-2
@@ -78,7 +80,7 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
     (with `jaxsens reproduce`'s settings) is read and written."""
     if cache_dir is not None:
         enable_persistent_cache(cache_dir)
-    problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
+    problem = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals).with_constant_params()
     if guess_file is None:
         guess = jnp.zeros((n_intervals + 1, 3))
     else:

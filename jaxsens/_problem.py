@@ -4,12 +4,13 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, PyTree
 
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import RK4, interval_flow
 from ._jit import jit
-from ._misc import as_pytree_callable
+from ._misc import as_pytree_callable, is_concrete
 from ._simulate import rollout
 from ._trajectory import Trajectory, check_grid
 
@@ -142,6 +143,35 @@ class Problem(eqx.Module):
         curve = Trajectory(self.ts, jnp.broadcast_to(self.x0, (N, self.n)), us)
         return rollout(self.dynamics, curve, None, self.params, x0=self.x0, solver=self.solver,
                        substeps=self.substeps)
+
+    def with_constant_params(self) -> "Problem":
+        """This problem with every scalar leaf of `params` a Python number, which `pronto`
+        compiles into its program as a constant instead of taking it as an input.
+
+        `pronto` compiles with `equinox.filter_jit`, which traces the array leaves of its
+        arguments and treats the others as static, so the arithmetic on these parameters is
+        done once, while tracing (and by `scalarize` and XLA's constant folding), instead of
+        at every evaluation of the dynamics. On the vehicle's sensitivity problem (701
+        points) a linearization took 36 instead of 45 ms and the BFGS solve 1.2x less time,
+        to the same iterates (`benchmarks/README.md`, section 5). The price: a solve compiles
+        again for other parameter values (they are part of the program, as under
+        `filter_jit` any Python number is), and there are no derivatives with respect to
+        them (differentiate the problem as it was). Leaves of other shapes stay arrays, and
+        a problem passed through `jax.jit` (which traces every leaf) gains nothing.
+
+        **Raises:** `ValueError` if `params` holds traced values (call it outside `jax.jit`).
+        """
+        leaves = jax.tree.leaves(self.params)
+        if not is_concrete(*leaves):
+            raise ValueError("`with_constant_params` needs concrete parameters: call it outside "
+                             "`jax.jit` and other transformations, on the problem you then solve.")
+        if not leaves:
+            return self
+
+        def constant(leaf):
+            return leaf.item() if isinstance(leaf, (jax.Array, np.ndarray)) and leaf.shape == () else leaf
+
+        return eqx.tree_at(lambda p: p.params, self, jax.tree.map(constant, self.params))
 
     def cost_of(self, trajectory: Trajectory) -> Float[Array, ""]:
         """h(xi) of a feasible trajectory, by the same quadrature as the solver (compiled)."""

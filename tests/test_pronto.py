@@ -77,6 +77,25 @@ def test_jit_does_not_retrace_and_vmap_equals_loop(problem):
     assert batched.status.tolist() == ["successful"] * 3
 
 
+def test_constant_params_solve_as_traced_ones_at_each_value(problem):
+    """`Problem.with_constant_params` turns the scalar parameters into Python numbers, which
+    `pronto`'s `filter_jit` compiles in: the same solve as with traced parameters, at each
+    value it is given (a value is never left over from an earlier compile)."""
+    constant = problem.with_constant_params()
+    assert all(type(v) is float for v in constant.params.values())
+    assert jax.tree.leaves(eqx.filter(constant.params, eqx.is_array)) == []
+    guess = jnp.zeros((201, 1))
+    for g in (9.81, 4.0):
+        traced = eqx.tree_at(lambda p: p.params["g"], problem, jnp.asarray(g))
+        a = js.pronto(traced, guess, throw=False)
+        b = js.pronto(traced.with_constant_params(), guess, throw=False)
+        assert int(b.stats.iterations) == int(a.stats.iterations)
+        np.testing.assert_allclose(b.trajectory.us, a.trajectory.us, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(b.cost, a.cost, rtol=1e-12)
+    with pytest.raises(ValueError, match="outside"):
+        jax.jit(lambda p: p.with_constant_params())(problem)
+
+
 def test_jax_jit_of_pronto_directly(problem):
     sol = jax.jit(lambda p: js.pronto(p, jnp.zeros((201, 1)), throw=False))(problem)
     assert bool(sol.converged)
