@@ -169,7 +169,8 @@ class Problem(eqx.Module):
             return self
 
         def constant(leaf):
-            return leaf.item() if isinstance(leaf, (jax.Array, np.ndarray)) and leaf.shape == () else leaf
+            scalar = isinstance(leaf, (jax.Array, np.ndarray, np.generic)) and np.shape(leaf) == ()
+            return leaf.item() if scalar else leaf
 
         return eqx.tree_at(lambda p: p.params, self, jax.tree.map(constant, self.params))
 
