@@ -84,6 +84,9 @@ def test_constant_params_solve_as_traced_ones_at_each_value(problem):
     constant = problem.with_constant_params()
     assert all(type(v) is float for v in constant.params.values())
     assert jax.tree.leaves(eqx.filter(constant.params, eqx.is_array)) == []
+    mixed = {"g": np.float64(9.81), "c": jnp.asarray(0.1), "v": jnp.ones(2)}  # numpy scalars fold too
+    held = eqx.tree_at(lambda p: p.params, problem, mixed).with_constant_params().params
+    assert type(held["g"]) is float and type(held["c"]) is float and eqx.is_array(held["v"])
     guess = jnp.zeros((201, 1))
     for g in (9.81, 4.0):
         traced = eqx.tree_at(lambda p: p.params["g"], problem, jnp.asarray(g))
