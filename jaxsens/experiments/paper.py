@@ -87,11 +87,10 @@ SENSITIVITY_SEARCH = Armijo(max_step=4.0)
 def _solve(problem, guess, max_steps, hessian="exact", search=None):
     """Second-order PRONTO, the faster order on both problems once compiled: with `hessian`
     "exact" (Newton's steps; the standard solves) or "bfgs" (`SENSITIVITY_HESSIAN`, with
-    `SENSITIVITY_SEARCH` as `search`; None: `Armijo()`). Measured in `benchmarks/README.md`,
-    section 2 (701 points, the latest run): the standard solve 3.1 s against 21 s for order 1;
-    the sensitivity solve 4.7 s with "bfgs" and `SENSITIVITY_SEARCH`, 7.5 s with "bfgs" and
-    backtracking only, 21 s exact, 35 s order 1. The CLI keeps compiled solves in JAX's
-    persistent cache."""
+    `SENSITIVITY_SEARCH` as `search`; None: `Armijo()`): on each problem the fastest of the
+    jaxsens variants timed in `benchmarks/README.md`, section 2, that reach the lowest of
+    their minima (701 points; the seconds move with the machine, so they are quoted there, by
+    run). The CLI keeps compiled solves in JAX's persistent cache."""
     return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian=hessian,
                           search=search, throw=False)
 
