@@ -24,15 +24,21 @@ def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, ru
     interval (zeros if `running` is None).
     """
 
+    # The loop carries the state as a tuple of its n components, not as one array: under
+    # `jax.vmap` (a sweep of rollouts) each component is then a contiguous batch, where an
+    # (B, n) carry made every evaluation of the dynamics read and write strided columns.
+    # 1000 rollouts of the vehicle ran 1.2-1.4x faster; PRONTO's projections, unbatched, the
+    # same (`benchmarks/README.md`, section 5, twenty-first session).
     def step(x, stage):
         t0, t1, a, m, K = stage
+        x = jnp.stack(x)
         u = m + K @ (a - x)
         x_next, c = interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running)
-        return x_next, (x, u, c)
+        return tuple(x_next), (x, u, c)
 
     stages = (ts[:-1], ts[1:], alpha[:-1], mu[:-1], gains[:-1])
-    x_last, (xs, us, c) = jax.lax.scan(step, x0, stages)
-    xs = jnp.concatenate([xs, x_last[None]])
+    x_last, (xs, us, c) = jax.lax.scan(step, tuple(x0), stages)
+    xs = jnp.concatenate([xs, jnp.stack(x_last)[None]])
     us = jnp.concatenate([us, us[-1:]])
     return Trajectory(ts, xs, us), c
 
