@@ -86,13 +86,15 @@ def _rk4_interval(f, l, n, m, substeps):
     return ca.Function("interval", [x, u, t0, dt], [z[:n], z[n]])
 
 
-def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=None):
+def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=None, repeats=1):
     """Solve min sum_k c_k + m(x_N) by multiple shooting with IPOPT (see the module docstring).
 
     `f(x, u)`, `l(t, x, u)`, `m(x)` take CasADi symbols; `x0` (n,), `ts` (N+1,), `u_guess`
-    (N, m), `x_guess` (N+1, n) defaults to the RK4 rollout of `u_guess` from `x0`.
+    (N, m), `x_guess` (N+1, n) defaults to the RK4 rollout of `u_guess` from `x0`; the same
+    solve runs `repeats` times (for timing).
     Returns a dict: ts, xs (N+1, n), us (N, m), cost (the discrete cost at the solution),
-    defect (max |x_{k+1} - Phi_k|), status, iterations, solve_s, build_s, hessian.
+    defect (max |x_{k+1} - Phi_k|), status, iterations, solve_times (one per repeat), solve_s
+    (their median), build_s, hessian.
     """
     start = time.perf_counter()
     ts = np.asarray(ts, dtype=float)
@@ -123,9 +125,11 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
     w_guess = np.concatenate([np.asarray(x_guess, float).ravel(), u_guess.ravel()])
     build_s = time.perf_counter() - start
 
-    start = time.perf_counter()
-    sol = solver(x0=w_guess, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
-    solve_s = time.perf_counter() - start
+    solve_times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        sol = solver(x0=w_guess, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
+        solve_times.append(time.perf_counter() - start)
     stats = solver.stats()
     w_opt = np.array(sol["x"]).ravel()
     return dict(
@@ -136,7 +140,8 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
         defect=float(np.max(np.abs(np.array(sol["g"])))),
         status=stats["return_status"],
         iterations=int(stats["iter_count"]),
-        solve_s=solve_s,
+        solve_times=solve_times,
+        solve_s=float(np.median(solve_times)),
         build_s=build_s,
         hessian=options.get("hessian_approximation", "exact"),
     )
@@ -170,12 +175,12 @@ def viv_desired_state_casadi(t):
 
 
 def solve_viv(ts=VIV_TS, sensitivity=False, u_guess=None, substeps=1, ipopt_options=None,
-              params=None):
+              params=None, repeats=1):
     """MODEL.md's VIV problem, standard or (sensitivity=True) sensitivity-augmented.
 
     Standard: l = 1/2 (X - Xd)' Q (X - Xd) + 1/2 U' R U, m = 1/2 (X(T) - Xd(T))' P (X(T) - Xd(T)).
     Sensitivity: state [X, S], S = dX/dmu, S' = f_x S + f_mu, S(0) = 0; l adds 1/2 S' S, m is
-    unchanged (zero terminal weight on S). Returns `solve_ms`'s dict.
+    unchanged (zero terminal weight on S). Returns `solve_ms`'s dict (`repeats` solves).
     """
     params = dict(VIV_PARAMS, **(params or {}))
     ts = np.asarray(ts, dtype=float)
@@ -206,7 +211,7 @@ def solve_viv(ts=VIV_TS, sensitivity=False, u_guess=None, substeps=1, ipopt_opti
         run = 0.5 * ca.bilin(VIV_Q, d, d) + 0.5 * ca.bilin(VIV_R, u, u)
         return run + 0.5 * ca.sumsqr(x[8:]) if sensitivity else run
 
-    return solve_ms(f, l, m, x0, ts, u_guess, substeps=substeps, ipopt_options=ipopt_options)
+    return solve_ms(f, l, m, x0, ts, u_guess, substeps=substeps, ipopt_options=ipopt_options, repeats=repeats)
 
 
 def jaxsens_controls(path, method):

@@ -24,7 +24,9 @@ Implementations (each in its own process, see `common.isolated`):
   timed) fills and a second one, timed, reads: its `compile_s` is what a warm cache leaves to
   do, tracing and lowering the solve and loading the executable; its `peak_mem_mb` the
   process's peak without XLA's compile;
-- `ipopt`: `solve_ipopt.ipopt_solve` (one run; `compile_s` is CasADi's build).
+- `ipopt`: `solve_ipopt.ipopt_solve` (`compile_s` is CasADi's build, `run_s` the median of
+  `ipopt_repeats` solves: 3, or 1 with --quick; until the twenty-first session IPOPT ran once,
+  and single runs moved with the machine by up to 2x).
 Accuracy is the final `cost` (the same discrete cost for both); `cost_vs_ipopt` is
 cost / IPOPT's cost - 1 and `ipopt_speedup` IPOPT's run_s / this run_s.
 """
@@ -55,8 +57,8 @@ MAX_STEP = 4.0
 
 
 def config(quick):
-    """The grid (141 points with --quick, else 701) and the jaxsens repeats."""
-    return {"n_intervals": 140 if quick else 700, "repeats": 3, "budget_s": 120}
+    """The grid (141 points with --quick, else 701) and the jaxsens and IPOPT repeats."""
+    return {"n_intervals": 140 if quick else 700, "repeats": 3, "budget_s": 120, "ipopt_repeats": 1 if quick else 3}
 
 
 def standard_file(workdir, n_intervals):
@@ -98,7 +100,7 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
             "iterations": int(sol.stats.iterations), "status": sol.status}
 
 
-def plan(workdir, n, repeats, budget_s):
+def plan(workdir, n, repeats, budget_s, ipopt_repeats=1):
     """(benchmark, implementation, module, function, kwargs), in an order that warm starts work."""
     standard = standard_file(workdir, n)
     ipopt_standard = os.path.join(workdir, f"ipopt_standard_{n}.npz")
@@ -113,7 +115,7 @@ def plan(workdir, n, repeats, budget_s):
         ("solve/standard", EXTRAPOLATING, "solve", "jaxsens_solve", dict(std2, hessian="bfgs", max_step=MAX_STEP)),
         ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
         ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
-         dict(n_intervals=n, sensitivity=False, save_file=ipopt_standard)),
+         dict(n_intervals=n, sensitivity=False, repeats=ipopt_repeats, save_file=ipopt_standard)),
         ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve", sens2),
         ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", cached(sens2, "sensitivity")),
         ("solve/sensitivity", REUSED, "solve", "jaxsens_solve", dict(sens2, hessian_every=2)),
@@ -123,7 +125,7 @@ def plan(workdir, n, repeats, budget_s):
         ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
          dict(jx, sensitivity=True, order=1, guess_file=standard)),
         ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",
-         dict(n_intervals=n, sensitivity=True, guess_file=ipopt_standard)),
+         dict(n_intervals=n, sensitivity=True, repeats=ipopt_repeats, guess_file=ipopt_standard)),
     ]
 
 
@@ -143,7 +145,7 @@ def run(quick, workdir, progress=print, only=None):
     cfg = config(quick)
     n = cfg["n_intervals"]
     records = []
-    for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"], cfg["budget_s"]):
+    for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"], cfg["budget_s"], cfg["ipopt_repeats"]):
         if only is not None and name not in only and module != "solve_ipopt" and "save_file" not in kwargs:
             continue
         progress(f"{benchmark}: {name} ({n + 1}-point grid)")
