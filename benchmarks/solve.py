@@ -25,8 +25,7 @@ Implementations (each in its own process, see `common.isolated`):
   do, tracing and lowering the solve and loading the executable; its `peak_mem_mb` the
   process's peak without XLA's compile;
 - `ipopt`: `solve_ipopt.ipopt_solve` (`compile_s` is CasADi's build, `run_s` the median of
-  `ipopt_repeats` solves: 3, or 1 with --quick; until the twenty-first session IPOPT ran once,
-  and single runs moved with the machine by up to 2x).
+  `ipopt_repeats` solves from the same start: 3, or 1 with --quick).
 Accuracy is the final `cost` (the same discrete cost for both); `cost_vs_ipopt` is
 cost / IPOPT's cost - 1 and `ipopt_speedup` IPOPT's run_s / this run_s.
 """
