@@ -228,7 +228,7 @@ def _regulator_gains(problem, trajectory, lin, regulator):
         return tvlqr(problem.dynamics, trajectory, regulator.Q, regulator.R, regulator.P,
                      problem.params, method="continuous")
     W, WP = regulator.weights(problem, trajectory)
-    K, _, _ = riccati(lin.A, lin.B, W, WP)
+    K = riccati(lin.A, lin.B, W, WP)[0]
     return -jnp.concatenate([K, K[-1:]])
 
 

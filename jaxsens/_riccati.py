@@ -17,10 +17,13 @@ data (q, r, p, e, z0): the backward Riccati recursion (P_{N-1} = W_P)
 
 and the affine recursion (s_{N-1} = p), linear in the data,
 
-    h_u = r + B' (s + P e),   kappa = -H_uu^{-1} h_u,   s <- q + A' (s + P e) + H_ux' kappa,
+    h_u = r + B' (s + P e),   kappa = -H_uu^{-1} h_u,   s <- q + A' (s + P e) + K' h_u
 
-are separate passes (`riccati`, `affine`), so that the map from the data to (z, v) is linear
-in the eyes of JAX too, and can be transposed for reverse-mode implicit differentiation.
+(H_ux' kappa = K' h_u, as H_uu is symmetric), are separate passes (`riccati`, `affine`), so
+that the map from the data to (z, v) is linear in the eyes of JAX too, and can be transposed
+for reverse-mode implicit differentiation. The affine pass takes K and H_uu from the Riccati
+pass rather than forming B' P B and B' P A again (the vehicle's 16-state LQ solve: 7.4 against
+9.5 ms, `benchmarks/README.md`, section 5).
 H_uu is factored by Cholesky (positive definite exactly when the LQ problem is convex in v along
 the recursion; a failed factor is reported, not hidden). With q = r = p = 0 and
 W = blkdiag(Q dt, R dt), W_P = P this is the time-varying LQR of `tvlqr`.
@@ -54,8 +57,8 @@ def _stage_hessians(A, B, W, P):
 def riccati(A, B, W, WP):
     """The Riccati recursion of the module docstring.
 
-    **Returns:** `(K, P_next, ok)`: the gains K_k, the cost-to-go Hessians P_{k+1} that each
-    stage used, and whether every H_uu was positive definite.
+    **Returns:** `(K, P_next, H_uu, ok)`: the gains K_k, the cost-to-go Hessians P_{k+1} and
+    the control Hessians H_uu that each stage used, and whether every H_uu was positive definite.
     """
     n = A.shape[-1]
 
@@ -65,31 +68,31 @@ def riccati(A, B, W, WP):
         sol, ok = cholesky_solve(H_uu, H_ux)
         K = -sol
         P_prev = W[:n, :n] + A.T @ P @ A + H_ux.T @ K
-        return 0.5 * (P_prev + P_prev.T), (K, P, ok)
+        return 0.5 * (P_prev + P_prev.T), (K, P, H_uu, ok)
 
-    _, (K, P_next, ok) = jax.lax.scan(back, WP, (A, B, W), reverse=True)
-    return K, P_next, jnp.all(ok)
+    _, (K, P_next, H_uu, ok) = jax.lax.scan(back, WP, (A, B, W), reverse=True)
+    return K, P_next, H_uu, jnp.all(ok)
 
 
-def affine(A, B, W, P_next, q, r, p, e=None):
-    """The affine recursion of the module docstring: the feedforward terms kappa_k."""
+def affine(A, B, K, P_next, H_uu, q, r, p, e=None):
+    """The affine recursion of the module docstring, with the Riccati pass's K, P_{k+1} and
+    H_uu: the feedforward terms kappa_k."""
     e = jnp.zeros(A.shape[:-1], A.dtype) if e is None else e
 
     def back(s, stage):
-        A, B, W, P, q, r, e = stage
-        H_uu, H_ux = _stage_hessians(A, B, W, P)
+        A, B, K, P, H_uu, q, r, e = stage
         s_e = s + P @ e
-        kappa = -cholesky_solve(H_uu, r + B.T @ s_e)[0]
-        return q + A.T @ s_e + H_ux.T @ kappa, kappa
+        h_u = r + B.T @ s_e
+        return q + A.T @ s_e + K.T @ h_u, -cholesky_solve(H_uu, h_u)[0]
 
-    _, kappa = jax.lax.scan(back, p, (A, B, W, P_next, q, r, e), reverse=True)
+    _, kappa = jax.lax.scan(back, p, (A, B, K, P_next, H_uu, q, r, e), reverse=True)
     return kappa
 
 
 def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:
     """Solve the discrete LQ problem of the module docstring (backward passes, forward z)."""
-    K, P_next, ok = riccati(A, B, W, WP)
-    kappa = affine(A, B, W, P_next, q, r, p, e)
+    K, P_next, H_uu, ok = riccati(A, B, W, WP)
+    kappa = affine(A, B, K, P_next, H_uu, q, r, p, e)
     e = jnp.zeros(A.shape[:-1], A.dtype) if e is None else e
     z0 = jnp.zeros_like(p) if z0 is None else z0
 
