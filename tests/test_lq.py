@@ -1,4 +1,5 @@
-"""PRONTO and tvlqr on linear-quadratic problems, against the exact continuous-time optimum."""
+"""PRONTO and tvlqr on linear-quadratic problems, against the exact continuous-time optimum; the
+discrete LQ solve against its dense KKT solution."""
 
 import jax.numpy as jnp
 import numpy as np
@@ -122,3 +123,47 @@ def test_continuous_descent_reaches_exact_optimum_within_discretization_error():
         sol = js.pronto(problem(N), jnp.zeros((N, 1)), descent="continuous")
         errors.append(abs(float(sol.cost) - J_exact) / J_exact)
     assert errors[1] < 1e-5 and 3.0 < errors[0] / errors[1] < 5.0
+
+
+def test_discrete_lq_solve_equals_the_dense_kkt_solution():
+    """`lq_solve` on random time-varying data with cross terms, offsets e and a start z0, against
+    the same equality-constrained quadratic program solved densely (its KKT system): the
+    Riccati and affine passes give the exact discrete optimum."""
+    from jaxsens._riccati import lq_solve
+
+    rng = np.random.default_rng(0)
+    K, n, m = 6, 3, 2
+    A = rng.normal(size=(K, n, n))
+    B = rng.normal(size=(K, n, m))
+    M = rng.normal(size=(K, n + m, n + m))
+    W = M @ M.transpose(0, 2, 1) + 0.5 * np.eye(n + m)
+    MP = rng.normal(size=(n, n))
+    WP = MP @ MP.T + np.eye(n)
+    q, r, p = rng.normal(size=(K, n)), rng.normal(size=(K, m)), rng.normal(size=n)
+    e, z0 = rng.normal(size=(K, n)), rng.normal(size=n)
+    sol = lq_solve(*map(jnp.asarray, (A, B, W, WP, q, r, p, e, z0)))
+    assert bool(sol.ok)
+
+    # Variables w = (z_0, v_0, z_1, v_1, ..., z_{K-1}, v_{K-1}, z_K); constraints z_0 = z0 and
+    # z_{k+1} = A_k z_k + B_k v_k + e_k.
+    size = K * (n + m) + n
+    H, g = np.zeros((size, size)), np.zeros(size)
+    C, d = [], []
+    at = lambda k: k * (n + m)
+    for k in range(K):
+        H[at(k):at(k + 1), at(k):at(k + 1)] = W[k]
+        g[at(k):at(k) + n], g[at(k) + n:at(k + 1)] = q[k], r[k]
+        row = np.zeros((n, size))
+        row[:, at(k + 1):at(k + 1) + n] = np.eye(n)
+        row[:, at(k):at(k) + n], row[:, at(k) + n:at(k + 1)] = -A[k], -B[k]
+        C.append(row), d.append(e[k])
+    H[at(K):, at(K):], g[at(K):] = WP, p
+    start = np.zeros((n, size))
+    start[:, :n] = np.eye(n)
+    C, d = np.vstack([start] + C), np.concatenate([z0] + d)
+    kkt = np.block([[H, C.T], [C, np.zeros((len(d), len(d)))]])
+    w = np.linalg.solve(kkt, np.concatenate([-g, d]))[:size]
+    z = np.stack([w[at(k):at(k) + n] for k in range(K + 1)])
+    v = np.stack([w[at(k) + n:at(k + 1)] for k in range(K)])
+    np.testing.assert_allclose(sol.z, z, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(sol.v, v, rtol=1e-10, atol=1e-10)
