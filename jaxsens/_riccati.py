@@ -74,10 +74,9 @@ def riccati(A, B, W, WP):
     return K, P_next, H_uu, jnp.all(ok)
 
 
-def affine(A, B, K, P_next, H_uu, q, r, p, e=None):
+def affine(A, B, K, P_next, H_uu, q, r, p, e):
     """The affine recursion of the module docstring, with the Riccati pass's K, P_{k+1} and
     H_uu: the feedforward terms kappa_k."""
-    e = jnp.zeros(A.shape[:-1], A.dtype) if e is None else e
 
     def back(s, stage):
         A, B, K, P, H_uu, q, r, e = stage
@@ -91,10 +90,10 @@ def affine(A, B, K, P_next, H_uu, q, r, p, e=None):
 
 def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:
     """Solve the discrete LQ problem of the module docstring (backward passes, forward z)."""
-    K, P_next, H_uu, ok = riccati(A, B, W, WP)
-    kappa = affine(A, B, K, P_next, H_uu, q, r, p, e)
     e = jnp.zeros(A.shape[:-1], A.dtype) if e is None else e
     z0 = jnp.zeros_like(p) if z0 is None else z0
+    K, P_next, H_uu, ok = riccati(A, B, W, WP)
+    kappa = affine(A, B, K, P_next, H_uu, q, r, p, e)
 
     def forward(z, stage):
         A, B, K, kappa, e = stage

@@ -156,7 +156,8 @@ def test_discrete_lq_solve_equals_the_dense_kkt_solution():
         row = np.zeros((n, size))
         row[:, at(k + 1):at(k + 1) + n] = np.eye(n)
         row[:, at(k):at(k) + n], row[:, at(k) + n:at(k + 1)] = -A[k], -B[k]
-        C.append(row), d.append(e[k])
+        C.append(row)
+        d.append(e[k])
     H[at(K):, at(K):], g[at(K):] = WP, p
     start = np.zeros((n, size))
     start[:, :n] = np.eye(n)
