@@ -91,17 +91,19 @@ class RK4(diffrax.AbstractSolver):
 def interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running=None):
     """Integrate x' = f(t, x, u, params) (and c' = running(t, x, u)) from t0 to t1, u held.
 
-    **Returns:** `(x1, c)`: the state at t1 and the integral of `running` (0 if it is None).
+    **Returns:** `(x1, c)`: the state at t1 and the integral of `running` (0 if it is None),
+    which may return a scalar or an array (integrated element by element).
     """
 
     def rhs(t, y, args):
-        x, _ = y
-        dc = jnp.zeros((), x.dtype) if running is None else running(t, x, u)
+        x, c = y
+        dc = jnp.zeros_like(c) if running is None else running(t, x, u)
         return dynamics(t, x, u, params), dc
 
     term = diffrax.ODETerm(rhs)
     h = (t1 - t0) / substeps
-    y = (x, jnp.zeros((), x.dtype))
+    shape = () if running is None else jax.eval_shape(running, t0, x, u).shape
+    y = (x, jnp.zeros(shape, x.dtype))
     for i in range(substeps):
         ta, tb = t0 + i * h, t0 + (i + 1) * h
         state = solver.init(term, ta, tb, y, None)

@@ -9,6 +9,22 @@ and the cost's derivative is Dh(xi).zeta = sum_k (q_k' z_k + r_k' v_k) + p' z_{N
 q_k = dc_k/dx_k, r_k = dc_k/du_k, p = grad m(x_{N-1}). All of these come from one `jax.jacfwd`
 of Phi_k per interval, vmapped over the grid.
 
+For a sensitivity-augmented problem (`with_sensitivity`: state xbar = [x, s], s = vec(S),
+S = dx/dp (n, k)) most of that Jacobian is known. A Runge-Kutta method applied to
+S' = f_x S + f_p integrates S by its own variational equation (Runge-Kutta methods commute
+with linearization): each stage is S_i = X_i S_k + (terms without S_k), X_i = dx_i/dx_k the
+same stage's derivative for x, so S_{k+1} = A_k S_k + (terms without S_k) and
+
+    Abar_k = [[A_k, 0], [d s_{k+1}/d x_k, A_k (x) I_k]]
+
+(the paper's blocks (10)-(13); (x) the Kronecker product, for row-major vec), B_k and
+d s_{k+1}/d x_k as in general. The s-part of q_k is dc_k/ds_k = sum_i w_i X_i' l_s(i) (w_i
+the quadrature's stage weights), the x-derivative of the quadrature of
+stop_gradient(l_s)' x, which the same Jacobian carries as k more outputs. So `jax.jacfwd`
+runs along the n + m directions of (x_k, u_k) instead of n (k + 1) + m: on the vehicle's
+sensitivity problem 10 instead of 18, and a linearization took 19.1 instead of 23.7 ms, to
+the same values up to rounding (`benchmarks/README.md`, section 5).
+
 The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weights W_k on
 (z_k, v_k) and W_P on z_{N-1}:
 - `"identity"`: W_k = dt_k I, W_P = I;
@@ -29,7 +45,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._integrate import interval_flow
 from ._problem import Problem
+from ._sensitivity import augmented_parameter_count
 from ._trajectory import Trajectory
 
 
@@ -70,13 +88,49 @@ def discrete_lagrangian(problem: Problem, n: int):
 
 
 def linearize(problem: Problem, trajectory: Trajectory) -> Linearization:
-    """A_k, B_k and the cost gradients along `trajectory`, from `jax.jacfwd` of Phi_k."""
+    """A_k, B_k and the cost gradients along `trajectory`, from `jax.jacfwd` of Phi_k (for a
+    sensitivity-augmented problem, along (x_k, u_k) only: see the module docstring)."""
+    k = augmented_parameter_count(problem.dynamics, problem.params)
+    return jacobian_linearization(problem, trajectory) if k is None else _augmented_linearization(problem, trajectory, k)
+
+
+def jacobian_linearization(problem: Problem, trajectory: Trajectory) -> Linearization:
+    """A_k, B_k and the cost gradients along `trajectory`: `jax.jacfwd` of Phi_k along every
+    direction of (x_k, u_k), whatever the dynamics."""
     n = trajectory.n
     phi = _joint(problem, n)
     k = jnp.arange(trajectory.ts.shape[0] - 1)
     J = jax.vmap(jax.jacfwd(phi, argnums=1))(k, stacked(trajectory))
     p = jax.grad(problem.cost.terminal)(trajectory.xs[-1])
     return Linearization(A=J[:, :n, :n], B=J[:, :n, n:], q=J[:, n, :n], r=J[:, n, n:], p=p)
+
+
+def _augmented_linearization(problem: Problem, trajectory: Trajectory, k: int) -> Linearization:
+    """`linearize` of a sensitivity-augmented problem with k parameters (the module docstring):
+    `jax.jacfwd` along (x_k, u_k) of Phi_k and of the quadrature of stop_gradient(l_s)' x."""
+    nbar = trajectory.n
+    n = nbar // (k + 1)
+
+    def running(t, xbar, u):  # l, and the k quadratures whose x-derivatives are dc/ds (an (n, k) S)
+        l, l_xbar = jax.value_and_grad(problem.cost.running, argnums=1)(t, xbar, u)
+        l_S = jax.lax.stop_gradient(l_xbar[n:].reshape(n, k))
+        return jnp.concatenate([l[None], l_S.T @ xbar[:n]])
+
+    def phi(i, x, s, u):
+        xbar_next, c = interval_flow(problem.dynamics, problem.solver, problem.substeps, problem.ts[i],
+                                     problem.ts[i + 1], jnp.concatenate([x, s]), u, problem.params, running)
+        return jnp.concatenate([xbar_next, c])
+
+    xs = trajectory.xs[:-1]
+    i = jnp.arange(xs.shape[0])
+    J_x, J_u = jax.vmap(jax.jacfwd(phi, argnums=(1, 3)))(i, xs[:, :n], xs[:, n:], trajectory.us[:-1])
+    A = J_x[:, :n]
+    A_S = jnp.einsum("kij,ab->kiajb", A, jnp.eye(k, dtype=A.dtype)).reshape(-1, n * k, n * k)
+    columns_S = jnp.concatenate([jnp.zeros((xs.shape[0], n, n * k), A.dtype), A_S], axis=1)
+    q_S = jnp.swapaxes(J_x[:, nbar + 1:], 1, 2).reshape(-1, n * k)
+    return Linearization(A=jnp.concatenate([J_x[:, :nbar], columns_S], axis=2), B=J_u[:, :nbar],
+                         q=jnp.concatenate([J_x[:, nbar], q_S], axis=1), r=J_u[:, nbar],
+                         p=jax.grad(problem.cost.terminal)(trajectory.xs[-1]))
 
 
 def costate(lin: Linearization, gains=None) -> Float[Array, "N n"]:

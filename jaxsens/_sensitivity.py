@@ -24,6 +24,7 @@ from jax.flatten_util import ravel_pytree
 from ._cost import AbstractCost
 from ._misc import check_positive_semidefinite, check_square
 from ._problem import Problem
+from ._scalarize import Scalarized
 
 
 def _parameter_split(params, wrt):
@@ -50,6 +51,14 @@ def _parameter_split(params, wrt):
 def sensitivity_size(params, wrt=None) -> int:
     """k, the number of parameters that `augment_sensitivity(..., wrt)` differentiates by."""
     return _parameter_split(params, wrt)[0].shape[0]
+
+
+def augmented_parameter_count(dynamics, params) -> int | None:
+    """k, if `dynamics` is `augment_sensitivity`'s (or a `scalarize` of it, which computes the
+    same values): the linearization then knows its blocks (`_linearize`). None otherwise."""
+    while isinstance(dynamics, Scalarized):
+        dynamics = dynamics.fn
+    return sensitivity_size(params, dynamics.wrt) if isinstance(dynamics, AugmentedDynamics) else None
 
 
 def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":

@@ -91,6 +91,29 @@ def test_augmented_jacobian_equals_paper_blocks():
     np.testing.assert_allclose(Bbar, B_paper, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("scalarized", [False, True])
+def test_augmented_linearization_equals_the_full_jacobian(scalarized):
+    """`linearize` of a sensitivity-augmented problem takes the s-columns of Abar as A (x) I_k
+    and dc/ds from a quadrature along x only: the same as `jax.jacfwd` along every direction
+    (two parameters, so the Kronecker order matters; two steps per interval; a full W_S)."""
+    from jaxsens._linearize import jacobian_linearization, linearize
+
+    params = jax.tree.map(jnp.asarray, UNICYCLE_PARAMS)
+    cost = js.QuadraticCost(np.diag([1.0, 2.0, 0.5, 0.1]), np.diag([0.1, 0.2]), np.eye(4),
+                            x_ref=lambda t: jnp.array([t, jnp.sin(t), 0.0, 1.0]))
+    nominal = js.Problem(unicycle, cost, jnp.array([0.0, 0.0, 0.1, 1.0]), TS, params, substeps=2)
+    G = jax.random.normal(jax.random.PRNGKey(2), (8, 8))
+    problem = js.with_sensitivity(nominal, G @ G.T / 8, terminal_weight=0.5, wrt=lambda p: p["drag"])
+    if scalarized:
+        problem = eqx.tree_at(lambda p: p.dynamics, problem, js.scalarize(problem.dynamics))
+    trajectory = problem.simulate(jnp.stack([jnp.sin(TS), 0.5 * jnp.cos(2 * TS)], axis=-1))
+    assert np.max(np.abs(trajectory.xs[:, 4:])) > 0.1  # a sensitivity that is not small
+    lin, full = linearize(problem, trajectory), jacobian_linearization(problem, trajectory)
+    for name in ("A", "B", "q", "r", "p"):
+        got, want = getattr(lin, name), getattr(full, name)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(want))), err_msg=name)
+
+
 def test_with_sensitivity_pads_state_and_cost():
     from systems import pendulum_problem
 
