@@ -19,11 +19,13 @@ and the affine recursion (s_{N-1} = p), linear in the data,
 
     h_u = r + B' (s + P e),   kappa = -H_uu^{-1} h_u,   s <- q + A' (s + P e) + K' h_u
 
-(H_ux' kappa = K' h_u, as H_uu is symmetric), are separate passes (`riccati`, `affine`), so
-that the map from the data to (z, v) is linear in the eyes of JAX too, and can be transposed
-for reverse-mode implicit differentiation. The affine pass takes K and H_uu from the Riccati
-pass rather than forming B' P B and B' P A again (the vehicle's 16-state LQ solve: 7.4 against
-9.5 ms, `benchmarks/README.md`, section 5).
+(H_ux' kappa = K' h_u, as H_uu is symmetric) run in one backward pass (`lq_solve`; `riccati`
+alone for gains). The affine recursion's operations are linear in the data and use the Riccati
+recursion's values, so JAX's partial evaluation separates the two and transposes the affine part
+for reverse-mode implicit differentiation, as long as the gain and the feedforward are solved
+apart (one solve of the joint [H_ux, h_u] defeats that separation). One pass instead of two
+(the second reusing the first's K and H_uu) made the vehicle's 16-state LQ solve 8.7-8.9 ->
+7.2 ms (`benchmarks/README.md`, section 5).
 H_uu is factored by Cholesky (positive definite exactly when the LQ problem is convex in v along
 the recursion; a failed factor is reported, not hidden). With q = r = p = 0 and
 W = blkdiag(Q dt, R dt), W_P = P this is the time-varying LQR of `tvlqr`.
@@ -47,53 +49,47 @@ class LQSolution(eqx.Module):
     ok: Bool[Array, ""]
 
 
-def _stage_hessians(A, B, W, P):
+def _riccati_step(A, B, W, P):
+    """One stage of the Riccati recursion from P = P_{k+1}: `(K, P_k, H_uu, ok)`."""
     n = A.shape[-1]
     PB = P @ B
     H_uu = W[n:, n:] + B.T @ PB
-    return 0.5 * (H_uu + H_uu.T), W[n:, :n] + PB.T @ A
+    H_uu = 0.5 * (H_uu + H_uu.T)
+    H_ux = W[n:, :n] + PB.T @ A
+    sol, ok = cholesky_solve(H_uu, H_ux)
+    K = -sol
+    P_prev = W[:n, :n] + A.T @ P @ A + H_ux.T @ K
+    return K, 0.5 * (P_prev + P_prev.T), H_uu, ok
 
 
 def riccati(A, B, W, WP):
     """The Riccati recursion of the module docstring.
 
-    **Returns:** `(K, P_next, H_uu, ok)`: the gains K_k, the cost-to-go Hessians P_{k+1} and
-    the control Hessians H_uu that each stage used, and whether every H_uu was positive definite.
+    **Returns:** `(K, ok)`: the gains K_k, and whether every H_uu was positive definite.
     """
-    n = A.shape[-1]
-
     def back(P, stage):
-        A, B, W = stage
-        H_uu, H_ux = _stage_hessians(A, B, W, P)
-        sol, ok = cholesky_solve(H_uu, H_ux)
-        K = -sol
-        P_prev = W[:n, :n] + A.T @ P @ A + H_ux.T @ K
-        return 0.5 * (P_prev + P_prev.T), (K, P, H_uu, ok)
+        K, P_prev, _, ok = _riccati_step(*stage, P)
+        return P_prev, (K, ok)
 
-    _, (K, P_next, H_uu, ok) = jax.lax.scan(back, WP, (A, B, W), reverse=True)
-    return K, P_next, H_uu, jnp.all(ok)
-
-
-def affine(A, B, K, P_next, H_uu, q, r, p, e):
-    """The affine recursion of the module docstring, with the Riccati pass's K, P_{k+1} and
-    H_uu: the feedforward terms kappa_k."""
-
-    def back(s, stage):
-        A, B, K, P, H_uu, q, r, e = stage
-        s_e = s + P @ e
-        h_u = r + B.T @ s_e
-        return q + A.T @ s_e + K.T @ h_u, -cholesky_solve(H_uu, h_u)[0]
-
-    _, kappa = jax.lax.scan(back, p, (A, B, K, P_next, H_uu, q, r, e), reverse=True)
-    return kappa
+    _, (K, ok) = jax.lax.scan(back, WP, (A, B, W), reverse=True)
+    return K, jnp.all(ok)
 
 
 def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:
     """Solve the discrete LQ problem of the module docstring (backward passes, forward z)."""
     e = jnp.zeros(A.shape[:-1], A.dtype) if e is None else e
     z0 = jnp.zeros_like(p) if z0 is None else z0
-    K, P_next, H_uu, ok = riccati(A, B, W, WP)
-    kappa = affine(A, B, K, P_next, H_uu, q, r, p, e)
+
+    def back(carry, stage):
+        P, s = carry
+        A, B, W, q, r, e = stage
+        s_e = s + P @ e
+        h_u = r + B.T @ s_e
+        K, P_prev, H_uu, ok = _riccati_step(A, B, W, P)
+        kappa = -cholesky_solve(H_uu, h_u)[0]
+        return (P_prev, q + A.T @ s_e + K.T @ h_u), (K, kappa, ok)
+
+    _, (K, kappa, ok) = jax.lax.scan(back, (WP, p), (A, B, W, q, r, e), reverse=True)
 
     def forward(z, stage):
         A, B, K, kappa, e = stage
@@ -101,4 +97,4 @@ def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:
         return A @ z + B @ v + e, (z, v)
 
     zN, (z, v) = jax.lax.scan(forward, z0, (A, B, K, kappa, e))
-    return LQSolution(K=K, kappa=kappa, z=jnp.concatenate([z, zN[None]]), v=v, ok=ok)
+    return LQSolution(K=K, kappa=kappa, z=jnp.concatenate([z, zN[None]]), v=v, ok=jnp.all(ok))
