@@ -17,28 +17,33 @@ from ._integrate import interval_flow
 from ._trajectory import Trajectory
 
 
-def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, running=None):
+def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, running=None, *,
+                state_as_tuple=False):
     """Simulate u_k = mu_k + gains_k (alpha_k - x_k) on the grid `ts`.
+
+    `state_as_tuple`: carry the state through the loop as a tuple of its n components instead
+    of one array. Under `jax.vmap` (a sweep of rollouts, `rollout`) each component is then a
+    contiguous batch, where an (B, n) array made every evaluation of the dynamics read and
+    write strided columns: 1000 rollouts of the vehicle ran 1.2-1.4x faster. Unbatched (PRONTO's
+    projections) the array is faster: the vehicle's 16-state projection took 4.8 against 9.6
+    ms alone, and the BFGS sensitivity solve 1.03-1.06x less time (`benchmarks/README.md`,
+    section 5, twenty-first and twenty-second sessions).
 
     **Returns:** `(trajectory, c)`: the feasible `Trajectory` and the running cost of each
     interval (zeros if `running` is None).
     """
+    split, join = (tuple, jnp.stack) if state_as_tuple else (lambda x: x, lambda x: x)
 
-    # The loop carries the state as a tuple of its n components, not as one array: under
-    # `jax.vmap` (a sweep of rollouts) each component is then a contiguous batch, where an
-    # (B, n) carry made every evaluation of the dynamics read and write strided columns.
-    # 1000 rollouts of the vehicle ran 1.2-1.4x faster; PRONTO's projections, unbatched, the
-    # same (`benchmarks/README.md`, section 5, twenty-first session).
     def step(x, stage):
         t0, t1, a, m, K = stage
-        x = jnp.stack(x)
+        x = join(x)
         u = m + K @ (a - x)
         x_next, c = interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running)
-        return tuple(x_next), (x, u, c)
+        return split(x_next), (x, u, c)
 
     stages = (ts[:-1], ts[1:], alpha[:-1], mu[:-1], gains[:-1])
-    x_last, (xs, us, c) = jax.lax.scan(step, tuple(x0), stages)
-    xs = jnp.concatenate([xs, jnp.stack(x_last)[None]])
+    x_last, (xs, us, c) = jax.lax.scan(step, split(x0), stages)
+    xs = jnp.concatenate([xs, join(x_last)[None]])
     us = jnp.concatenate([us, us[-1:]])
     return Trajectory(ts, xs, us), c
 

@@ -57,7 +57,7 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
     if x0.shape != (n,):
         raise ValueError(f"`x0` must have shape ({n},) like the trajectory's states, got {x0.shape}.")
     simulated, _ = closed_loop(dynamics, solver, substeps, trajectory.ts, x0,
-                               trajectory.xs, trajectory.us, gains, params)
+                               trajectory.xs, trajectory.us, gains, params, state_as_tuple=True)
     return simulated
 
 
