@@ -91,7 +91,9 @@ def linearize(problem: Problem, trajectory: Trajectory) -> Linearization:
     """A_k, B_k and the cost gradients along `trajectory`, from `jax.jacfwd` of Phi_k (for a
     sensitivity-augmented problem, along (x_k, u_k) only: see the module docstring)."""
     k = augmented_parameter_count(problem.dynamics, problem.params)
-    return jacobian_linearization(problem, trajectory) if k is None else _augmented_linearization(problem, trajectory, k)
+    if k is None:
+        return jacobian_linearization(problem, trajectory)
+    return _augmented_linearization(problem, trajectory, k)
 
 
 def jacobian_linearization(problem: Problem, trajectory: Trajectory) -> Linearization:

@@ -6,7 +6,8 @@ The sensitivity S = dx/dp of the trajectory to the parameters p solves the varia
 
 and the augmented state xbar = [x, vec(S)] has the dynamics fbar = [f; f_x S + f_p]. Its
 linearization (the paper's blocks (10)-(13), which hold second derivatives of f) is simply
-`jax.jacfwd` of fbar, so PRONTO runs unchanged on the augmented problem with the cost
+`jax.jacfwd` of fbar (the discrete one that PRONTO uses takes its S-columns from the known
+blocks, `_linearize`), so PRONTO runs unchanged on the augmented problem with the cost
 Qbar = blkdiag(Q, W_S), Pbar = blkdiag(P, W_S,T): it trades tracking for a trajectory whose
 sensitivity to p is small.
 
