@@ -93,7 +93,7 @@ def linearize(problem: Problem, trajectory: Trajectory) -> Linearization:
     k = augmented_parameter_count(problem.dynamics, problem.params)
     if k is None:
         return jacobian_linearization(problem, trajectory)
-    return _augmented_linearization(problem, trajectory, k)
+    return _augmented_linearization(problem, trajectory, k=k)
 
 
 def jacobian_linearization(problem: Problem, trajectory: Trajectory) -> Linearization:
@@ -107,9 +107,13 @@ def jacobian_linearization(problem: Problem, trajectory: Trajectory) -> Lineariz
     return Linearization(A=J[:, :n, :n], B=J[:, :n, n:], q=J[:, n, :n], r=J[:, n, n:], p=p)
 
 
-def _augmented_linearization(problem: Problem, trajectory: Trajectory, k: int) -> Linearization:
+@eqx.filter_custom_jvp
+def _augmented_linearization(problem: Problem, trajectory: Trajectory, *, k: int) -> Linearization:
     """`linearize` of a sensitivity-augmented problem with k parameters (the module docstring):
-    `jax.jacfwd` along (x_k, u_k) of Phi_k and of the quadrature of stop_gradient(l_s)' x."""
+    `jax.jacfwd` along (x_k, u_k) of Phi_k and of the quadrature of stop_gradient(l_s)' x.
+    Differentiated from outside (`UnrolledAdjoint`, derivatives of `tvlqr`), it takes the
+    derivative of `jacobian_linearization`, the same function: the stop_gradient that its own
+    `jax.jacfwd` needs would stop those derivatives too (dc/ds's tangent came out wrong)."""
     nbar = trajectory.n
     n = nbar // (k + 1)
 
@@ -133,6 +137,12 @@ def _augmented_linearization(problem: Problem, trajectory: Trajectory, k: int) -
     return Linearization(A=jnp.concatenate([J_x[:, :nbar], columns_S], axis=2), B=J_u[:, :nbar],
                          q=jnp.concatenate([J_x[:, nbar], q_S], axis=1), r=J_u[:, nbar],
                          p=jax.grad(problem.cost.terminal)(trajectory.xs[-1]))
+
+
+@_augmented_linearization.def_jvp
+def _augmented_linearization_jvp(primals, tangents, *, k):
+    _, tangent = eqx.filter_jvp(jacobian_linearization, primals, tangents)
+    return _augmented_linearization(*primals, k=k), tangent
 
 
 def costate(lin: Linearization, gains=None) -> Float[Array, "N n"]:

@@ -95,7 +95,8 @@ def test_augmented_jacobian_equals_paper_blocks():
 def test_augmented_linearization_equals_the_full_jacobian(scalarized):
     """`linearize` of a sensitivity-augmented problem takes the s-columns of Abar as A (x) I_k
     and dc/ds from a quadrature along x only: the same as `jax.jacfwd` along every direction
-    (two parameters, so the Kronecker order matters; two steps per interval; a full W_S)."""
+    (two parameters, so the Kronecker order matters; two steps per interval; a full W_S), and
+    the same derivatives (the quadrature's stop_gradient must not stop them)."""
     from jaxsens._linearize import jacobian_linearization, linearize
 
     params = jax.tree.map(jnp.asarray, UNICYCLE_PARAMS)
@@ -112,6 +113,22 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
     for name in ("A", "B", "q", "r", "p"):
         got, want = getattr(lin, name), getattr(full, name)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(want))), err_msg=name)
+
+    if scalarized:  # the derivatives below follow the same rule; scalarized, they only take longer to build
+        return
+
+    def scalar(fn, xs, drag):  # of every entry of the linearization, for derivatives in both modes
+        p = eqx.tree_at(lambda p: p.params["drag"], problem, drag)
+        lin = fn(p, js.Trajectory(TS, xs, trajectory.us))
+        return sum(jnp.sum(jnp.sin(getattr(lin, name))) for name in ("A", "B", "q", "r", "p"))
+
+    args = (trajectory.xs, problem.params["drag"])
+    tangents = jax.tree.map(lambda a: jax.random.normal(jax.random.PRNGKey(3), jnp.shape(a)), args)
+    fns = (linearize, jacobian_linearization)
+    grads = [jax.grad(lambda *a: scalar(fn, *a), argnums=(0, 1))(*args) for fn in fns]
+    jvps = [jax.jvp(lambda *a: scalar(fn, *a), args, tangents)[1] for fn in fns]
+    for got, want in zip(jax.tree.leaves(grads[0]) + [jvps[0]], jax.tree.leaves(grads[1]) + [jvps[1]]):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(want))))
 
 
 def test_with_sensitivity_pads_state_and_cost():
