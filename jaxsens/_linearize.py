@@ -23,7 +23,9 @@ the quadrature's stage weights), the x-derivative of the quadrature of
 stop_gradient(l_s)' x, which the same Jacobian carries as k more outputs. So `jax.jacfwd`
 runs along the n + m directions of (x_k, u_k) instead of n (k + 1) + m: on the vehicle's
 sensitivity problem 10 instead of 18, and a linearization took 19.1 instead of 23.7 ms, to
-the same values up to rounding (`benchmarks/README.md`, section 5).
+the same values up to rounding (`benchmarks/README.md`, section 5). Derivatives of it taken
+from outside (through the solver's iterations, `UnrolledAdjoint`) are those of the full
+`jax.jacfwd`, by a custom JVP rule: the quadrature's stop_gradient would stop them too.
 
 The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weights W_k on
 (z_k, v_k) and W_P on z_{N-1}:
