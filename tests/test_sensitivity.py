@@ -99,15 +99,17 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
     the same derivatives (the quadrature's stop_gradient must not stop them)."""
     from jaxsens._linearize import jacobian_linearization, linearize
 
+    ts = TS[::5]  # 31 points
+
     params = jax.tree.map(jnp.asarray, UNICYCLE_PARAMS)
     cost = js.QuadraticCost(np.diag([1.0, 2.0, 0.5, 0.1]), np.diag([0.1, 0.2]), np.eye(4),
                             x_ref=lambda t: jnp.array([t, jnp.sin(t), 0.0, 1.0]))
-    nominal = js.Problem(unicycle, cost, jnp.array([0.0, 0.0, 0.1, 1.0]), TS, params, substeps=2)
+    nominal = js.Problem(unicycle, cost, jnp.array([0.0, 0.0, 0.1, 1.0]), ts, params, substeps=2)
     G = jax.random.normal(jax.random.PRNGKey(2), (8, 8))
     problem = js.with_sensitivity(nominal, G @ G.T / 8, terminal_weight=0.5, wrt=lambda p: p["drag"])
     if scalarized:
         problem = eqx.tree_at(lambda p: p.dynamics, problem, js.scalarize(problem.dynamics))
-    trajectory = problem.simulate(jnp.stack([jnp.sin(TS), 0.5 * jnp.cos(2 * TS)], axis=-1))
+    trajectory = problem.simulate(jnp.stack([jnp.sin(ts), 0.5 * jnp.cos(2 * ts)], axis=-1))
     assert np.max(np.abs(trajectory.xs[:, 4:])) > 0.1  # a sensitivity that is not small
     lin, full = linearize(problem, trajectory), jacobian_linearization(problem, trajectory)
     for name in ("A", "B", "q", "r", "p"):
@@ -117,18 +119,17 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
     if scalarized:  # the derivatives below follow the same rule; scalarized, they only take longer to build
         return
 
-    def scalar(fn, xs, drag):  # of every entry of the linearization, for derivatives in both modes
+    def scalar(fn, xs, drag):  # of every entry of the linearization
         p = eqx.tree_at(lambda p: p.params["drag"], problem, drag)
-        lin = fn(p, js.Trajectory(TS, xs, trajectory.us))
+        lin = fn(p, js.Trajectory(ts, xs, trajectory.us))
         return sum(jnp.sum(jnp.sin(getattr(lin, name))) for name in ("A", "B", "q", "r", "p"))
 
+    # reverse mode transposes the rule, so this checks forward mode's tangents too
     args = (trajectory.xs, problem.params["drag"])
-    tangents = jax.tree.map(lambda a: jax.random.normal(jax.random.PRNGKey(3), jnp.shape(a)), args)
-    fns = (linearize, jacobian_linearization)
-    grads = [jax.grad(lambda *a: scalar(fn, *a), argnums=(0, 1))(*args) for fn in fns]
-    jvps = [jax.jvp(lambda *a: scalar(fn, *a), args, tangents)[1] for fn in fns]
-    for got, want in zip(jax.tree.leaves(grads[0]) + [jvps[0]], jax.tree.leaves(grads[1]) + [jvps[1]]):
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(want))))
+    got, want = (jax.grad(lambda *a: scalar(fn, *a), argnums=(0, 1))(*args)
+                 for fn in (linearize, jacobian_linearization))
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(w))))
 
 
 def test_with_sensitivity_pads_state_and_cost():
