@@ -228,7 +228,7 @@ def _regulator_gains(problem, trajectory, lin, regulator):
         return tvlqr(problem.dynamics, trajectory, regulator.Q, regulator.R, regulator.P,
                      problem.params, method="continuous")
     W, WP = regulator.weights(problem, trajectory)
-    K = riccati(lin.A, lin.B, W, WP)[0]
+    K = riccati(lin.A, lin.B, W, WP)
     return -jnp.concatenate([K, K[-1:]])
 
 

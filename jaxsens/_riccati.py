@@ -65,14 +65,15 @@ def _riccati_step(A, B, W, P):
 def riccati(A, B, W, WP):
     """The Riccati recursion of the module docstring.
 
-    **Returns:** `(K, ok)`: the gains K_k, and whether every H_uu was positive definite.
+    **Returns:** the gains K_k (not finite from a stage whose H_uu is not positive definite:
+    its callers check the gains).
     """
     def back(P, stage):
-        K, P_prev, _, ok = _riccati_step(*stage, P)
-        return P_prev, (K, ok)
+        K, P_prev, _, _ = _riccati_step(*stage, P)
+        return P_prev, K
 
-    _, (K, ok) = jax.lax.scan(back, WP, (A, B, W), reverse=True)
-    return K, jnp.all(ok)
+    _, K = jax.lax.scan(back, WP, (A, B, W), reverse=True)
+    return K
 
 
 def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:

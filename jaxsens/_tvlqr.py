@@ -77,7 +77,7 @@ def tvlqr(
                           solver=solver, substeps=substeps)
         lin = linearize(problem, trajectory)
         W, WP = metric_weights(problem, trajectory, "cost")
-        K = riccati(lin.A, lin.B, W, WP)[0]
+        K = riccati(lin.A, lin.B, W, WP)
         return -jnp.concatenate([K, K[-1:]])
     if method == "continuous":
         return _continuous(dynamics, trajectory, cost, params, rtol, atol)
