@@ -15,8 +15,9 @@ linspace(0.55, 1.75, 1000) and returns all the states (1000, 1001, 8):
   `jaxsens.scalarize(viv.dynamics)`, whose float64 sin and cos XLA computes by a scalar call per
   element;
 - `jaxsens.sweep, 2 devices`: the same rollouts through `jaxsens.sweep`, sharded over two host
-  devices (`--xla_force_host_platform_device_count=2`: one per core of this machine; XLA runs
-  a single vmapped call on one core; `compile_s` is its first call's time less `run_s`);
+  devices (`--xla_force_host_platform_device_count=2`: one per core of this machine; a single
+  vmapped call gains little from the second core, `benchmarks/README.md` section 7;
+  `compile_s` is its first call's time less `run_s`);
 - `numpy batched`, `numpy loop`, `scipy solve_ivp`: see `numpy_viv.py` (the per-rollout ones
   time the 5 reference rollouts and extrapolate to 1000: `extrapolated_from`).
 
