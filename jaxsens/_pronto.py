@@ -363,8 +363,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         trajectory = jax.tree.map(lambda a, b: jnp.where(take, a, b), found.trajectory, s.trajectory)
         cost = jnp.where(take, found.cost, s.cost)
         result = RESULTS.where(converged | take, RESULTS.successful, RESULTS.line_search_failed)
-        result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
         result = RESULTS.where(jnp.isfinite(dh) & (take | ~first_pass), result, RESULTS.nonfinite)
+        # after the check of dh, which a failed factor's nans make non-finite too
+        result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
         # a regulator whose recursion broke down on a finite linearization (a bad R under jit)
         finite = lambda *arrays: jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in arrays]))
         result = RESULTS.where(finite(lin.A, lin.B) & ~finite(gains), RESULTS.riccati_failed, result)

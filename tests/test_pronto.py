@@ -263,12 +263,17 @@ def test_nan_and_blowup_give_result_codes(problem):
     with pytest.raises(ValueError, match="`guess` holds nan"):
         js.pronto(problem, jnp.zeros((201, 1)).at[3].set(jnp.nan))
 
-    def with_R(r):
+    def with_R(r, regulator=None):
         cost = eqx.tree_at(lambda c: c.R, problem.cost, r * jnp.eye(1))
         return js.pronto(eqx.tree_at(lambda p: p.cost, problem, cost), jnp.zeros((201, 1)), max_steps=3,
-                         throw=False)
+                         throw=False, regulator=regulator)
 
     assert list(jax.vmap(with_R)(jnp.array([0.01, -0.01])).status) == ["pronto_max_steps_reached", "riccati_failed"]
+    # with a regulator of its own only the descent direction's recursion breaks down (its
+    # nans made the result "nonfinite" before)
+    regulator = js.Regulator(np.diag([1.0, 0.1]), np.array([[0.01]]))
+    statuses = jax.vmap(lambda r: with_R(r, regulator))(jnp.array([0.01, -0.5])).status
+    assert list(statuses) == ["pronto_max_steps_reached", "riccati_failed"]
 
 
 def test_max_steps_is_reported(problem):
