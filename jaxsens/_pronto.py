@@ -76,6 +76,10 @@ class Regulator(eqx.Module):
         if self.P is not None and self.Q is None:
             raise ValueError("`Regulator(P=...)` goes with explicit `Q` and `R` (without them the cost's curvature is used).")
         if self.Q is not None:
+            check_square("Regulator(Q=...)", self.Q)
+            check_square("Regulator(R=...)", self.R)
+            if self.P is not None:
+                check_square("Regulator(P=...)", self.P, jnp.shape(self.Q)[0])
             check_positive_definite("Regulator(R=...)", self.R)
             check_positive_semidefinite("Regulator(Q=...)", self.Q)
             if self.P is not None:
@@ -92,8 +96,9 @@ class Regulator(eqx.Module):
         """The regulator's LQ weights (W_k on (x, u), W_P) along `trajectory`."""
         if self.Q is None:
             return metric_weights(problem, trajectory, "cost")
-        Q, R = jnp.asarray(self.Q), jnp.asarray(self.R)
-        P = jnp.zeros_like(Q) if self.P is None else jnp.asarray(self.P)
+        dtype = trajectory.xs.dtype  # integer or other-precision weights join the problem's dtype
+        Q, R = jnp.asarray(self.Q, dtype), jnp.asarray(self.R, dtype)
+        P = jnp.zeros_like(Q) if self.P is None else jnp.asarray(self.P, dtype)
         dt = jnp.diff(trajectory.ts)[:, None, None]
         return dt * jsl.block_diag(Q, R), P
 

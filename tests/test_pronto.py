@@ -160,6 +160,9 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.Armijo(max_backtracks=-1), "max_backtracks"),
         (lambda: js.Armijo(max_step=0.5), "max_step"),
         (lambda: js.Regulator(Q=np.eye(2), R=-np.eye(1)), r"Regulator\(R"),
+        (lambda: js.Regulator(Q=np.eye(2), R=np.array([0.1])), r"Regulator\(R"),
+        (lambda: js.Regulator(Q=np.ones((2, 3)), R=np.eye(1)), r"Regulator\(Q"),
+        (lambda: js.Regulator(Q=np.eye(2), R=np.eye(1), P=np.eye(3)), r"Regulator\(P"),
         (lambda: js.pronto(problem, guess, regulator=js.Regulator(Q=np.eye(3), R=np.eye(1))), r"Regulator\(Q"),
         (lambda: js.pronto(problem, guess, tol=-1.0), "tol"),
         (lambda: js.pronto(problem, guess, order=2, first_order_steps=-1), "first_order_steps"),
@@ -232,6 +235,14 @@ def test_inputs_take_the_problem_dtype(problem):
                      jnp.zeros(2, jnp.float32), problem.ts.astype(jnp.float32), {"g": 9.81, "c": 0.1})
     with pytest.raises(ValueError, match="running"):
         js.pronto(f32, jnp.zeros((201, 1)))
+    # an integer x0 of a rollout and integer regulator weights join the problem's dtype (the
+    # rollout's state stood still, and the regulator's recursion failed to trace)
+    tr = problem.simulate(jnp.zeros((201, 1)))
+    np.testing.assert_array_equal(js.rollout(pendulum, tr, None, problem.params, x0=[1, 0]).xs,
+                                  js.rollout(pendulum, tr, None, problem.params, x0=jnp.array([1.0, 0.0])).xs)
+    solve = lambda Q, R: js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False,
+                                   regulator=js.Regulator(Q, R)).trajectory.xs
+    np.testing.assert_array_equal(solve(np.diag([1, 1]), np.array([[1]])), solve(np.eye(2), np.eye(1)))
 
 
 def test_constant_reference_and_clamped_evaluation(problem):
