@@ -20,7 +20,10 @@ lambda): one `jax.jvp`. The tangent is linear in the data, so JAX transposes it 
 mode: `jax.grad`, `jax.jacfwd` and `jax.vjp` of any function of the `Solution` all work, at
 the cost of one LQ solve per direction (no iterations are stored). It is the derivative of
 the local minimum that was found: exact up to the solve's tolerance if it converged, and
-meaningless if it did not (check `Solution.result`).
+meaningless if it did not (check `Solution.result`). Its Riccati recursion needs W_k positive
+definite along it, as at a minimum that the second-order conditions confirm; at a stationary
+point where they fail (a saddle, where a first-order or BFGS solve can stop) the derivatives
+come out nan.
 """
 
 import abc

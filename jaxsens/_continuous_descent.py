@@ -76,10 +76,10 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
     def law(t, z):
         d = data(t)
         K, kappa, ok = feedback(d, *back.evaluate(t))
-        return d, K @ z + kappa, K, kappa, ok
+        return d, K @ z + kappa, ok
 
     def forward(t, z, args):
-        (A, B, *_), v, *_ = law(t, z)
+        (A, B, *_), v, _ = law(t, z)
         return A @ z + B @ v
 
     fwd = diffrax.diffeqsolve(
@@ -88,6 +88,6 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
         max_steps=max_steps, throw=False,
     )
     z = fwd.ys
-    _, v, K, kappa, ok = jax.vmap(law)(ts[:-1], z[:-1])
+    _, v, ok = jax.vmap(law)(ts[:-1], z[:-1])
     ok = jnp.all(ok) & (back.result == diffrax.RESULTS.successful) & (fwd.result == diffrax.RESULTS.successful)
-    return LQSolution(K=K, kappa=kappa, z=z, v=v, ok=ok)
+    return LQSolution(z=z, v=v, ok=ok)

@@ -18,9 +18,10 @@ same stage's derivative for x, so S_{k+1} = A_k S_k + (terms without S_k) and
     Abar_k = [[A_k, 0], [d s_{k+1}/d x_k, A_k (x) I_k]]
 
 (the paper's blocks (10)-(13); (x) the Kronecker product, for row-major vec), B_k and
-d s_{k+1}/d x_k as in general. The s-part of q_k is dc_k/ds_k = sum_i w_i X_i' l_s(i) (w_i
-the quadrature's stage weights), the x-derivative of the quadrature of
-stop_gradient(l_s)' x, which the same Jacobian carries as k more outputs. So `jax.jacfwd`
+d s_{k+1}/d x_k as in general. The s-part of q_k is dc_k/ds_k = sum_i w_i (X_i (x) I_k)' l_s(i)
+= vec(sum_i w_i X_i' L_S(i)), with L_S(i) the stage's l_s reshaped to (n, k) and w_i the
+quadrature's stage weights (the step included): the x-derivative of the quadrature of
+stop_gradient(L_S)' x, which the same Jacobian carries as k more outputs. So `jax.jacfwd`
 runs along the n + m directions of (x_k, u_k) instead of n (k + 1) + m: on the vehicle's
 sensitivity problem 10 instead of 18, and a linearization took 19.1 instead of 23.7 ms, to
 the same values up to rounding (`benchmarks/README.md`, section 5). Derivatives of it taken

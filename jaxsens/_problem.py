@@ -122,11 +122,10 @@ class Problem(eqx.Module):
         if terminal.shape != ():
             raise ValueError(f"the cost's `terminal(x)` returned shape {terminal.shape}; it must return a scalar.")
 
-    def interval(self, k, x, u, params=None):
+    def interval(self, k, x, u):
         """(x_{k+1}, c_k) = Phi_k(x, u): the state and running cost over interval k."""
-        params = self.params if params is None else params
         return interval_flow(
-            self.dynamics, self.solver, self.substeps, self.ts[k], self.ts[k + 1], x, u, params,
+            self.dynamics, self.solver, self.substeps, self.ts[k], self.ts[k + 1], x, u, self.params,
             running=self.cost.running,
         )
 

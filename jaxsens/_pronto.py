@@ -246,8 +246,7 @@ def _zero_descent(lin) -> LQSolution:
     """The zero direction: a line search along it projects the current curve."""
     K, n, m = lin.B.shape
     dtype = lin.A.dtype
-    return LQSolution(K=jnp.zeros((K, m, n), dtype), kappa=jnp.zeros((K, m), dtype),
-                      z=jnp.zeros((K + 1, n), dtype), v=jnp.zeros((K, m), dtype), ok=jnp.array(True))
+    return LQSolution(z=jnp.zeros((K + 1, n), dtype), v=jnp.zeros((K, m), dtype), ok=jnp.array(True))
 
 
 def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every, descent, regulator,

@@ -40,10 +40,9 @@ from ._linalg import cholesky_solve
 
 
 class LQSolution(eqx.Module):
-    """The solution v = K z + kappa of the discrete LQ problem, and its trajectory (z, v)."""
+    """The trajectory (z, v) that solves the discrete LQ problem, and whether every factor of
+    its Riccati recursion succeeded."""
 
-    K: Float[Array, "K m n"]
-    kappa: Float[Array, "K m"]
     z: Float[Array, "N n"]
     v: Float[Array, "K m"]
     ok: Bool[Array, ""]
@@ -98,4 +97,4 @@ def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:
         return A @ z + B @ v + e, (z, v)
 
     zN, (z, v) = jax.lax.scan(forward, z0, (A, B, K, kappa, e))
-    return LQSolution(K=K, kappa=kappa, z=jnp.concatenate([z, zN[None]]), v=v, ok=jnp.all(ok))
+    return LQSolution(z=jnp.concatenate([z, zN[None]]), v=v, ok=jnp.all(ok))
