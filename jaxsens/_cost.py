@@ -73,7 +73,7 @@ class QuadraticCost(AbstractCost):
       not refused) or a constant vector (n,); default zero.
     - `u_ref`: the desired control, likewise (a `Trajectory` gives its controls); default zero.
     - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
-      to its grid's last time.
+      to its grid's last time (replacing any other, as of a cost taken from another problem).
 
     **Raises:** `ValueError` if the weights are not square of matching sizes, R is not
     positive definite, Q or P not positive semidefinite, or a constant reference not of the

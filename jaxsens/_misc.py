@@ -49,5 +49,8 @@ def check_positive_semidefinite(name: str, M):
     if not is_concrete(M):
         return
     M = np.asarray(M)
-    if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -1e-12 * max(1.0, np.abs(M).max()):
+    # eigenvalues of a semidefinite matrix computed in M's precision: zero to a few eps |M|
+    eps = np.finfo(np.result_type(M.dtype, np.float32)).eps
+    tol = max(1e-12, 100 * M.shape[0] * eps) * max(1.0, np.abs(M).max())
+    if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -tol:
         raise ValueError(f"`{name}` must be symmetric positive semidefinite.")

@@ -15,6 +15,17 @@ from ._simulate import rollout
 from ._trajectory import Trajectory, check_grid
 
 
+def _with_final_time(cost, T):
+    """`cost` with every `QuadraticCost` in it (the cost itself, or a `SensitivityCost`'s base)
+    evaluating its terminal reference at the grid's last time T, also one taken from a problem
+    on another horizon (which kept that problem's end before)."""
+
+    def at_T(c):
+        return eqx.tree_at(lambda c: c.T, c, T, is_leaf=lambda x: x is None) if isinstance(c, QuadraticCost) else c
+
+    return jax.tree.map(at_T, cost, is_leaf=lambda x: isinstance(x, QuadraticCost))
+
+
 class Problem(eqx.Module):
     """An optimal control problem on a time grid.
 
@@ -58,8 +69,7 @@ class Problem(eqx.Module):
         if not jnp.issubdtype(dtype, jnp.inexact):  # integer states or times
             dtype = jnp.result_type(float)
         self.x0, self.ts = x0.astype(dtype), ts.astype(dtype)
-        if isinstance(cost, QuadraticCost) and cost.T is None:
-            cost = eqx.tree_at(lambda c: c.T, cost, self.ts[-1], is_leaf=lambda x: x is None)
+        cost = _with_final_time(cost, self.ts[-1])
         if not all(callable(getattr(cost, name, None)) for name in ("running", "terminal")):
             raise TypeError(f"`cost` must be a `QuadraticCost`, another `AbstractCost`, or an object with "
                             f"`running(t, x, u)` and `terminal(x)` methods; got {type(cost).__name__}.")
@@ -102,6 +112,9 @@ class Problem(eqx.Module):
             self.cost.check_references(self.ts[0], self.n, m)
         u = jnp.zeros(m, self.x0.dtype)
         out = jax.eval_shape(self.dynamics, self.ts[0], self.x0, u, self.params)
+        if not isinstance(out, jax.ShapeDtypeStruct):
+            raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
+                             f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one).")
         if out.shape != self.x0.shape:
             raise ValueError(
                 f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
@@ -109,6 +122,8 @@ class Problem(eqx.Module):
             )
         dtype = self.x0.dtype
         running = jax.eval_shape(self.cost.running, self.ts[0], self.x0, u)
+        if not isinstance(running, jax.ShapeDtypeStruct):
+            raise ValueError(f"the cost's `running(t, x, u)` must return a scalar array, got {type(running).__name__}.")
         for name, got in (("`dynamics(t, x, u, params)`", out), ("the cost's `running(t, x, u)`", running)):
             if got.dtype != dtype:
                 raise ValueError(
@@ -119,8 +134,9 @@ class Problem(eqx.Module):
         if running.shape != ():
             raise ValueError(f"the cost's `running(t, x, u)` returned shape {running.shape}; it must return a scalar.")
         terminal = jax.eval_shape(self.cost.terminal, self.x0)
-        if terminal.shape != ():
-            raise ValueError(f"the cost's `terminal(x)` returned shape {terminal.shape}; it must return a scalar.")
+        if not isinstance(terminal, jax.ShapeDtypeStruct) or terminal.shape != ():
+            raise ValueError(f"the cost's `terminal(x)` returned {jax.tree.map(lambda a: a.shape, terminal)}; "
+                             f"it must return a scalar.")
 
     def interval(self, k, x, u):
         """(x_{k+1}, c_k) = Phi_k(x, u): the state and running cost over interval k."""

@@ -40,7 +40,8 @@ _ELEMENTWISE = {
 # Calls whose body is evaluated in place (a custom_jvp rule is not kept; a custom_vjp call runs
 # whole, since its rule may be the only way to differentiate its body, e.g. a while loop).
 _INLINED = {"jit": "jaxpr", "pjit": "jaxpr", "closed_call": "call_jaxpr", "core_call": "call_jaxpr",
-            "custom_jvp_call": "call_jaxpr", "remat": "jaxpr", "checkpoint": "jaxpr"}
+            "call": "call_jaxpr", "custom_jvp_call": "call_jaxpr", "remat": "jaxpr", "remat2": "jaxpr",
+            "checkpoint": "jaxpr"}  # (each name as some JAX version calls it)
 
 
 def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":

@@ -36,7 +36,7 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
     - `trajectory`: the nominal (x*, u*) and its grid.
     - `gains`: K(t_k), shape (N, m, n); `None` is open loop (the feedforward u* alone).
     - `params`: the parameters to simulate with.
-    - `x0`: the initial state (default x*(t_0)), in the trajectory's dtype.
+    - `x0`: the initial state (default x*(t_0)), in the trajectory's floating-point dtype.
     - `state_mask`: a boolean or 0/1 vector (n,) of the states that are fed back (partial-state
       feedback: the gain's other columns are zeroed).
     - `solver`, `substeps`: the integration of each interval (default one step of RK4 with
@@ -53,7 +53,8 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
         if jnp.shape(state_mask) != (n,):
             raise ValueError(f"`state_mask` must have shape ({n},), got {jnp.shape(state_mask)}.")
         gains = gains * jnp.asarray(state_mask, gains.dtype)
-    x0 = trajectory.xs[0] if x0 is None else jnp.asarray(x0, trajectory.xs.dtype)
+    dtype = jnp.result_type(trajectory.xs.dtype, float)  # integer states simulate in floating point
+    x0 = jnp.asarray(trajectory.xs[0] if x0 is None else x0, dtype)
     if x0.shape != (n,):
         raise ValueError(f"`x0` must have shape ({n},) like the trajectory's states, got {x0.shape}.")
     simulated, _ = closed_loop(dynamics, solver, substeps, trajectory.ts, x0,

@@ -40,7 +40,7 @@ def same_grid(ts, other) -> bool:
     a, b = np.asarray(ts), np.asarray(other)
     if a.shape[-1:] != b.shape[-1:]:
         return False
-    eps = max(np.finfo(a.dtype).eps, np.finfo(b.dtype).eps)
+    eps = max(np.finfo(np.result_type(d, np.float32)).eps for d in (a.dtype, b.dtype))  # integers: float64's
     return bool(np.all(np.abs(a - b) <= 64 * eps * np.max(np.abs(b))))
 
 

@@ -177,6 +177,8 @@ def test_bad_values_raise_named_errors(problem):
                                       problem.x0, problem.ts, problem.params), guess), "u_ref"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref="up"), "x_ref"),
         (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, x0=jnp.zeros(3)), "x0"),
+        (lambda: js.pronto(js.Problem(lambda t, x, u, p: [x[1], -x[0]], problem.cost, problem.x0, problem.ts,
+                                      problem.params), guess), "one array"),
         (lambda: js.l2_error(problem.simulate(guess), problem.simulate(guess), states=(5,)), "states"),
         (lambda: js.l2_error(problem.simulate(guess), js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "grid"),
         (lambda: js.augment_sensitivity(pendulum)(0.0, jnp.zeros(4), jnp.zeros(1), {"g": 9, "c": 0.1}), "floating point"),
@@ -243,6 +245,23 @@ def test_inputs_take_the_problem_dtype(problem):
     solve = lambda Q, R: js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False,
                                    regulator=js.Regulator(Q, R)).trajectory.xs
     np.testing.assert_array_equal(solve(np.diag([1, 1]), np.array([[1]])), solve(np.eye(2), np.eye(1)))
+    # a trajectory with integer states simulates and compares in floating point
+    ints = js.Trajectory(np.arange(201), np.tile([1, 0], (201, 1)), np.zeros((201, 1)))
+    floats = js.Trajectory(np.arange(201.0), np.tile([1.0, 0.0], (201, 1)), np.zeros((201, 1)))
+    np.testing.assert_array_equal(js.rollout(pendulum, ints, None, problem.params).xs,
+                                  js.rollout(pendulum, floats, None, problem.params).xs)
+    assert float(js.l2_error(ints, ints)) == 0.0
+    # float32 weights that are semidefinite to float32's rounding are accepted
+    v = np.random.default_rng(0).normal(size=(4, 2)).astype(np.float32)
+    js.QuadraticCost(v @ v.T, np.eye(1, dtype=np.float32), v @ v.T)
+    # the final time reaches a QuadraticCost inside a cost too (a SensitivityCost built by hand)
+    hand = js.SensitivityCost(base=js.QuadraticCost(np.eye(2), np.eye(1), np.eye(2)), weight=jnp.eye(2),
+                              terminal_weight=jnp.zeros((2, 2)), n=2)
+    augmented = js.Problem(js.augment_sensitivity(pendulum, wrt=lambda p: p["c"]), hand, jnp.zeros(4), problem.ts,
+                           problem.params)
+    assert float(augmented.cost.base.T) == float(problem.ts[-1])
+    # and to a cost taken from a problem on another horizon
+    assert float(js.Problem(pendulum, problem.cost, problem.x0, 2 * problem.ts, problem.params).cost.T) == 8.0
 
 
 def test_constant_reference_and_clamped_evaluation(problem):

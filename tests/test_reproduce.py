@@ -6,7 +6,10 @@ import pathlib
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+
+from jaxsens.experiments import paper
 
 
 @pytest.mark.slow
@@ -40,3 +43,11 @@ def test_reproduce_quick():
                 # a diverged element is flagged and carries no number
                 for E, bad in zip(case["E_position"], case["diverged"]):
                     assert (E is None) == bad
+
+
+def test_results_json_has_no_nan():
+    """Non-finite numbers, in arrays or in lists at any depth, are written as null (JSON has
+    no nan)."""
+    record = {"costs": [1.0, float("nan")], "sweep": np.array([[np.nan, 1.0], [np.inf, 2.0]]), "n": 3}
+    assert paper._jsonable(record) == {"costs": [1.0, None], "sweep": [[None, 1.0], [None, 2.0]], "n": 3}
+    json.dumps(paper._jsonable(record), allow_nan=False)

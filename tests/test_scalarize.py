@@ -50,6 +50,10 @@ def test_identity_and_zero_blocks_fold_away():
     assert not {"mul", "add", "dot_general"} & set(names), names
     for a, b in zip(jaxsens.scalarize(fn)(x, y), fn(x, y)):
         assert jnp.array_equal(a, b)
+    # inside a jit or a checkpoint too, which are evaluated in place
+    for wrap in (jax.jit, jax.checkpoint):
+        inner = wrap(lambda y: y * 0.0 + y * 1.0)
+        assert not {"mul", "add"} & set(_primitives(jaxsens.scalarize(inner), y)), wrap
 
 
 def test_repeated_operations_are_traced_once():

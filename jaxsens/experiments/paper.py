@@ -363,10 +363,16 @@ def summary_table(checked: dict) -> str:
 
 
 def _jsonable(x):
+    """`x` for `json.dump`: arrays as (nested) lists, and every non-finite float as None (JSON
+    has no nan)."""
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
     if isinstance(x, (np.ndarray, jax.Array)):
-        return [None if (isinstance(v, float) and not np.isfinite(v)) else v for v in np.asarray(x).tolist()]
+        return _jsonable(np.asarray(x).tolist())
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
     return x
 
 
