@@ -165,8 +165,9 @@ class Problem(eqx.Module):
 
         `pronto` compiles with `equinox.filter_jit`, which traces the array leaves of its
         arguments and treats the others as static, so the arithmetic on these parameters is
-        done once, while tracing (and by `scalarize` and XLA's constant folding), instead of
-        at every evaluation of the dynamics. On the vehicle's sensitivity problem (701
+        done once, while tracing or by XLA's constant folding (`scalarize` traces its
+        arguments, numbers too, so it does not fold them itself), instead of at every
+        evaluation of the dynamics. On the vehicle's sensitivity problem (701
         points) a linearization took 36 instead of 45 ms and the BFGS solve 1.2x less time,
         to the same iterates (`benchmarks/README.md`, section 5). The price: a solve compiles
         again for other parameter values (they are part of the program, as under
