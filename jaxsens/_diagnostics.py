@@ -18,6 +18,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._linearize import linearize
+from ._misc import is_concrete
 from ._pronto import _check_model, _descent, _dh_zeta, _regulator_and_search, _regulator_gains, _trial
 
 
@@ -34,11 +35,18 @@ class DescentProfile(eqx.Module):
 
 def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hessian="exact",
                     regulator=None, search=None) -> DescentProfile:
-    """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`.
+    """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`,
+    a feasible one (an iterate: `problem.simulate(us)` or a `Solution`'s), where phi(0) = h(xi).
 
     **Raises:** `ValueError` for an `order` other than 1 or 2, an unknown `hessian` or one other
-    than "exact" without `order=2`, and for `hessian="bfgs"`, whose model depends on the
-    iterates before (pass "exact" or "sampled")."""
+    than "exact" without `order=2`, for `hessian="bfgs"`, whose model depends on the iterates
+    before (pass "exact" or "sampled"), and for a concrete `trajectory` that its controls do
+    not produce (the curves would disagree at gamma = 0)."""
+    if is_concrete(trajectory):
+        fed = problem.simulate(trajectory.us).xs
+        if not jnp.allclose(fed, trajectory.xs, rtol=1e-8, atol=1e-8 * float(jnp.max(jnp.abs(fed)))):
+            raise ValueError("`trajectory` is not feasible (its controls, simulated from x0, give other "
+                             "states): pass `problem.simulate(trajectory.us)` or a `Solution`'s trajectory.")
     if hessian == "bfgs":
         raise ValueError("`descent_profile` evaluates one iterate's model, and `hessian='bfgs'` builds its "
                          "model from the iterates before: pass hessian='exact' or 'sampled'.")

@@ -193,6 +193,8 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), order=3), "order"),
         (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), hessian="sampled"), "order=2"),
         (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), search="armijo"), "search"),
+        (lambda: js.descent_profile(problem, js.Trajectory(problem.ts, jnp.zeros((201, 2)), jnp.ones((201, 1))),
+                                    jnp.array([0.5])), "feasible"),
         (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, substeps=1.5), "substeps"),
         (lambda: js.Problem(pendulum, "cost", problem.x0, problem.ts, problem.params), "cost"),
         (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver="rk4"), "solver"),
