@@ -81,7 +81,7 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
 
     array_form = dynamics_from(_array_terms)
     if not scalar_coordinates:
-        return array_form
+        return _with_arrays(array_form)
     scalar_form = dynamics_from(_scalar_terms)
 
     # Values from the array form, which evaluates faster on its own (the friction sweeps);
@@ -95,7 +95,19 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
     def _dynamics_jvp(primals, tangents):
         return jax.jvp(scalar_form, primals, tangents)
 
-    return dynamics
+    return _with_arrays(dynamics)
+
+
+def _with_arrays(dynamics):
+    """`dynamics` taking x and u as arrays, integer states as floating point (so lists and
+    integer states work too)."""
+
+    def with_arrays(t, x, u, params):
+        x, u = jnp.asarray(x), jnp.asarray(u)
+        x = x if jnp.issubdtype(x.dtype, jnp.inexact) else x.astype(jnp.result_type(float))
+        return dynamics(t, x, u, params)
+
+    return with_arrays
 
 
 def _array_terms(lagrangian, params, x):

@@ -86,6 +86,11 @@ def test_lagrangian_dynamics_refuses_bad_shapes():
             make()
     np.testing.assert_allclose(js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(1), 1),
                                [1, 1, np.sin(1), 1], rtol=1e-14)  # q0'' = dL/dq0
+    # a list, or integer states, in either form (they raised AttributeError and TypeError)
+    indexed = lambda q, qd, p: 0.5 * (qd[0] ** 2 + qd[1] ** 2) - jnp.cos(q[0])  # for both forms
+    for scalar_coordinates in (False, True):
+        f = js.lagrangian_dynamics(indexed, zeros, n_kinematic=1, scalar_coordinates=scalar_coordinates)
+        np.testing.assert_allclose(f(0.0, [1, 1, 1, 1], [1.0], 1), [1, 1, np.sin(1), 1], rtol=1e-14)
 
 
 def test_conservative_system_keeps_energy():
