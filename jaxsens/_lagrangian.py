@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from ._linalg import spd_solve
+from ._misc import floating
 
 
 def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coordinates: bool = False):
@@ -103,9 +104,8 @@ def _with_arrays(dynamics):
     integer states work too)."""
 
     def with_arrays(t, x, u, params):
-        x, u = jnp.asarray(x), jnp.asarray(u)
-        x = x if jnp.issubdtype(x.dtype, jnp.inexact) else x.astype(jnp.result_type(float))
-        return dynamics(t, x, u, params)
+        x = jnp.asarray(x)
+        return dynamics(t, x.astype(floating(x.dtype)), jnp.asarray(u), params)
 
     return with_arrays
 

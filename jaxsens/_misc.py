@@ -24,6 +24,12 @@ def is_concrete(*arrays) -> bool:
     return not any(isinstance(a, jax.core.Tracer) for a in jtu.tree_leaves(arrays))
 
 
+def floating(dtype):
+    """`dtype` if it is floating point (or complex), else JAX's default float: the dtype that
+    integer (or boolean) states, grids and weights are computed in."""
+    return dtype if jnp.issubdtype(dtype, jnp.inexact) else jnp.result_type(float)
+
+
 def check_square(name: str, M, dim: int | None = None):
     """Raise `ValueError` unless `M` is a square matrix (of size `dim`, if given)."""
     shape = jnp.shape(M)
@@ -50,7 +56,7 @@ def check_positive_semidefinite(name: str, M):
         return
     M = np.asarray(M)
     # eigenvalues of a semidefinite matrix computed in M's precision: zero to a few eps |M|
-    eps = np.finfo(np.result_type(M.dtype, np.float32)).eps
+    eps = np.finfo(floating(M.dtype)).eps
     tol = max(1e-12, 100 * M.shape[0] * eps) * max(1.0, np.abs(M).max())
     if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -tol:
         raise ValueError(f"`{name}` must be symmetric positive semidefinite.")

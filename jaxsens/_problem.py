@@ -10,7 +10,7 @@ from jaxtyping import Array, Float, PyTree
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import RK4, interval_flow
 from ._jit import jit
-from ._misc import as_pytree_callable, is_concrete
+from ._misc import as_pytree_callable, floating, is_concrete
 from ._simulate import rollout
 from ._trajectory import Trajectory, check_grid
 
@@ -18,7 +18,7 @@ from ._trajectory import Trajectory, check_grid
 def _with_final_time(cost, T):
     """`cost` with every `QuadraticCost` in it (the cost itself, or a `SensitivityCost`'s base)
     evaluating its terminal reference at the grid's last time T, also one taken from a problem
-    on another horizon (which kept that problem's end before)."""
+    on another horizon."""
 
     def at_T(c):
         return eqx.tree_at(lambda c: c.T, c, T, is_leaf=lambda x: x is None) if isinstance(c, QuadraticCost) else c
@@ -65,9 +65,7 @@ class Problem(eqx.Module):
     def __init__(self, dynamics, cost, x0, ts, params=None, *, solver=RK4(), substeps=1):
         self.dynamics = as_pytree_callable(dynamics)
         x0, ts = jnp.asarray(x0), jnp.asarray(ts)
-        dtype = jnp.promote_types(x0.dtype, ts.dtype)
-        if not jnp.issubdtype(dtype, jnp.inexact):  # integer states or times
-            dtype = jnp.result_type(float)
+        dtype = floating(jnp.promote_types(x0.dtype, ts.dtype))  # integer states or times: floats
         self.x0, self.ts = x0.astype(dtype), ts.astype(dtype)
         cost = _with_final_time(cost, self.ts[-1])
         if not all(callable(getattr(cost, name, None)) for name in ("running", "terminal")):

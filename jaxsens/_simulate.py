@@ -14,7 +14,7 @@ import numpy as np
 
 from ._integrate import RK4
 from ._jit import jit
-from ._misc import is_concrete
+from ._misc import floating, is_concrete
 from ._projection import closed_loop
 from ._trajectory import Trajectory, same_grid
 
@@ -53,8 +53,7 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
         if jnp.shape(state_mask) != (n,):
             raise ValueError(f"`state_mask` must have shape ({n},), got {jnp.shape(state_mask)}.")
         gains = gains * jnp.asarray(state_mask, gains.dtype)
-    dtype = jnp.result_type(trajectory.xs.dtype, float)  # integer states simulate in floating point
-    x0 = jnp.asarray(trajectory.xs[0] if x0 is None else x0, dtype)
+    x0 = jnp.asarray(trajectory.xs[0] if x0 is None else x0, floating(trajectory.xs.dtype))
     if x0.shape != (n,):
         raise ValueError(f"`x0` must have shape ({n},) like the trajectory's states, got {x0.shape}.")
     simulated, _ = closed_loop(dynamics, solver, substeps, trajectory.ts, x0,

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ._misc import is_concrete
+from ._misc import floating, is_concrete
 
 
 def check_grid(ts, name="ts"):
@@ -40,7 +40,7 @@ def same_grid(ts, other) -> bool:
     a, b = np.asarray(ts), np.asarray(other)
     if a.shape[-1:] != b.shape[-1:]:
         return False
-    eps = max(np.finfo(np.result_type(d, np.float32)).eps for d in (a.dtype, b.dtype))  # integers: float64's
+    eps = max(np.finfo(floating(d)).eps for d in (a.dtype, b.dtype))
     return bool(np.all(np.abs(a - b) <= 64 * eps * np.max(np.abs(b))))
 
 
