@@ -6,12 +6,16 @@ import sys
 
 
 def enable_persistent_cache(cache_dir: str):
-    """JAX's persistent compilation cache in `cache_dir`, for every compilation of 1 s or more
-    (the CLI's setting; `benchmarks/solve.py` times solves with it)."""
+    """JAX's persistent compilation cache in `cache_dir`, for every compilation (the CLI's
+    setting; `benchmarks/solve.py` times solves with it). JAX's default keeps only those of a
+    second or more; a reproduction also compiles dozens of smaller programs (the problems'
+    checks, the feedback designs, the sweeps, the guesses' rollouts), and keeping them too made
+    a warm `jaxsens reproduce` 2-5 s faster (32.4 and 31.0 against 34.5 and 35.9 s, alternating
+    runs) at the same cold time (50.1 and 47.5 against 50.6 and 46.8 s)."""
     import jax
 
     jax.config.update("jax_compilation_cache_dir", cache_dir)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def _enable_jax(cache_dir: str):

@@ -51,3 +51,14 @@ def test_results_json_has_no_nan():
     record = {"costs": [1.0, float("nan")], "sweep": np.array([[np.nan, 1.0], [np.inf, 2.0]]), "n": 3}
     assert paper._jsonable(record) == {"costs": [1.0, None], "sweep": [[None, 1.0], [None, 2.0]], "n": 3}
     json.dumps(paper._jsonable(record), allow_nan=False)
+
+
+def test_cli_cache_keeps_small_compilations(tmp_path):
+    """The CLI's persistent cache keeps every compilation, also one that takes milliseconds
+    (JAX's default keeps only those of a second or more): a warm reproduction's dozens of small
+    programs load instead of compiling again. In a subprocess, as the cache is process-wide."""
+    code = ("import sys, jax; from jaxsens._cli import enable_persistent_cache; "
+            "enable_persistent_cache(sys.argv[1]); jax.jit(lambda x: 2 * x + 1)(1.0)")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    subprocess.run([sys.executable, "-c", code, str(tmp_path)], check=True, env=env)
+    assert any(path.is_file() for path in tmp_path.rglob("*"))
