@@ -263,12 +263,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     second-order weights between iterations in two cases: with `hessian_every` = k > 1
     (`_ReusedHessian`), computed again at every k-th Newton iteration only; with
     `hessian="bfgs"` (`_BFGSBlocks`), updated at every iteration (`_quasi_newton`)."""
-    slots = max(max_steps, 1)  # the per-iteration records; with max_steps=0 one of padding
-    zeros = jnp.zeros(slots, guess.xs.dtype)
-    stats = Stats(
-        iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, guess.xs.dtype),
-        dh_zeta=zeros, step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros,
-    )
+    stats = Stats.empty(max_steps, guess.xs.dtype)
     N, n, m = guess.xs.shape[0], guess.n, guess.m
     empty = lambda *shape: jnp.zeros(shape, guess.xs.dtype)
     if order == 2 and hessian == "bfgs":

@@ -2,6 +2,7 @@
 
 import diffrax
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
@@ -50,6 +51,15 @@ class Stats(eqx.Module):
     backtracks: Int[Array, " max_steps"]
     curvature: Float[Array, " max_steps"]
 
+    @classmethod
+    def empty(cls, max_steps: int, dtype) -> "Stats":
+        """The history before the first iteration: no iterations, costs nan, the rest zeros
+        (with `max_steps=0` the per-iteration records keep one entry of padding)."""
+        slots = max(max_steps, 1)
+        zeros = jnp.zeros(slots, dtype)
+        return cls(iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, dtype), dh_zeta=zeros,
+                   step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros)
+
 
 class Solution(eqx.Module):
     """What `jaxsens.pronto` returns.
@@ -74,6 +84,17 @@ class Solution(eqx.Module):
     cost: Float[Array, ""]
     result: RESULTS
     stats: Stats
+
+    @classmethod
+    def like(cls, ts, n: int, m: int, max_steps: int) -> "Solution":
+        """A `Solution` of zeros with the structure `pronto` returns for n states and m controls
+        on the grid `ts` with `max_steps`: the `like` of `equinox.tree_deserialise_leaves` that
+        reads a saved one back, without tracing a solve (which took 8 s for the vehicle's)."""
+        ts = jnp.asarray(ts)
+        N = ts.shape[0]
+        trajectory = Trajectory(ts, jnp.zeros((N, n), ts.dtype), jnp.zeros((N, m), ts.dtype))
+        return cls(trajectory, jnp.zeros((N, m, n), ts.dtype), jnp.zeros((), ts.dtype), RESULTS.successful,
+                   Stats.empty(max_steps, ts.dtype))
 
     @property
     def converged(self) -> Bool[Array, ""]:

@@ -319,6 +319,23 @@ def test_max_steps_is_reported(problem):
         js.pronto(problem, jnp.zeros((201, 1)), max_steps=3)
 
 
+@pytest.mark.parametrize("options", [{"order": 1}, {"order": 2, "hessian_every": 2}, {"order": 2, "hessian": "bfgs"}])
+def test_solution_like_reads_a_saved_solution_back(problem, options, tmp_path):
+    """`Solution.like` has the structure, shapes and dtypes of what `pronto` returns, whatever
+    its options, so a saved solution reads back equal without tracing a solve."""
+    guess = jnp.zeros((201, 1))
+    sol = js.pronto(problem, guess, max_steps=20, throw=False, **options)
+    like = js.Solution.like(problem.ts, problem.n, 1, 20)
+    shape = lambda tree: jax.tree.map(lambda a: (a.shape, a.dtype), tree)
+    assert shape(like) == shape(sol) == shape(eqx.filter_eval_shape(
+        lambda: js.pronto(problem, guess, max_steps=20, throw=False, **options)))
+    eqx.tree_serialise_leaves(tmp_path / "sol.eqx", sol)
+    back = eqx.tree_deserialise_leaves(tmp_path / "sol.eqx", like)
+    assert back.status == sol.status and int(back.stats.iterations) == int(sol.stats.iterations)
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(sol)):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_exact_newton_converges_quadratically(problem):
     """Near the optimum each exact Newton step squares the decrement: |Dh_{i+1}| <= C |Dh_i|^2,
     over the last two steps; the first-order method's linear rate fails the same test."""

@@ -27,7 +27,7 @@ from .._jit import jit
 from .._scalarize import scalarize
 from .._search import Armijo
 from .._simulate import l2_error, rollout
-from .._solution import RESULTS
+from .._solution import RESULTS, Solution
 from .._trajectory import Trajectory
 from .._tvlqr import tvlqr
 from ..models import viv
@@ -239,10 +239,7 @@ def load_solutions(path, quick: bool = False) -> dict:
     `solutions.eqx`), as `solve` returns them (without timings or the multistart's record)."""
     cfg = config(quick)
     problems = _problems(cfg)
-    N = problems["standard"].ts.shape[0]
-    models = {"standard": ("exact", None), "sensitivity": (SENSITIVITY_HESSIAN, SENSITIVITY_SEARCH)}
-    like = tuple(eqx.filter_eval_shape(_solve, problems[m], jnp.zeros((N, 3)), cfg["max_steps"], *models[m])
-                 for m in METHODS)
+    like = tuple(Solution.like(problems[m].ts, problems[m].n, 3, cfg["max_steps"]) for m in METHODS)
     loaded = eqx.tree_deserialise_leaves(path, like)
     return {"problems": problems, **{m: (sol, None, None) for m, sol in zip(METHODS, loaded)}}
 
