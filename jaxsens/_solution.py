@@ -89,7 +89,7 @@ class Solution(eqx.Module):
     def like(cls, ts, n: int, m: int, max_steps: int) -> "Solution":
         """A `Solution` of zeros with the structure `pronto` returns for n states and m controls
         on the grid `ts` with `max_steps`: the `like` of `equinox.tree_deserialise_leaves` that
-        reads a saved one back, without tracing a solve (which took 8 s for the vehicle's)."""
+        reads a saved one back, without tracing a solve."""
         ts = jnp.asarray(ts)
         N = ts.shape[0]
         trajectory = Trajectory(ts, jnp.zeros((N, n), ts.dtype), jnp.zeros((N, m), ts.dtype))
