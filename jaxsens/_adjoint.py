@@ -23,7 +23,8 @@ the local minimum that was found: exact up to the solve's tolerance if it conver
 meaningless if it did not (check `Solution.result`). Its Riccati recursion needs W_k positive
 definite along it, as at a minimum that the second-order conditions confirm; at a stationary
 point where they fail (a saddle, where a first-order or BFGS solve can stop) the derivatives
-come out nan.
+come out nan, and so they can in float32 at a minimum whose curvature its rounding does not
+resolve (seen on a cart-pole swing-up that float64 differentiates): differentiate in float64.
 """
 
 import abc

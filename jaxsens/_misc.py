@@ -60,3 +60,23 @@ def check_positive_semidefinite(name: str, M):
     tol = max(1e-12, 100 * M.shape[0] * eps) * max(1.0, np.abs(M).max())
     if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -tol:
         raise ValueError(f"`{name}` must be symmetric positive semidefinite.")
+
+
+def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruct:
+    """The shape and dtype of `dynamics(t, x, u, params)`; `ValueError` unless it is one array of
+    x's shape (`state` names where x comes from). A call that fails raises its own error, with
+    a note of the shapes jaxsens called it with."""
+    try:
+        out = jax.eval_shape(dynamics, t, x, u, params)
+    except Exception as e:
+        given = "None" if params is None else f"a {type(params).__name__}"
+        e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
+                   f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.)")
+        raise
+    if not isinstance(out, jax.ShapeDtypeStruct):
+        raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
+                         f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one).")
+    if out.shape != jnp.shape(x):
+        raise ValueError(f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
+                         f"derivative, shape {jnp.shape(x)} like {state}.")
+    return out

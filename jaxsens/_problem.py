@@ -10,7 +10,7 @@ from jaxtyping import Array, Float, PyTree
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import RK4, interval_flow
 from ._jit import jit
-from ._misc import as_pytree_callable, floating, is_concrete
+from ._misc import as_pytree_callable, check_dynamics, floating, is_concrete
 from ._simulate import rollout
 from ._trajectory import Trajectory, check_grid
 
@@ -109,15 +109,7 @@ class Problem(eqx.Module):
                 )
             self.cost.check_references(self.ts[0], self.n, m)
         u = jnp.zeros(m, self.x0.dtype)
-        out = jax.eval_shape(self.dynamics, self.ts[0], self.x0, u, self.params)
-        if not isinstance(out, jax.ShapeDtypeStruct):
-            raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
-                             f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one).")
-        if out.shape != self.x0.shape:
-            raise ValueError(
-                f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
-                f"derivative, shape {self.x0.shape} like `x0`."
-            )
+        out = check_dynamics(self.dynamics, self.ts[0], self.x0, u, self.params, "`x0`")
         dtype = self.x0.dtype
         running = jax.eval_shape(self.cost.running, self.ts[0], self.x0, u)
         if not isinstance(running, jax.ShapeDtypeStruct):

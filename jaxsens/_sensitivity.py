@@ -28,8 +28,15 @@ from ._problem import Problem
 from ._scalarize import Scalarized
 
 
+def _check_wrt(wrt):
+    if wrt is not None and not callable(wrt):
+        raise TypeError(f"`wrt` must be None (all of `params`) or a function selecting parameters from "
+                        f"`params`, e.g. `lambda p: p['b']`; got {type(wrt).__name__} {wrt!r}.")
+
+
 def _parameter_split(params, wrt):
     """The flat vector of the chosen parameters, and the map back to a full parameter pytree."""
+    _check_wrt(wrt)
     chosen = params if wrt is None else wrt(params)
     if not jax.tree.leaves(chosen):
         raise ValueError("the sensitivity has no parameters to differentiate by: `params` (or what `wrt` "
@@ -73,6 +80,7 @@ def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
     **Returns:** `fbar(t, xbar, u, params)`, with xbar = concatenate([x, S.reshape(-1)]).
     Each column of f_x S + f_p is one forward-mode product (`jax.jvp`), so f_x is never formed.
     """
+    _check_wrt(wrt)
     return AugmentedDynamics(dynamics, wrt)
 
 

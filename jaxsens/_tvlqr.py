@@ -23,7 +23,7 @@ from ._cost import QuadraticCost
 from ._integrate import RK4
 from ._jit import jit
 from ._linearize import linearize, metric_weights
-from ._misc import check_square
+from ._misc import check_dynamics, check_square
 from ._problem import Problem
 from ._riccati import riccati
 from ._trajectory import Trajectory
@@ -72,6 +72,7 @@ def tvlqr(
     gains where it is (as it can be for R = 0 with a P that makes B' P B positive definite).
     """
     cost = QuadraticCost(Q, R, P)
+    check_dynamics(dynamics, trajectory.ts[0], trajectory.xs[0], trajectory.us[0], params, "the trajectory's states")
     if method == "discrete":
         problem = Problem(dynamics, cost, trajectory.xs[0], trajectory.ts, params,
                           solver=solver, substeps=substeps)

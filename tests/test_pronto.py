@@ -184,6 +184,12 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.augment_sensitivity(pendulum)(0.0, jnp.zeros(4), jnp.zeros(1), {"g": 9, "c": 0.1}), "floating point"),
         (lambda: js.with_sensitivity(eqx.tree_at(lambda p: p.params, problem, {}), weight=1.0), "no parameters"),
         (lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: 2 * p["c"]), "wrt"),
+        (lambda: js.with_sensitivity(problem, weight=1.0, wrt="c"), "wrt"),
+        (lambda: js.augment_sensitivity(pendulum, wrt="c"), "wrt"),
+        (lambda: js.rollout(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
+         r"shape \(4,\) like the trajectory's states"),
+        (lambda: js.tvlqr(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), np.eye(4), np.eye(1),
+                          None, problem.params), r"shape \(4,\)"),
         (lambda: js.pronto(problem, guess, tol=float("nan")), "tol"),
         (lambda: js.pronto(problem, guess, tol="1e-8"), "tol"),
         (lambda: js.pronto(problem, guess, order=1, hessian="bfgs"), "order=2"),
@@ -219,6 +225,28 @@ def test_bad_values_raise_named_errors(problem):
     sim = problem.simulate(jnp.ones((201, 1)))
     np.testing.assert_allclose(jax.jit(js.l2_error)(sim, problem.simulate(guess), (0,)),
                                js.l2_error(sim, problem.simulate(guess), states=0), rtol=1e-14)
+
+
+def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
+    """Where the user's dynamics fail when called (wrong signature, a state of another size,
+    missing params), the error is theirs, with a note of the shapes jaxsens passed."""
+    guess = jnp.zeros((201, 1))
+
+    def unpack(t, x, u, p):
+        a, b = x
+        return jnp.array([b, -a + u[0]])
+
+    cases = [
+        (lambda: js.pronto(js.Problem(lambda x, u, p: x, problem.cost, problem.x0, problem.ts, problem.params), guess),
+         TypeError, "x of shape (2,) (`x0`), u of shape (1,)"),
+        (lambda: js.rollout(unpack, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
+         ValueError, "x of shape (4,) (the trajectory's states)"),
+        (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1)), TypeError, "params None"),
+    ]
+    for make, error, note in cases:
+        with pytest.raises(error) as info:
+            make()
+        assert any(note in n for n in getattr(info.value, "__notes__", [])), info.value
 
 
 def test_inputs_take_the_problem_dtype(problem):
