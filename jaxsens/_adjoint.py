@@ -22,9 +22,10 @@ the cost of one LQ solve per direction (no iterations are stored). It is the der
 the local minimum that was found: exact up to the solve's tolerance if it converged, and
 meaningless if it did not (check `Solution.result`). Its Riccati recursion needs W_k positive
 definite along it, as at a minimum that the second-order conditions confirm; at a stationary
-point where they fail (a saddle, where a first-order or BFGS solve can stop) the derivatives
-come out nan, and so they can in float32 at a minimum whose curvature its rounding does not
-resolve (seen on a cart-pole swing-up that float64 differentiates): differentiate in float64.
+point where they fail (a saddle, where a first-order or BFGS solve can stop; in float32 also a
+minimum whose curvature its rounding does not resolve, as on a cart-pole swing-up that float64
+differentiates) the tangent LQ problem has no solution: the differentiated solve's result is
+then `RESULTS.not_differentiable` (so `pronto(throw=True)` raises) and its derivatives nan.
 """
 
 import abc
@@ -38,6 +39,7 @@ import jax.tree_util as jtu
 from ._cost import AbstractCost
 from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, stacked
 from ._riccati import lq_solve
+from ._solution import RESULTS
 from ._trajectory import Trajectory
 
 
@@ -122,7 +124,11 @@ def _implicit_jvp(primals, tangents, *, solve):
     problem, guess = primals
     t_problem, _ = tangents
     final = solve(problem, guess, "lax")
-    xs, us, cost = optimum_tangent(problem, final.trajectory, t_problem)
+    xs, us, cost, ok = optimum_tangent(problem, final.trajectory, t_problem)
+    # Where the tangent LQ problem has no solution, say so in the result (so that `throw`
+    # raises) instead of returning nan derivatives of a "successful" solve.
+    failed = (final.result == RESULTS.successful) & ~ok
+    final = eqx.tree_at(lambda s: s.result, final, RESULTS.where(failed, RESULTS.not_differentiable, final.result))
     t_final = jtu.tree_map(lambda _: None, final)
     t_final = eqx.tree_at(lambda s: (s.trajectory.xs, s.trajectory.us, s.cost), t_final,
                           (xs, us, cost), is_leaf=lambda x: x is None)
@@ -154,7 +160,8 @@ def _zeros_for_none(primals, tangents):
 def optimum_tangent(problem, trajectory: Trajectory, t_problem):
     """The tangent (dxs, dus, dcost) of the optimal `trajectory` along the tangent `t_problem`
     of the problem's floating-point arrays (None for a zero tangent), by the LQ problem of the
-    module docstring."""
+    module docstring, and whether that problem's Riccati recursion succeeded (where it did
+    not, the tangent is nan)."""
     dyn, static = eqx.partition(problem, eqx.is_inexact_array)
     t_dyn = _zeros_for_none(dyn, t_problem)
     n = trajectory.n
@@ -179,4 +186,4 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem):
         return eqx.combine(dyn, static).cost_of(Trajectory(trajectory.ts, xs, us))
 
     _, dcost = jax.jvp(cost, (dyn, trajectory.xs, trajectory.us), (t_dyn, z, v))
-    return z, v, dcost
+    return z, v, dcost, tangent.ok

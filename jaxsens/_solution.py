@@ -27,6 +27,14 @@ class RESULTS(diffrax.RESULTS):
         "PRONTO reached `max_steps` before -Dh.zeta fell below `tol`. The returned trajectory "
         "is feasible; raise `max_steps` to continue, or warm-start from it."
     )
+    not_differentiable = (
+        "The solve converged, but its implicit derivative does not exist there: the discrete "
+        "Lagrangian's Hessian is not positive definite along the solution (a saddle, where a "
+        "first-order or BFGS solve can stop; in float32 also a minimum whose curvature rounding "
+        "does not resolve), so the tangent LQ problem has no solution. Start from another guess "
+        "(a saddle is not a minimum), differentiate in float64, or pass "
+        "`adjoint=UnrolledAdjoint()` (the derivative of the iterations taken)."
+    )
 
 
 class Stats(eqx.Module):
@@ -103,10 +111,10 @@ class Solution(eqx.Module):
     @property
     def status(self):
         """The name of `result` ("successful", "line_search_failed", "riccati_failed",
-        "pronto_max_steps_reached", "nonfinite", else "other"), for a solution outside jit:
+        "pronto_max_steps_reached", "not_differentiable", "nonfinite", else "other"), for a solution outside jit:
         a `str`, or for a batch of solutions (`jax.vmap(pronto)`) a numpy array of them."""
         names = np.full(np.shape(np.asarray(self.converged)), "other", dtype=object)
         for name in ("successful", "line_search_failed", "riccati_failed", "pronto_max_steps_reached",
-                     "nonfinite"):
+                     "not_differentiable", "nonfinite"):
             names[np.asarray(self.result == getattr(RESULTS, name))] = name
         return str(names[()]) if names.ndim == 0 else names

@@ -155,3 +155,33 @@ def test_values_captured_by_closures_are_differentiated(transform):
     expected = jax.grad(as_leaves)(theta)
     assert np.all(np.abs(expected) > 1e-3)
     np.testing.assert_allclose(derivative(captured)(theta), expected, rtol=1e-8)
+
+
+class _DoubleWell(js.AbstractCost):
+    """(x^2 - 1)^2 + 0.1 u^2: x = 0 is a maximum of the running cost, so from x0 = 0 the zero
+    controls are a stationary point that is not a minimum."""
+
+    def running(self, t, x, u):
+        return (x[0] ** 2 - 1.0) ** 2 + 0.1 * u[0] ** 2
+
+    def terminal(self, x):
+        return 0.0 * x[0]
+
+
+def test_a_saddle_is_reported_not_differentiable_instead_of_nan_derivatives():
+    """A first-order solve stops at once at a saddle (zero gradient), successfully; its implicit
+    derivative does not exist (the tangent LQ problem is indefinite): differentiated, the solve
+    says so, and `throw=True` raises instead of returning nan."""
+    ts = jnp.linspace(0.0, 1.0, 51)
+
+    def solve(a, throw):
+        problem = js.Problem(lambda t, x, u, p: jnp.array([p["a"] * x[0] + u[0]]), _DoubleWell(), jnp.zeros(1),
+                             ts, {"a": a})
+        return js.pronto(problem, jnp.zeros((51, 1)), order=1, metric="identity",
+                         regulator=js.Regulator(Q=np.eye(1), R=np.eye(1)), throw=throw)
+
+    assert solve(0.5, throw=False).status == "successful"
+    primal, tangent = jax.jvp(lambda a: solve(a, throw=False), (0.5,), (1.0,))
+    assert primal.status == "not_differentiable" and np.isnan(tangent.cost)
+    with pytest.raises(Exception, match="implicit derivative does not exist"):
+        jax.grad(lambda a: solve(a, throw=True).cost)(0.5)
