@@ -62,7 +62,7 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
         raise ValueError(f"every leaf of `batch` must have the same leading size; got shapes {shapes}.")
     if not isinstance(args, tuple):
         raise TypeError(f"`args` must be a tuple of the extra arguments of `fn`, got {type(args).__name__}: "
-                         f"pass `args=(x,)` for one.")
+                        f"pass `args=(x,)` for one.")
     try:
         size = operator.index(chunk_size)
     except TypeError:

@@ -64,9 +64,9 @@ def tvlqr(
 
     **Returns:** gains of shape (N, m, n), for the feedback u = u*(t) + K(t) (x*(t) - x).
 
-    **Raises:** `ValueError` for weights of the wrong shape, an unknown `method`, and (where
-    the weights are concrete) a non-positive-definite R or a Q or P that is not positive
-    semidefinite. Weights traced under `jax.jit` or `jax.vmap` are not checked: there a bad R
+    **Raises:** `ValueError` for weights of the wrong shape, dynamics that do not return the
+    trajectory's state shape, an unknown `method`, and (where the weights are concrete) a
+    non-positive-definite R or a Q or P that is not positive semidefinite. Weights traced under `jax.jit` or `jax.vmap` are not checked: there a bad R
     gives nan gains where the discrete recursion's control Hessian R dt + B' P B is not
     positive definite (the continuous method's where R is not), and that recursion's finite
     gains where it is (as it can be for R = 0 with a P that makes B' P B positive definite).
