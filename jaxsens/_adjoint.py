@@ -23,8 +23,9 @@ the local minimum that was found: exact up to the solve's tolerance if it conver
 meaningless if it did not (check `Solution.result`). Its Riccati recursion needs W_k positive
 definite along it, as at a minimum that the second-order conditions confirm; at a stationary
 point where they fail (a saddle, where a first-order or BFGS solve can stop; in float32 also a
-minimum whose curvature its rounding does not resolve) the tangent LQ problem has no solution: the differentiated solve's result is
-then `RESULTS.not_differentiable` (so `pronto(throw=True)` raises) and its derivatives nan.
+minimum whose curvature its rounding does not resolve) the tangent LQ problem has no solution:
+the differentiated solve's result is then `RESULTS.not_differentiable` (so `pronto(throw=True)`
+raises) and its derivatives nan.
 """
 
 import abc

@@ -66,10 +66,11 @@ def tvlqr(
 
     **Raises:** `ValueError` for weights of the wrong shape, dynamics that do not return the
     trajectory's state shape, an unknown `method`, and (where the weights are concrete) a
-    non-positive-definite R or a Q or P that is not positive semidefinite. Weights traced under `jax.jit` or `jax.vmap` are not checked: there a bad R
-    gives nan gains where the discrete recursion's control Hessian R dt + B' P B is not
-    positive definite (the continuous method's where R is not), and that recursion's finite
-    gains where it is (as it can be for R = 0 with a P that makes B' P B positive definite).
+    non-positive-definite R or a Q or P that is not positive semidefinite. Weights traced under
+    `jax.jit` or `jax.vmap` are not checked: there a bad R gives nan gains where the discrete
+    recursion's control Hessian R dt + B' P B is not positive definite (the continuous
+    method's where R is not), and that recursion's finite gains where it is (as it can be for
+    R = 0 with a P that makes B' P B positive definite).
     """
     cost = QuadraticCost(Q, R, P)
     check_dynamics(dynamics, trajectory.ts[0], trajectory.xs[0], trajectory.us[0], params, "the trajectory's states")
