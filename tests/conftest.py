@@ -1,4 +1,5 @@
 import os
+import shutil
 import tempfile
 
 import jax
@@ -6,11 +7,30 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-# One persistent compilation cache for the test session, shared with the notebook kernels and
-# the `jaxsens reproduce` subprocess (they compile the same vehicle problems).
-CACHE = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="jaxsens-cache-"))
+_MADE = []
+
+
+def _folder(variable: str, prefix: str) -> str:
+    """The folder named by the environment `variable`: the caller's, or a temporary one that
+    this process makes, sets there (for the subprocesses it starts) and removes at its end."""
+    if variable not in os.environ:
+        os.environ[variable] = tempfile.mkdtemp(prefix=prefix)
+        _MADE.append(os.environ[variable])
+    return os.environ[variable]
+
+
+# One persistent compilation cache per test process, shared with the notebook kernels and the
+# `jaxsens reproduce` subprocess it starts (they compile the same vehicle problems).
+CACHE = _folder("JAX_COMPILATION_CACHE_DIR", "jaxsens-cache-")
 # Where `jaxsens reproduce --quick` writes; the vehicle notebook then loads its solutions.eqx.
-REPRODUCE_OUT = os.environ.setdefault("JAXSENS_TEST_REPRODUCE_OUT", tempfile.mkdtemp(prefix="jaxsens-reproduce-"))
+REPRODUCE_OUT = _folder("JAXSENS_TEST_REPRODUCE_OUT", "jaxsens-reproduce-")
+
+
+def pytest_unconfigure(config):
+    """Remove the temporary folders this process made (before, each test run left its caches,
+    tens of MB, in the temporary folder)."""
+    for path in _MADE:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(items):
