@@ -21,9 +21,9 @@ def _folder(variable: str, prefix: str) -> str:
 
 # One persistent compilation cache per test process, shared with the notebook kernels and the
 # `jaxsens reproduce` subprocess it starts (they compile the same vehicle problems).
-CACHE = _folder("JAX_COMPILATION_CACHE_DIR", "jaxsens-cache-")
+_folder("JAX_COMPILATION_CACHE_DIR", "jaxsens-cache-")
 # Where `jaxsens reproduce --quick` writes; the vehicle notebook then loads its solutions.eqx.
-REPRODUCE_OUT = _folder("JAXSENS_TEST_REPRODUCE_OUT", "jaxsens-reproduce-")
+_folder("JAXSENS_TEST_REPRODUCE_OUT", "jaxsens-reproduce-")
 
 
 def pytest_unconfigure(config):
