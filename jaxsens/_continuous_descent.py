@@ -15,9 +15,9 @@ grid points, control held). It is solved by the backward Riccati and affine ODEs
 then v = -R^{-1} [(B' P + N') z + B' s + b] and the forward z ODE, all with diffrax (Tsit5, PID,
 stepping onto the grid, where the held control jumps). The direction is sampled at the grid
 (v_k = v(t_k)): it is the continuous problem's, so it differs from the exact discretization's
-(`descent="discrete"`) by O(dt). Dh(xi).zeta is still the discrete problem's, so the iteration
-stops where the continuous direction no longer predicts a decrease of the discrete cost: within
-the discretization error of the discrete optimum, not at it (see the README's numerics).
+(`descent="discrete"`) by O(dt). Dh(xi).zeta is still the discrete problem's, so near the
+optimum the continuous direction no longer decreases the discrete cost (Dh.zeta > 0): there
+`pronto` takes the discrete step instead and stops on its decrement, at the discrete optimum.
 """
 
 import diffrax

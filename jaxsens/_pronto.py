@@ -319,15 +319,19 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
         return (W, WP), _BFGSBlocks(W, xu, lin)
 
-    def first_order_where_bfgs_stops(s, lin, gains, desc, tau, first_pass):
-        """With `hessian="bfgs"`: the first-order step, and whether to restart the blocks
-        from the first-order metric, wherever the BFGS step's decrement -Dh.zeta falls below
-        `tol`. That decrement depends on the blocks, which can overstate the curvature and so
-        stop a solve that has not converged (on the vehicle's sensitivity problem, at points
-        exact Newton then descended from: 61.3372 to 61.3294 in 13 iterations, and by 3.6e-4 on
-        `solve.py`'s start); the first-order decrement, order 1's stopping test, decides
-        instead. Measured there (701 points): 126 iterations, 2 of them first-order, to the
-        minimum exact Newton confirms in one step; without the restart 230."""
+    def discrete_first_order_where_model_stops(s, lin, gains, desc, tau, first_pass):
+        """With `hessian="bfgs"` or `descent="continuous"`: wherever the step's decrement
+        -Dh.zeta falls below `tol`, the discrete first-order step instead (tau = 0), and where
+        it was taken. Either model can stop a solve that has not converged, so the discrete
+        first-order decrement, order 1's stopping test, decides instead:
+        - BFGS's blocks can overstate the curvature (on the vehicle's sensitivity problem the
+          solve stopped at points exact Newton then descended from: 61.3372 to 61.3294 in 13
+          iterations, and by 3.6e-4 on `solve.py`'s start); there the blocks restart. Measured
+          there (701 points): 126 iterations, 2 of them first-order, to the minimum exact
+          Newton confirms in one step; without the restart 230.
+        - The continuous direction differs from the discrete one by O(dt), so near the optimum
+          it stops decreasing the discrete cost (Dh.zeta > 0): a planar quadrotor's solve
+          (101 points) stopped there after two steps, 1.1% above the discrete optimum."""
         check = ~first_pass & (-_dh_zeta(lin, desc) < tol)
         first, _ = jax.lax.cond(
             eqxi.unvmap_any(check),
@@ -350,9 +354,10 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
             weights, model = None, None
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
                                  lambda: direction(s, lin, gains, weights))
+        if bfgs or descent == "continuous":
+            desc, tau, fell_back = discrete_first_order_where_model_stops(s, lin, gains, desc, tau, first_pass)
         if bfgs:
-            desc, tau, restart = first_order_where_bfgs_stops(s, lin, gains, desc, tau, first_pass)
-            model = eqx.tree_at(lambda b: b.W, model, jnp.where(restart, W1, model.W))
+            model = eqx.tree_at(lambda b: b.W, model, jnp.where(fell_back, W1, model.W))
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
 
@@ -492,7 +497,10 @@ def pronto(
       took more iterations to worse minima.
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
-      affine and z ODEs integrated by diffrax; `order=1` only).
+      affine and z ODEs integrated by diffrax; `order=1` only). The continuous direction
+      differs from the discrete one by O(dt), so near the optimum it no longer decreases the
+      discrete cost; where its decrement -Dh.zeta falls below `tol` the step is the discrete
+      one, and the solve stops on the discrete decrement, at the discrete problem's optimum.
     - `regulator`: the projection's LQR weights (`Regulator`; None: `Regulator()`).
     - `search`: the line search (`Armijo`; None: `Armijo()`, backtracking from gamma = 1;
       `Armijo(max_step=4)` also extrapolates after a full step, which on the vehicle's

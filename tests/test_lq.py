@@ -114,14 +114,20 @@ def test_continuous_regulator_projection_reaches_the_same_optimum():
     np.testing.assert_allclose(sol.gains, K, rtol=1e-10)
 
 
-def test_continuous_descent_reaches_exact_optimum_within_discretization_error():
-    """`descent="continuous"` (diffrax's Riccati, affine and z ODEs): the cost error against the
-    exact optimum is O(dt^2), below 1e-5 on fine grids."""
+def test_continuous_descent_step_is_accurate_to_dt2_and_the_solve_ends_at_the_discrete_optimum():
+    """`descent="continuous"` (diffrax's Riccati, affine and z ODEs): its first step from zero
+    controls lands within O(dt^2) of the exact continuous optimum, below 1e-5 on fine grids.
+    Its direction is the discrete one's to O(dt) only, so the next one no longer decreased the
+    discrete cost (Dh.zeta > 0), where the solve used to stop, 4e-7 above the discrete optimum
+    on 2001 points; the discrete step then takes over, and the solve ends at that optimum."""
     J_exact, _ = exact_optimum()
     errors = []
     for N in (1001, 2001):
         sol = js.pronto(problem(N), jnp.zeros((N, 1)), descent="continuous")
-        errors.append(abs(float(sol.cost) - J_exact) / J_exact)
+        errors.append(abs(float(sol.stats.cost[1]) - J_exact) / J_exact)
+        discrete = js.pronto(problem(N), jnp.zeros((N, 1)))
+        np.testing.assert_allclose(float(sol.cost), float(discrete.cost), rtol=1e-12)
+        assert np.all(np.asarray(sol.stats.dh_zeta[: int(sol.stats.iterations) + 1]) < 0)
     assert errors[1] < 1e-5 and 3.0 < errors[0] / errors[1] < 5.0
 
 
