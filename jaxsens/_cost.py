@@ -57,6 +57,15 @@ def _reference(ref, name):
     return _Constant(value)
 
 
+def _matrix(name, M):
+    """The weight `M` as an array; `TypeError` naming it where it is none (as a dict of
+    parameters passed in its place)."""
+    try:
+        return jnp.asarray(M)
+    except TypeError:
+        raise TypeError(f"`{name}` must be a matrix (an array), got a {type(M).__name__}.") from None
+
+
 class QuadraticCost(AbstractCost):
     """The tracking cost of the paper's equations (6)-(7).
 
@@ -70,15 +79,17 @@ class QuadraticCost(AbstractCost):
     - `x_ref`: the desired state, a jit-traceable callable of t returning (n,), a
       `Trajectory` (its interpolated states, held at its first and last values outside its
       grid, as `Trajectory.evaluate` does: one that covers less than the problem's horizon is
-      not refused) or a constant vector (n,); default zero.
+      not refused) or a constant vector (n,); default zero. A callable may return, and a
+      constant be, a scalar: the same reference for every state.
     - `u_ref`: the desired control, likewise (a `Trajectory` gives its controls); default zero.
     - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
       to its grid's last time (replacing any other, as of a cost taken from another problem).
 
     **Raises:** `ValueError` if the weights are not square of matching sizes, R is not
-    positive definite, Q or P not positive semidefinite, or a constant reference not of the
-    size of its weight; `TypeError` for a reference that is neither a callable, a
-    `Trajectory` nor a vector.
+    positive definite, Q or P not positive semidefinite, or a constant reference neither a
+    scalar nor of the size of its weight (a vector of length 1 for n > 1 is refused, not
+    broadcast); `TypeError` for a weight that is not an array, or a reference that is
+    neither a callable, a `Trajectory` nor a vector.
     """
 
     Q: Float[Array, "n n"]
@@ -89,9 +100,9 @@ class QuadraticCost(AbstractCost):
     T: Float[Array, ""] | None = None
 
     def __init__(self, Q, R, P=None, x_ref=None, u_ref=None, T=None):
-        self.Q = jnp.asarray(Q)
-        self.R = jnp.asarray(R)
-        self.P = jnp.zeros_like(self.Q) if P is None else jnp.asarray(P)
+        self.Q = _matrix("Q", Q)
+        self.R = _matrix("R", R)
+        self.P = jnp.zeros_like(self.Q) if P is None else _matrix("P", P)
         self.x_ref = _reference(x_ref, "x_ref")
         self.u_ref = _reference(u_ref, "u_ref")
         self.T = None if T is None else jnp.asarray(T)
@@ -104,15 +115,18 @@ class QuadraticCost(AbstractCost):
         check_positive_definite("R", self.R)
         check_positive_semidefinite("P", self.P)
         for name, ref, dim in (("x_ref", self.x_ref, self.Q.shape[0]), ("u_ref", self.u_ref, self.R.shape[0])):
-            if isinstance(ref, _Constant) and ref.value.shape not in ((), (1,), (dim,)):
-                raise ValueError(f"`{name}` must be a vector of shape ({dim},), got {ref.value.shape}.")
+            if isinstance(ref, _Constant) and ref.value.shape not in ((), (dim,)):
+                raise ValueError(f"`{name}` must be a vector of shape ({dim},) (or a scalar, the same for every "
+                                 f"component), got shape {ref.value.shape}.")
 
     def check_references(self, t, n: int, m: int):
-        """Raise `ValueError` unless x_ref(t) broadcasts to shape (n,) and u_ref(t) to (m,)."""
+        """Raise `ValueError` unless x_ref(t) has shape (n,) and u_ref(t) (m,), or either is a
+        scalar (the same for every component)."""
         for name, ref, dim in (("x_ref", self.desired_state, n), ("u_ref", self.desired_control, m)):
             shape = jax.eval_shape(ref, t).shape
-            if shape not in ((), (1,), (dim,)):
-                raise ValueError(f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},).")
+            if shape not in ((), (dim,)):
+                raise ValueError(f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},) "
+                                 f"(or a scalar, the same for every component).")
 
     def desired_state(self, t):
         if self.x_ref is None:

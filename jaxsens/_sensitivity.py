@@ -37,7 +37,12 @@ def _check_wrt(wrt):
 def _parameter_split(params, wrt):
     """The flat vector of the chosen parameters, and the map back to a full parameter pytree."""
     _check_wrt(wrt)
-    chosen = params if wrt is None else wrt(params)
+    try:
+        chosen = params if wrt is None else wrt(params)
+    except Exception as e:
+        keys = f" with keys {list(params)}" if isinstance(params, dict) else ""
+        e.add_note(f"(jaxsens called `wrt(params)` with the problem's params, a {type(params).__name__}{keys}.)")
+        raise
     if not jax.tree.leaves(chosen):
         raise ValueError("the sensitivity has no parameters to differentiate by: `params` (or what `wrt` "
                          "selects) has no leaves; give the problem `params`, or a `wrt` that selects some.")

@@ -31,9 +31,13 @@ from ._trajectory import Trajectory
 
 def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
     """The weights' shapes, and where they are concrete their values (`QuadraticCost`'s checks)."""
+    try:
+        QuadraticCost(Q, R, P)
+    except TypeError as e:  # as params passed in P's place
+        raise TypeError(f"{e} (`tvlqr(dynamics, trajectory, Q, R, P=None, params=None)`: the dynamics' "
+                        f"parameters come after P; pass them as `params=...`.)") from None
     check_square("Q", Q, trajectory.n)
     check_square("R", R, trajectory.m)
-    QuadraticCost(Q, R, P)
 
 
 @jit(check=_check_weights)
@@ -64,7 +68,8 @@ def tvlqr(
 
     **Returns:** gains of shape (N, m, n), for the feedback u = u*(t) + K(t) (x*(t) - x).
 
-    **Raises:** `ValueError` for weights of the wrong shape, dynamics that do not return the
+    **Raises:** `TypeError` for a weight that is not an array (as `params` passed in P's
+    place); `ValueError` for weights of the wrong shape, dynamics that do not return the
     trajectory's state shape, an unknown `method`, and (where the weights are concrete) a
     non-positive-definite R or a Q or P that is not positive semidefinite. Weights traced under
     `jax.jit` or `jax.vmap` are not checked: there a bad R gives nan gains where the discrete

@@ -176,6 +176,10 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), u_ref=lambda t: jnp.zeros(2)),
                                       problem.x0, problem.ts, problem.params), guess), "u_ref"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref="up"), "x_ref"),
+        (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=[2.0]), "x_ref"),  # truncated, not broadcast
+        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.ones(1)),
+                                      problem.x0, problem.ts, problem.params), guess), "x_ref"),
+        (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1), problem.params), "params="),
         (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, x0=jnp.zeros(3)), "x0"),
         (lambda: js.pronto(js.Problem(lambda t, x, u, p: [x[1], -x[0]], problem.cost, problem.x0, problem.ts,
                                       problem.params), guess), "one array"),
@@ -229,7 +233,8 @@ def test_bad_values_raise_named_errors(problem):
 
 def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
     """Where the user's dynamics fail when called (wrong signature, a state of another size,
-    missing params), the error is theirs, with a note of the shapes jaxsens passed."""
+    missing params), the error is theirs, with a note of the shapes jaxsens passed; so for a
+    `wrt` that fails on the params."""
     guess = jnp.zeros((201, 1))
 
     def unpack(t, x, u, p):
@@ -242,6 +247,8 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         (lambda: js.rollout(unpack, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
          ValueError, "x of shape (4,) (the trajectory's states)"),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1)), TypeError, "params None"),
+        (lambda: js.with_sensitivity(problem, 1.0, wrt=lambda p: p["drag"]), KeyError, "`wrt(params)` with the "
+         "problem's params, a dict with keys"),
     ]
     for make, error, note in cases:
         with pytest.raises(error) as info:
