@@ -31,13 +31,13 @@ from ._trajectory import Trajectory
 
 def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
     """The weights' shapes, and where they are concrete their values (`QuadraticCost`'s checks)."""
+    check_square("Q", Q, trajectory.n)
+    check_square("R", R, trajectory.m)
     try:
         QuadraticCost(Q, R, P)
     except TypeError as e:  # as params passed in P's place
         raise TypeError(f"{e} (`tvlqr(dynamics, trajectory, Q, R, P=None, params=None)`: the dynamics' "
                         f"parameters come after P; pass them as `params=...`.)") from None
-    check_square("Q", Q, trajectory.n)
-    check_square("R", R, trajectory.m)
 
 
 @jit(check=_check_weights)
