@@ -15,8 +15,13 @@ grid points, control held). It is solved by the backward Riccati and affine ODEs
 then v = -R^{-1} [(B' P + N') z + B' s + b] and the forward z ODE, all with diffrax (Tsit5, PID,
 stepping onto the grid, where the held control jumps). The direction is sampled at the grid
 (v_k = v(t_k)): it is the continuous problem's, so it differs from the exact discretization's
-(`descent="discrete"`) by O(dt). Dh(xi).zeta is still the discrete problem's, so near the
-optimum the continuous direction no longer decreases the discrete cost (Dh.zeta > 0): there
+(`descent="discrete"`) by O(dt), and it is no tangent of the discrete trajectories (z solves the
+z ODE under v(t), not the discrete linearization under the held v_k). So it is mapped onto one
+by the projection's derivative, DP(xi).zeta (`_projection.projection_derivative`): the line
+search moves along P(xi + gamma zeta), whose slope at gamma = 0 is Dh(xi).DP(xi).zeta, and the
+discrete problem's Dh(xi).zeta of the mapped direction is that slope exactly (without the map
+the two differed by a factor of 8 on a cart-pendulum, 81 points, and the line search failed).
+Near the optimum the direction no longer decreases the discrete cost (Dh.zeta > 0): there
 `pronto` takes the discrete step instead and stops on its decrement, at the discrete optimum.
 """
 
@@ -26,11 +31,13 @@ import jax.numpy as jnp
 
 from ._linalg import cholesky_solve
 from ._linearize import running_metric, terminal_metric
+from ._projection import projection_derivative
 from ._riccati import LQSolution
 
 
-def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, atol: float = 1e-8):
-    """The descent direction of the module docstring, as an `LQSolution` on the grid."""
+def continuous_descent(problem, trajectory, lin, gains, metric: str, rtol: float = 1e-8, atol: float = 1e-8):
+    """The descent direction of the module docstring, as an `LQSolution` on the grid (`lin`:
+    the discrete linearization along `trajectory`; `gains`: the projection's regulator)."""
     n, m = trajectory.n, trajectory.m
     ts = trajectory.ts
     dynamics, cost, params = problem.dynamics, problem.cost, problem.params
@@ -87,7 +94,7 @@ def continuous_descent(problem, trajectory, metric: str, rtol: float = 1e-8, ato
         y0=jnp.zeros(n, xT.dtype), saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller,
         max_steps=max_steps, throw=False,
     )
-    z = fwd.ys
-    _, v, ok = jax.vmap(law)(ts[:-1], z[:-1])
+    _, v, ok = jax.vmap(law)(ts[:-1], fwd.ys[:-1])
+    z, v = projection_derivative(lin, gains, fwd.ys, v)
     ok = jnp.all(ok) & (back.result == diffrax.RESULTS.successful) & (fwd.result == diffrax.RESULTS.successful)
     return LQSolution(z=z, v=v, ok=ok)

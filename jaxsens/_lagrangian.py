@@ -89,8 +89,9 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
     # derivatives of every order from the scalar form.
     @jax.custom_jvp
     def dynamics(t, x, u, params):
+        values = array_form(t, x, u, params)  # checks the shapes first
         _scalar_lagrangian(lagrangian, params, x)  # the same TypeError as its derivatives
-        return array_form(t, x, u, params)
+        return values
 
     @dynamics.defjvp
     def _dynamics_jvp(primals, tangents):

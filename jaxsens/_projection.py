@@ -55,3 +55,22 @@ def projection(problem, alpha, mu, gains):
         alpha, mu, gains, problem.params, running=problem.cost.running,
     )
     return trajectory, jnp.sum(c) + problem.cost.terminal(trajectory.xs[-1])
+
+
+def projection_derivative(lin, gains, z, v):
+    """DP(xi).zeta, the projection's derivative along a perturbation zeta = (z, v) of the curve:
+    the linear closed loop
+
+        v~_k = v_k + K_k (z_k - z~_k),   z~_{k+1} = A_k z~_k + B_k v~_k,   z~_0 = 0,
+
+    with `lin`'s (A_k, B_k) (the discrete linearization along xi) and the regulator's `gains`
+    K_k. Its image (z~, v~) is a tangent of the feasible trajectories, of which it is a
+    projection: a tangent (z_{k+1} = A_k z_k + B_k v_k, z_0 = 0) is its own image."""
+
+    def step(z_tilde, interval):
+        A, B, K, z_k, v_k = interval
+        v_tilde = v_k + K @ (z_k - z_tilde)
+        return A @ z_tilde + B @ v_tilde, (z_tilde, v_tilde)
+
+    last, (z_tilde, v_tilde) = jax.lax.scan(step, jnp.zeros_like(z[0]), (lin.A, lin.B, gains[:-1], z[:-1], v))
+    return jnp.concatenate([z_tilde, last[None]]), v_tilde

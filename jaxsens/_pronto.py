@@ -111,7 +111,9 @@ class _State(eqx.Module):
     result: RESULTS
     done: jax.Array
     stats: Stats
-    model: "_ReusedHessian | _BFGSBlocks | None"  # second-order weights carried between iterations
+    # what the directions carry between iterations: second-order weights, or (descent="continuous")
+    # whether the continuous direction's line search failed, after which the direction is discrete
+    model: "_ReusedHessian | _BFGSBlocks | jax.Array | None"
 
 
 class _ReusedHessian(eqx.Module):
@@ -177,7 +179,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
     W1, WP1 = metric_weights(problem, trajectory, metric)
     if order == 1:
         if descent == "continuous":
-            desc = continuous_descent(problem, trajectory, metric)
+            desc = continuous_descent(problem, trajectory, lin, gains, metric)
         else:
             desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
         return desc, jnp.zeros((), W1.dtype), (W1, WP1)
@@ -262,7 +264,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     backtracks before the solve stops with `RESULTS.nonfinite`. The loop carries the
     second-order weights between iterations in two cases: with `hessian_every` = k > 1
     (`_ReusedHessian`), computed again at every k-th Newton iteration only; with
-    `hessian="bfgs"` (`_BFGSBlocks`), updated at every iteration (`_quasi_newton`)."""
+    `hessian="bfgs"` (`_BFGSBlocks`), updated at every iteration (`_quasi_newton`). With
+    `descent="continuous"` it carries whether the continuous direction's line search failed:
+    from then on the direction is the discrete one (`continuous_or_discrete`)."""
     stats = Stats.empty(max_steps, guess.xs.dtype)
     N, n, m = guess.xs.shape[0], guess.n, guess.m
     empty = lambda *shape: jnp.zeros(shape, guess.xs.dtype)
@@ -272,6 +276,8 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         model = _BFGSBlocks(empty(N - 1, n + m, n + m), empty(N - 1, n + m), before)
     elif hessian_every > 1:
         model = _ReusedHessian(empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
+    elif descent == "continuous":
+        model = jnp.array(False)
     else:
         model = None
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
@@ -289,8 +295,28 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                 lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind,
                                  newton_weights=weights)[:2],
             )
+        if descent == "continuous":
+            return continuous_or_discrete(s, lin, gains)
         return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
-                        descent, newton_weights=weights)[:2]
+                        newton_weights=weights)[:2]
+
+    def first_order(s, lin, gains):
+        return _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2]
+
+    def continuous_or_discrete(s, lin, gains):
+        """With `descent="continuous"`: the continuous direction, or the discrete one after a
+        line search along the continuous one failed (`s.model`) or where its decrement falls
+        below `tol`. It differs from the discrete direction by O(dt), and near the optimum that
+        error is most of it: there it stops decreasing the discrete cost (Dh.zeta > 0; a
+        planar quadrotor's solve, 101 points, stopped so 1.1% above the discrete optimum when
+        this was reported as success), or decreases it so little against its length that no
+        step passes Armijo's test (a cart-pendulum's, 81 points, 2e-10 above). The discrete
+        decrement, order 1's stopping test, then decides."""
+        def continuous():
+            desc = _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind, descent)[0]
+            return where_decrement_below_tol(s, lin, gains, desc, jnp.zeros((), lin.A.dtype), also=s.model)[:2]
+
+        return jax.lax.cond(eqxi.unvmap_all(s.model), lambda: first_order(s, lin, gains), continuous)
 
     def reused_weights(s, lin, gains, first_pass):
         """With `hessian_every` > 1: Newton's weights for this iteration, and the state's
@@ -319,26 +345,26 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
         return (W, WP), _BFGSBlocks(W, xu, lin)
 
-    def discrete_first_order_where_model_stops(s, lin, gains, desc, tau, first_pass):
-        """With `hessian="bfgs"` or `descent="continuous"`: wherever the step's decrement
-        -Dh.zeta falls below `tol`, the discrete first-order step instead (tau = 0), and where
-        it was taken. Either model can stop a solve that has not converged, so the discrete
-        first-order decrement, order 1's stopping test, decides instead:
-        - BFGS's blocks can overstate the curvature (on the vehicle's sensitivity problem the
-          solve stopped at points exact Newton then descended from: 61.3372 to 61.3294 in 13
-          iterations, and by 3.6e-4 on `solve.py`'s start); there the blocks restart. Measured
-          there (701 points): 126 iterations, 2 of them first-order, to the minimum exact
-          Newton confirms in one step; without the restart 230.
-        - The continuous direction differs from the discrete one by O(dt), so near the optimum
-          it stops decreasing the discrete cost (Dh.zeta > 0): a planar quadrotor's solve
-          (101 points) stopped there after two steps, 1.1% above the discrete optimum."""
-        check = ~first_pass & (-_dh_zeta(lin, desc) < tol)
-        first, _ = jax.lax.cond(
-            eqxi.unvmap_any(check),
-            lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2],
-            lambda: (desc, tau))
+    def where_decrement_below_tol(s, lin, gains, desc, tau, first_pass=False, also=False):
+        """The discrete first-order step wherever the decrement -Dh.zeta of `desc` falls below
+        `tol` (tau then 0) or `also` holds, and where it was taken; for BFGS's steps and the
+        continuous direction, either of which can stop a solve that has not converged, so
+        that the discrete first-order decrement, order 1's stopping test, decides instead."""
+        check = ~first_pass & ((-_dh_zeta(lin, desc) < tol) | also)
+        first, _ = jax.lax.cond(eqxi.unvmap_any(check), lambda: first_order(s, lin, gains), lambda: (desc, tau))
         pick = lambda a, b: jnp.where(check, a, b)
         return jax.tree.map(pick, first, desc), jnp.where(check, 0.0, tau), check
+
+    def bfgs_or_first_order(s, lin, gains, desc, tau, first_pass):
+        """With `hessian="bfgs"`: the first-order step, and whether to restart the blocks from
+        the first-order metric, wherever the BFGS step's decrement -Dh.zeta falls below `tol`
+        (`where_decrement_below_tol`). That decrement depends on the blocks, which can
+        overstate the curvature and so stop a solve that has not converged (on the vehicle's
+        sensitivity problem, at points exact Newton then descended from: 61.3372 to 61.3294 in
+        13 iterations, and by 3.6e-4 on `solve.py`'s start). Measured there (701 points): 126
+        iterations, 2 of them first-order, to the minimum exact Newton confirms in one step;
+        without the restart 230."""
+        return where_decrement_below_tol(s, lin, gains, desc, tau, first_pass)
 
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
@@ -348,25 +374,29 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         if bfgs:
             W1 = metric_weights(problem, s.trajectory, metric)[0]
             weights, model = bfgs_weights(s, lin, gains, W1)
-        elif s.model is not None:
+        elif hessian_every > 1:
             weights, model = reused_weights(s, lin, gains, first_pass)
         else:
-            weights, model = None, None
+            weights, model = None, s.model
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
                                  lambda: direction(s, lin, gains, weights))
-        if bfgs or descent == "continuous":
-            desc, tau, fell_back = discrete_first_order_where_model_stops(s, lin, gains, desc, tau, first_pass)
         if bfgs:
-            model = eqx.tree_at(lambda b: b.W, model, jnp.where(fell_back, W1, model.W))
+            desc, tau, restart = bfgs_or_first_order(s, lin, gains, desc, tau, first_pass)
+            model = eqx.tree_at(lambda b: b.W, model, jnp.where(restart, W1, model.W))
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
 
         found = search(lambda gamma: _trial(problem, s.trajectory, desc, gains, gamma), s.cost, dh,
-                       loop_kind)
+                       loop_kind, skip=converged)
         take = ~converged & found.accepted
+        if descent == "continuous":  # its line search failed: the discrete direction from now on
+            switch = ~first_pass & ~converged & ~found.accepted & ~s.model
+            model = s.model | switch
+        else:
+            switch = jnp.array(False)
         trajectory = jax.tree.map(lambda a, b: jnp.where(take, a, b), found.trajectory, s.trajectory)
         cost = jnp.where(take, found.cost, s.cost)
-        result = RESULTS.where(converged | take, RESULTS.successful, RESULTS.line_search_failed)
+        result = RESULTS.where(converged | take | switch, RESULTS.successful, RESULTS.line_search_failed)
         result = RESULTS.where(jnp.isfinite(dh) & (take | ~first_pass), result, RESULTS.nonfinite)
         # after the check of dh, which a failed factor's nans make non-finite too
         result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
@@ -390,14 +420,16 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                 lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=found.cost),
                 lambda: jax.debug.print(
                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
-                    i=i, c=cost, d=dh, g=found.step, o=tau),
+                    i=i, c=cost, d=dh, g=stats.step[i], o=tau),
             )
-        return _State(trajectory, gains, cost, step, result, ~take, stats, model)
+        return _State(trajectory, gains, cost, step, result, ~take & ~switch, stats, model)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))
 
-    return eqxi.while_loop(cond, body, init, max_steps=max_steps + 1, kind=loop_kind)
+    # passes: the guess's projection, max_steps steps, and with descent="continuous" the one whose search failed
+    passes = max_steps + 1 + int(descent == "continuous")
+    return eqxi.while_loop(cond, body, init, max_steps=passes, kind=loop_kind)
 
 
 def _check_model(order, hessian):

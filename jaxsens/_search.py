@@ -78,17 +78,20 @@ class Armijo(eqx.Module):
         if not isinstance(self.max_step, numbers.Real) or not self.max_step >= 1:
             raise ValueError(f"`Armijo(max_step=...)` must be a number >= 1 (1: no extrapolation), got {self.max_step!r}.")
 
-    def __call__(self, trial, cost, dh_zeta, loop_kind="lax") -> SearchResult:
+    def __call__(self, trial, cost, dh_zeta, loop_kind="lax", skip=False) -> SearchResult:
         """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost`
         (`loop_kind`: the `equinox.internal.while_loop` kind, "bounded" to differentiate through
-        it in reverse mode)."""
+        it in reverse mode). Where `skip` (a converged solve's last pass), no trial runs and
+        nothing is accepted."""
+
+        skip = jnp.asarray(skip, bool)
 
         def accepted(gamma, c):
             return jnp.isfinite(c) & (c <= cost + self.alpha * gamma * dh_zeta)
 
         def cond(carry):
             gamma, i, traj, c = carry
-            return ~accepted(gamma, c) & (i < self.max_backtracks)
+            return ~skip & ~accepted(gamma, c) & (i < self.max_backtracks)
 
         def body(carry):
             gamma, i, _, _ = carry
@@ -102,7 +105,7 @@ class Armijo(eqx.Module):
         init = (jnp.ones_like(cost), jnp.array(-1), *untried)
         gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks + 1,
                                             kind=loop_kind)
-        found = SearchResult(traj, c, gamma, i, accepted(gamma, c))
+        found = SearchResult(traj, c, gamma, jnp.maximum(i, 0), accepted(gamma, c))
         return found if self.max_step == 1 else self._extrapolated(trial, cost, dh_zeta, found)
 
     def _extrapolated(self, trial, cost, dh_zeta, found: SearchResult) -> SearchResult:

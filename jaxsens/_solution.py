@@ -38,7 +38,9 @@ class RESULTS(diffrax.RESULTS):
 
 
 class Stats(eqx.Module):
-    """Per-iteration history of a PRONTO solve (entries past `iterations` are padding).
+    """Per-iteration history of a PRONTO solve. Entry `iterations` of `dh_zeta`, `step`,
+    `backtracks` and `curvature` is the last pass's, which took no step (of a converged solve:
+    its -Dh.zeta below `tol`, step 0, no trial); the entries after it are padding.
 
     **Fields:**
     - `iterations`: the number of accepted descent steps.
@@ -46,10 +48,12 @@ class Stats(eqx.Module):
       projected guess).
     - `dh_zeta`: `dh_zeta[i]` is the directional derivative Dh(xi_i).zeta_i (negative).
     - `step`: the Armijo step gamma accepted at iteration i (above 1 where
-      `Armijo(max_step=...)` extrapolated).
+      `Armijo(max_step=...)` extrapolated; 0 where none was).
     - `backtracks`: how many times gamma was reduced at iteration i.
     - `curvature`: the fraction tau of the Lagrangian's curvature in the model at iteration i:
-      1 for Newton's step, 0 for the first-order step (see `pronto(order=2)`).
+      1 for Newton's step, 0 for the first-order step (see `pronto(order=2)`); with
+      `hessian="bfgs"`, 1 for the blocks' step (at the first iteration the blocks are the
+      first-order metric) and 0 where the first-order step replaced it.
     """
 
     iterations: Int[Array, ""]

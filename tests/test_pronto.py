@@ -109,6 +109,33 @@ def test_verbose_prints_progress(problem, capfd):
     assert "pronto" in capfd.readouterr().out
 
 
+def test_a_converged_pass_runs_no_line_search_and_prints_what_stats_record(problem, capfd, monkeypatch):
+    """The pass that finds -Dh.zeta < tol takes no step, so it tries none (a restart from the
+    optimum tried a step along its direction of no decrease), and each verbose line prints the
+    step that `Stats` records."""
+    from jaxsens import _pronto
+
+    sol = js.pronto(problem, jnp.zeros((201, 1)), order=2)
+    trials = []
+    trial = _pronto._trial
+
+    def counted(*args):
+        jax.debug.callback(lambda: trials.append(1))
+        return trial(*args)
+
+    monkeypatch.setattr(_pronto, "_trial", counted)
+    again = js.pronto(problem, sol.trajectory, order=2, max_steps=7)  # a max_steps of its own: traced anew
+    assert int(again.stats.iterations) == 0 and len(trials) == 1  # the guess's projection only
+    monkeypatch.undo()
+    n = int(sol.stats.iterations)
+    assert int(sol.stats.backtracks[n]) == 0 and float(sol.stats.step[n]) == 0.0
+    capfd.readouterr()
+    js.pronto(problem, jnp.zeros((201, 1)), order=2, verbose=True)
+    printed = [float(line.split("gamma")[1].split()[0]) for line in capfd.readouterr().out.splitlines()
+               if "gamma" in line]
+    np.testing.assert_allclose(printed, np.asarray(sol.stats.step[: n + 1]), rtol=1e-3)
+
+
 def test_bad_shapes_raise_named_errors(problem):
     with pytest.raises(ValueError, match="guess"):
         js.pronto(problem, jnp.zeros((200, 1)))
@@ -616,3 +643,32 @@ def test_damped_newton_step_takes_the_largest_convex_fraction(problem):
         chosen.append(float(tau))
         xi = step(xi)
     assert any(0 < c < 1 for c in chosen) and 1.0 in chosen, chosen  # both branches were taken
+
+
+def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_discrete_optimum():
+    """`descent="continuous"` on a nonlinear system (a pendulum on a cart whose acceleration is
+    the control, 81 points): the direction's Dh.zeta is the slope of the projected cost along
+    it (without the projection's derivative, the z of the z ODE gave a slope 8 times too steep
+    after two steps, and the solve ended in `line_search_failed`), and the solve ends at the
+    discrete optimum, near which the continuous direction is mostly its O(dt) error."""
+    from jaxsens._linearize import linearize
+    from jaxsens._pronto import Regulator, _descent, _dh_zeta, _regulator_gains, _trial
+
+    def cart_pendulum(t, s, u, p):
+        th, x, thd, xd = s
+        thdd = (-p["l"] * jnp.cos(th) * u[0] - p["g"] * p["l"] * jnp.sin(th) - p["c"] * thd) / p["l"] ** 2
+        return jnp.array([thd, xd, thdd, u[0]])
+
+    cost = js.QuadraticCost(Q=np.diag([1.0, 0.5, 0.1, 0.1]), R=np.array([[0.05]]), P=np.diag([20.0, 5.0, 2.0, 2.0]),
+                            x_ref=lambda t: jnp.array([1.0, 0.0, 0.0, 0.0]))
+    problem = js.Problem(cart_pendulum, cost, jnp.zeros(4), jnp.linspace(0.0, 2.0, 81), {"l": 0.5, "g": 9.81, "c": 0.1})
+    discrete = js.pronto(problem, jnp.zeros((81, 1)), tol=1e-12)
+    start = problem.simulate(0.5 * discrete.trajectory.us)
+    lin = linearize(problem, start)
+    gains = _regulator_gains(problem, start, lin, Regulator())
+    desc = _descent(problem, start, lin, 1, "cost", "exact", gains, descent="continuous")[0]
+    g = 1e-6
+    slope = (float(_trial(problem, start, desc, gains, g)[1]) - float(_trial(problem, start, desc, gains, -g)[1])) / (2 * g)
+    np.testing.assert_allclose(float(_dh_zeta(lin, desc)), slope, rtol=1e-4)
+    sol = js.pronto(problem, jnp.zeros((81, 1)), descent="continuous")
+    np.testing.assert_allclose(float(sol.cost), float(discrete.cost), rtol=1e-8)

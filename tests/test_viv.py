@@ -73,12 +73,16 @@ def test_double_pendulum_matches_textbook_equations(scalar_coordinates):
 
 def test_lagrangian_dynamics_refuses_bad_shapes():
     """A force of the wrong size (which would broadcast over the coordinates), a bad
-    n_kinematic, a state that is not [q, q'] and missing kinematic controls raise by name."""
+    n_kinematic, a state that is not [q, q'] (also with scalar coordinates, where the tuples
+    were built first and an odd length gave an IndexError) and missing kinematic controls
+    raise by name."""
     L = lambda q, qd, p: 0.5 * qd @ qd - jnp.cos(q[0])
     zeros = lambda t, q, qd, u, p: jnp.zeros(2 - p)
     cases = [(lambda: js.lagrangian_dynamics(L, lambda t, q, qd, u, p: u[:1])(0.0, jnp.ones(4), jnp.ones(1), None), "force"),
              (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=-1), "n_kinematic"),
              (lambda: js.lagrangian_dynamics(L, zeros)(0.0, jnp.ones(3), jnp.ones(0), 0), "x"),
+             (lambda: js.lagrangian_dynamics(lambda q, qd, p: 0.5 * qd[0] ** 2 - jnp.cos(q[0]), zeros,
+                                             scalar_coordinates=True)(0.0, jnp.ones(3), jnp.ones(0), 0), "x"),
              (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=2)(0.0, jnp.ones(4), jnp.ones(2), 2), "x"),
              (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(0), 1), "controls")]
     for make, match in cases:
