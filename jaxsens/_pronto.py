@@ -304,14 +304,12 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         return _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2]
 
     def continuous_or_discrete(s, lin, gains):
-        """With `descent="continuous"`: the continuous direction, or the discrete one after a
-        line search along the continuous one failed (`s.model`) or where its decrement falls
-        below `tol`. It differs from the discrete direction by O(dt), and near the optimum that
-        error is most of it: there it stops decreasing the discrete cost (Dh.zeta > 0; a
-        planar quadrotor's solve, 101 points, stopped so 1.1% above the discrete optimum when
-        this was reported as success), or decreases it so little against its length that no
-        step passes Armijo's test (a cart-pendulum's, 81 points, 2e-10 above). The discrete
-        decrement, order 1's stopping test, then decides."""
+        """With `descent="continuous"`: the continuous direction, or the discrete one where its
+        decrement falls below `tol` (`where_decrement_below_tol`) or once a line search along
+        it failed (`s.model`). It differs from the discrete direction by O(dt), and near the
+        optimum that error is most of it: there it decreases the discrete cost so little
+        against its length that no step passes Armijo's test (a cart-pendulum's solve, 81
+        points, failed so 2e-10 above the discrete optimum)."""
         def continuous():
             desc = _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind, descent)[0]
             return where_decrement_below_tol(s, lin, gains, desc, jnp.zeros((), lin.A.dtype), also=s.model)[:2]
@@ -347,24 +345,22 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
 
     def where_decrement_below_tol(s, lin, gains, desc, tau, first_pass=False, also=False):
         """The discrete first-order step wherever the decrement -Dh.zeta of `desc` falls below
-        `tol` (tau then 0) or `also` holds, and where it was taken; for BFGS's steps and the
-        continuous direction, either of which can stop a solve that has not converged, so
-        that the discrete first-order decrement, order 1's stopping test, decides instead."""
+        `tol` (tau then 0) or `also` holds, and where it was taken. Two directions can stop a
+        solve that has not converged, so that the discrete first-order decrement, order 1's
+        stopping test, decides instead:
+        - BFGS's steps (there the blocks restart where it was taken): their decrement depends
+          on the blocks, which can overstate the curvature (on the vehicle's sensitivity
+          problem the solve stopped at points exact Newton then descended from: 61.3372 to
+          61.3294 in 13 iterations, and by 3.6e-4 on `solve.py`'s start). Measured there (701
+          points): 126 iterations, 2 of them first-order, to the minimum exact Newton confirms
+          in one step; without the restart 230.
+        - The continuous direction (`continuous_or_discrete`): near the optimum it no longer
+          decreases the discrete cost (Dh.zeta > 0; a planar quadrotor's solve, 101 points,
+          stopped so 1.1% above the discrete optimum, reported as a success)."""
         check = ~first_pass & ((-_dh_zeta(lin, desc) < tol) | also)
         first, _ = jax.lax.cond(eqxi.unvmap_any(check), lambda: first_order(s, lin, gains), lambda: (desc, tau))
         pick = lambda a, b: jnp.where(check, a, b)
         return jax.tree.map(pick, first, desc), jnp.where(check, 0.0, tau), check
-
-    def bfgs_or_first_order(s, lin, gains, desc, tau, first_pass):
-        """With `hessian="bfgs"`: the first-order step, and whether to restart the blocks from
-        the first-order metric, wherever the BFGS step's decrement -Dh.zeta falls below `tol`
-        (`where_decrement_below_tol`). That decrement depends on the blocks, which can
-        overstate the curvature and so stop a solve that has not converged (on the vehicle's
-        sensitivity problem, at points exact Newton then descended from: 61.3372 to 61.3294 in
-        13 iterations, and by 3.6e-4 on `solve.py`'s start). Measured there (701 points): 126
-        iterations, 2 of them first-order, to the minimum exact Newton confirms in one step;
-        without the restart 230."""
-        return where_decrement_below_tol(s, lin, gains, desc, tau, first_pass)
 
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
@@ -381,7 +377,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
                                  lambda: direction(s, lin, gains, weights))
         if bfgs:
-            desc, tau, restart = bfgs_or_first_order(s, lin, gains, desc, tau, first_pass)
+            desc, tau, restart = where_decrement_below_tol(s, lin, gains, desc, tau, first_pass)
             model = eqx.tree_at(lambda b: b.W, model, jnp.where(restart, W1, model.W))
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
@@ -529,10 +525,12 @@ def pronto(
       took more iterations to worse minima.
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
-      affine and z ODEs integrated by diffrax; `order=1` only). The continuous direction
-      differs from the discrete one by O(dt), so near the optimum it no longer decreases the
-      discrete cost; where its decrement -Dh.zeta falls below `tol` the step is the discrete
-      one, and the solve stops on the discrete decrement, at the discrete problem's optimum.
+      affine and z ODEs integrated by diffrax, mapped onto the discrete trajectories' tangents
+      by the projection's derivative; `order=1` only). The continuous direction differs from
+      the discrete one by O(dt), so near the optimum it no longer decreases the discrete cost,
+      or too little for its line search: where its decrement -Dh.zeta falls below `tol`, and
+      after its first failed line search, the step is the discrete one, and the solve stops on
+      the discrete decrement, at the discrete problem's optimum.
     - `regulator`: the projection's LQR weights (`Regulator`; None: `Regulator()`).
     - `search`: the line search (`Armijo`; None: `Armijo()`, backtracking from gamma = 1;
       `Armijo(max_step=4)` also extrapolates after a full step, which on the vehicle's
