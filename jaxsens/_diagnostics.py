@@ -23,7 +23,9 @@ from ._pronto import _check_model, _descent, _dh_zeta, _regulator_and_search, _r
 
 
 class DescentProfile(eqx.Module):
-    """phi(gamma), m(gamma) and the Armijo line on a grid of steps (see the module docstring)."""
+    """phi(gamma), m(gamma) and the Armijo line on a grid of steps (see the module docstring);
+    `dh_zeta` is Dh(xi).zeta and `curvature` the model's fraction tau of the Lagrangian's
+    curvature, as `Stats.curvature` records it (1: Newton's model; 0: the first-order one)."""
 
     gammas: Float[Array, " G"]
     cost: Float[Array, " G"]

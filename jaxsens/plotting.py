@@ -115,8 +115,10 @@ def convergence(path, solutions: dict):
 def descent(path, profile, beta: float = 0.7):
     """The true projected cost along a descent direction against the model and the Armijo line.
 
-    `profile` is a `jaxsens.DescentProfile`; the Armijo trial points gamma = beta^j are marked
-    where they fall inside its range, filled where sufficient decrease holds.
+    `profile` is a `jaxsens.DescentProfile`; the Armijo trial points gamma = beta^j (`beta`: the
+    search's, `Armijo().beta` by default) are marked where they fall inside its range, their
+    costs interpolated on its grid, green where sufficient decrease holds (the search takes the
+    first of those, the largest).
     """
     plt = _plt()
     g = np.asarray(profile.gammas)
@@ -128,8 +130,8 @@ def descent(path, profile, beta: float = 0.7):
     trials = trials[(trials >= g.min()) & (trials <= g.max())]
     true = np.interp(trials, g, profile.cost)
     ok = true <= np.interp(trials, g, profile.armijo)
-    ax.plot(trials[ok], true[ok], "go", label="Armijo trials: accepted")
-    ax.plot(trials[~ok], true[~ok], "rx", label="Armijo trials: rejected")
+    ax.plot(trials[ok], true[ok], "go", label="Armijo trials: sufficient decrease")
+    ax.plot(trials[~ok], true[~ok], "rx", label="Armijo trials: insufficient")
     ax.set(xlabel="step gamma", ylabel="cost h",
            title=f"descent diagnostic (Dh.zeta = {float(profile.dh_zeta):.3g}, tau = {float(profile.curvature):.2f})")
     ax.grid(alpha=0.3)
