@@ -20,9 +20,10 @@ z ODE under v(t), not the discrete linearization under the held v_k). So it is m
 by the projection's derivative, DP(xi).zeta (`_projection.projection_derivative`): the line
 search moves along P(xi + gamma zeta), whose slope at gamma = 0 is Dh(xi).DP(xi).zeta, and the
 discrete problem's Dh(xi).zeta of the mapped direction is that slope exactly (without the map
-the two differed by a factor of 8 on a cart-pendulum, 81 points, and the line search failed).
-Near the optimum the direction no longer decreases the discrete cost (Dh.zeta > 0): there
-`pronto` takes the discrete step instead and stops on its decrement, at the discrete optimum.
+the two differed, by 2.5% on a cart-pendulum at 81 points, and line searches failed). Near the
+optimum the direction is mostly its O(dt) error, so it no longer decreases the discrete cost,
+or too little for a step to pass Armijo's test: there `pronto` takes the discrete step instead
+and stops on its decrement, at the discrete optimum.
 """
 
 import diffrax
