@@ -648,9 +648,9 @@ def test_damped_newton_step_takes_the_largest_convex_fraction(problem):
 def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_discrete_optimum():
     """`descent="continuous"` on a nonlinear system (a pendulum on a cart whose acceleration is
     the control, 81 points): the direction's Dh.zeta is the slope of the projected cost along
-    it (without the projection's derivative, the z of the z ODE gave a slope 8 times too steep
-    after two steps, and the solve ended in `line_search_failed`), and the solve ends at the
-    discrete optimum, near which the continuous direction is mostly its O(dt) error."""
+    it (without the projection's derivative, the z of the z ODE gave a slope 2.5% off here, and
+    the solve ended in `line_search_failed`), and the solve ends at the discrete optimum, near
+    which the continuous direction is mostly its O(dt) error."""
     from jaxsens._linearize import linearize
     from jaxsens._pronto import Regulator, _descent, _dh_zeta, _regulator_gains, _trial
 
