@@ -287,11 +287,15 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
         return jnp.isfinite(s.cost)
 
+    def first_order(s, lin, gains):
+        """The discrete first-order direction and its tau (0)."""
+        return _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2]
+
     def direction(s, lin, gains, weights):
         if order == 2 and first_order_steps > 0:
             return jax.lax.cond(
                 s.step < first_order_steps,
-                lambda: _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2],
+                lambda: first_order(s, lin, gains),
                 lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind,
                                  newton_weights=weights)[:2],
             )
@@ -299,9 +303,6 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
             return continuous_or_discrete(s, lin, gains)
         return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
                         newton_weights=weights)[:2]
-
-    def first_order(s, lin, gains):
-        return _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2]
 
     def continuous_or_discrete(s, lin, gains):
         """With `descent="continuous"`: the continuous direction, or the discrete one where its
