@@ -111,9 +111,11 @@ class _State(eqx.Module):
     result: RESULTS
     done: jax.Array
     stats: Stats
-    # what the directions carry between iterations: second-order weights, or (descent="continuous")
-    # whether the continuous direction's line search failed, after which the direction is discrete
-    model: "_ReusedHessian | _BFGSBlocks | jax.Array | None"
+    # whether this pass takes the discrete first-order step: a line search along another
+    # direction failed (at order 2 the last one; with descent="continuous" any earlier one)
+    fallback: jax.Array
+    # the second-order weights carried between iterations, if any
+    model: "_ReusedHessian | _BFGSBlocks | None"
 
 
 class _ReusedHessian(eqx.Module):
@@ -264,9 +266,14 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
     backtracks before the solve stops with `RESULTS.nonfinite`. The loop carries the
     second-order weights between iterations in two cases: with `hessian_every` = k > 1
     (`_ReusedHessian`), computed again at every k-th Newton iteration only; with
-    `hessian="bfgs"` (`_BFGSBlocks`), updated at every iteration (`_quasi_newton`). With
-    `descent="continuous"` it carries whether the continuous direction's line search failed:
-    from then on the direction is the discrete one (`continuous_or_discrete`)."""
+    `hessian="bfgs"` (`_BFGSBlocks`), updated at every iteration (`_quasi_newton`). And it
+    carries whether the next pass takes the discrete first-order step in place of the
+    preferred direction (`direction`): after a failed line search along a second-order step
+    (tau > 0), for that pass, from the same iterate (a failed Newton step, whose direction can
+    be too long for 25 backtracks, need not end the solve; a cart-pendulum swing-up, 101
+    points, stopped so 43% above the optimum that one first-order step and Newton's then
+    reached); after one along the continuous direction, for every later pass. The solve
+    stops with `RESULTS.line_search_failed` where the discrete first-order step's search fails."""
     stats = Stats.empty(max_steps, guess.xs.dtype)
     N, n, m = guess.xs.shape[0], guess.n, guess.m
     empty = lambda *shape: jnp.zeros(shape, guess.xs.dtype)
@@ -276,12 +283,10 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         model = _BFGSBlocks(empty(N - 1, n + m, n + m), empty(N - 1, n + m), before)
     elif hessian_every > 1:
         model = _ReusedHessian(empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
-    elif descent == "continuous":
-        model = jnp.array(False)
     else:
         model = None
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
-                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, model)
+                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, jnp.array(False), model)
 
     def projected(s: _State):
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
@@ -291,7 +296,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         """The discrete first-order direction and its tau (0)."""
         return _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind)[:2]
 
-    def direction(s, lin, gains, weights):
+    def preferred(s, lin, gains, weights):
+        """The direction the options ask for: the second-order one (after `first_order_steps`
+        first-order ones), or the continuous one."""
         if order == 2 and first_order_steps > 0:
             return jax.lax.cond(
                 s.step < first_order_steps,
@@ -299,23 +306,37 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                 lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind,
                                  newton_weights=weights)[:2],
             )
-        if descent == "continuous":
-            return continuous_or_discrete(s, lin, gains)
-        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind,
+        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind, descent,
                         newton_weights=weights)[:2]
 
-    def continuous_or_discrete(s, lin, gains):
-        """With `descent="continuous"`: the continuous direction, or the discrete one where its
-        decrement falls below `tol` (`where_decrement_below_tol`) or once a line search along
-        it failed (`s.model`). It differs from the discrete direction by O(dt), and near the
-        optimum that error is most of it: there it decreases the discrete cost so little
-        against its length that no step passes Armijo's test (a cart-pendulum's solve, 81
-        points, failed so 2e-10 above the discrete optimum)."""
-        def continuous():
-            desc = _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind, descent)[0]
-            return where_decrement_below_tol(s, lin, gains, desc, jnp.zeros((), lin.A.dtype), also=s.model)[:2]
-
-        return jax.lax.cond(eqxi.unvmap_all(s.model), lambda: first_order(s, lin, gains), continuous)
+    def direction(s, lin, gains, weights):
+        """The descent direction, its tau, and whether it is the discrete first-order step:
+        the preferred direction of order 1, or that step taken in place of the preferred one
+        (`preferred`) where `s.fallback` holds, or where
+        the preferred direction's decrement -Dh.zeta falls below `tol` and it is one of two
+        directions that can stop a solve that has not converged, so that the discrete
+        first-order decrement, order 1's stopping test, decides instead:
+        - BFGS's steps (there the blocks restart where it was taken): their decrement depends
+          on the blocks, which can overstate the curvature (on the vehicle's sensitivity
+          problem the solve stopped at points exact Newton then descended from: 61.3372 to
+          61.3294 in 13 iterations, and by 3.6e-4 on `solve.py`'s start). Measured there (701
+          points): 126 iterations, 2 of them first-order, to the minimum exact Newton confirms
+          in one step; without the restart 230.
+        - The continuous direction: near the optimum it no longer decreases the discrete cost
+          (Dh.zeta > 0; a planar quadrotor's solve, 101 points, stopped so 1.1% above the
+          discrete optimum, reported as a success).
+        Under `jax.vmap` of the solver each direction is computed where any member needs it."""
+        zero = jnp.zeros((), lin.A.dtype)
+        if order == 1 and descent == "discrete":
+            return (*first_order(s, lin, gains), jnp.array(True))
+        desc, tau = jax.lax.cond(eqxi.unvmap_all(s.fallback), lambda: (_zero_descent(lin), zero),
+                                 lambda: preferred(s, lin, gains, weights))
+        check = s.fallback
+        if descent == "continuous" or hessian == "bfgs":
+            check = check | (-_dh_zeta(lin, desc) < tol)
+        first, _ = jax.lax.cond(eqxi.unvmap_any(check), lambda: first_order(s, lin, gains), lambda: (desc, tau))
+        pick = lambda a, b: jnp.where(check, a, b)
+        return jax.tree.map(pick, first, desc), jnp.where(check, zero, tau), check
 
     def reused_weights(s, lin, gains, first_pass):
         """With `hessian_every` > 1: Newton's weights for this iteration, and the state's
@@ -344,25 +365,6 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         WP = jax.hessian(problem.cost.terminal)(s.trajectory.xs[-1])
         return (W, WP), _BFGSBlocks(W, xu, lin)
 
-    def where_decrement_below_tol(s, lin, gains, desc, tau, first_pass=False, also=False):
-        """The discrete first-order step wherever the decrement -Dh.zeta of `desc` falls below
-        `tol` (tau then 0) or `also` holds, and where it was taken. Two directions can stop a
-        solve that has not converged, so that the discrete first-order decrement, order 1's
-        stopping test, decides instead:
-        - BFGS's steps (there the blocks restart where it was taken): their decrement depends
-          on the blocks, which can overstate the curvature (on the vehicle's sensitivity
-          problem the solve stopped at points exact Newton then descended from: 61.3372 to
-          61.3294 in 13 iterations, and by 3.6e-4 on `solve.py`'s start). Measured there (701
-          points): 126 iterations, 2 of them first-order, to the minimum exact Newton confirms
-          in one step; without the restart 230.
-        - The continuous direction (`continuous_or_discrete`): near the optimum it no longer
-          decreases the discrete cost (Dh.zeta > 0; a planar quadrotor's solve, 101 points,
-          stopped so 1.1% above the discrete optimum, reported as a success)."""
-        check = ~first_pass & ((-_dh_zeta(lin, desc) < tol) | also)
-        first, _ = jax.lax.cond(eqxi.unvmap_any(check), lambda: first_order(s, lin, gains), lambda: (desc, tau))
-        pick = lambda a, b: jnp.where(check, a, b)
-        return jax.tree.map(pick, first, desc), jnp.where(check, 0.0, tau), check
-
     def body(s: _State) -> _State:
         lin = linearize(problem, s.trajectory)
         gains = _regulator_gains(problem, s.trajectory, lin, regulator)
@@ -375,25 +377,26 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
             weights, model = reused_weights(s, lin, gains, first_pass)
         else:
             weights, model = None, s.model
-        desc, tau = jax.lax.cond(first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype)),
-                                 lambda: direction(s, lin, gains, weights))
-        if bfgs:
-            desc, tau, restart = where_decrement_below_tol(s, lin, gains, desc, tau, first_pass)
-            model = eqx.tree_at(lambda b: b.W, model, jnp.where(restart, W1, model.W))
+        desc, tau, first = jax.lax.cond(
+            first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype), jnp.array(False)),
+            lambda: direction(s, lin, gains, weights))
+        if bfgs:  # the blocks restart where the first-order step replaced theirs
+            model = eqx.tree_at(lambda b: b.W, model, jnp.where(first, W1, model.W))
         dh = _dh_zeta(lin, desc)
         converged = ~first_pass & (-dh < tol)
 
         found = search(lambda gamma: _trial(problem, s.trajectory, desc, gains, gamma), s.cost, dh,
                        loop_kind, skip=converged)
         take = ~converged & found.accepted
-        if descent == "continuous":  # its line search failed: the discrete direction from now on
-            switch = ~first_pass & ~converged & ~found.accepted & ~s.model
-            model = s.model | switch
-        else:
-            switch = jnp.array(False)
+        # A failed search along another direction than the discrete first-order step: the next
+        # pass takes that step from the same iterate (with descent="continuous" every later pass).
+        if order == 2:  # the first-order step by its model too: tau = 0, or BFGS's first blocks
+            first = first | (tau == 0) | ((s.step == 0) if bfgs else False)
+        retry = ~first_pass & ~converged & ~found.accepted & ~first
+        fallback = (s.fallback | retry) if descent == "continuous" else retry
         trajectory = jax.tree.map(lambda a, b: jnp.where(take, a, b), found.trajectory, s.trajectory)
         cost = jnp.where(take, found.cost, s.cost)
-        result = RESULTS.where(converged | take | switch, RESULTS.successful, RESULTS.line_search_failed)
+        result = RESULTS.where(converged | take | retry, RESULTS.successful, RESULTS.line_search_failed)
         result = RESULTS.where(jnp.isfinite(dh) & (take | ~first_pass), result, RESULTS.nonfinite)
         # after the check of dh, which a failed factor's nans make non-finite too
         result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
@@ -419,13 +422,14 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                     i=i, c=cost, d=dh, g=stats.step[i], o=tau),
             )
-        return _State(trajectory, gains, cost, step, result, ~take & ~switch, stats, model)
+        return _State(trajectory, gains, cost, step, result, ~take & ~retry, stats, fallback, model)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))
 
-    # passes: the guess's projection, max_steps steps, and with descent="continuous" the one whose search failed
-    passes = max_steps + 1 + int(descent == "continuous")
+    # passes: the guess's projection, max_steps steps, and the failed searches before a
+    # first-order step (at order 2 before any step; with descent="continuous" one)
+    passes = 1 + max_steps * (2 if order == 2 else 1) + int(descent == "continuous")
     return eqxi.while_loop(cond, body, init, max_steps=passes, kind=loop_kind)
 
 
@@ -495,7 +499,10 @@ def pronto(
       problem from its standard optimum), far worse where it is not (a pendulum swing-up).
     - `order`: 1 (the paper's first-order step) or 2 (Newton's step; where its model is not
       positive definite, the largest fraction tau of its curvature that is, down to tau = 0,
-      the first-order step; `Solution.stats.curvature` records tau).
+      the first-order step; `Solution.stats.curvature` records tau). Where the line search
+      along a step with tau > 0 fails, the first-order step is taken from the same iterate
+      instead (its entry in `Stats` replaces the failed search's), and the solve ends with
+      `line_search_failed` only where that step's search fails too.
     - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
     - `hessian`: the second-order model: `"exact"` (the default: the discrete problem's own
       Hessian, exact Newton steps, quadratic convergence) or `"sampled"` (continuous PRONTO's

@@ -22,6 +22,16 @@ def pendulum_problem(N=201, T=4.0):
     return js.Problem(pendulum, cost, jnp.zeros(2), jnp.linspace(0.0, T, N), params)
 
 
+def cart_pendulum(t, x, u, p):
+    """A pendulum on a cart whose acceleration is the control: x = [theta, cart position, their rates]."""
+    th, _, thd, xd = x
+    thdd = (-p["l"] * jnp.cos(th) * u[0] - p["g"] * p["l"] * jnp.sin(th) - p["c"] * thd) / p["l"] ** 2
+    return jnp.array([thd, xd, thdd, u[0]])
+
+
+CART_PENDULUM_PARAMS = {"l": 0.5, "g": 9.81, "c": 0.1}
+
+
 def unicycle(t, x, u, p):
     """A unicycle with drag: x = [px, py, heading, speed], u = [accel, turn rate]."""
     return jnp.array([

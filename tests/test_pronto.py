@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxsens as js
-from systems import pendulum, pendulum_problem
+from systems import CART_PENDULUM_PARAMS, cart_pendulum, pendulum, pendulum_problem
 
 SEARCH = js.Armijo()
 
@@ -654,14 +654,9 @@ def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_disc
     from jaxsens._linearize import linearize
     from jaxsens._pronto import Regulator, _descent, _dh_zeta, _regulator_gains, _trial
 
-    def cart_pendulum(t, s, u, p):
-        th, x, thd, xd = s
-        thdd = (-p["l"] * jnp.cos(th) * u[0] - p["g"] * p["l"] * jnp.sin(th) - p["c"] * thd) / p["l"] ** 2
-        return jnp.array([thd, xd, thdd, u[0]])
-
     cost = js.QuadraticCost(Q=np.diag([1.0, 0.5, 0.1, 0.1]), R=np.array([[0.05]]), P=np.diag([20.0, 5.0, 2.0, 2.0]),
                             x_ref=lambda t: jnp.array([1.0, 0.0, 0.0, 0.0]))
-    problem = js.Problem(cart_pendulum, cost, jnp.zeros(4), jnp.linspace(0.0, 2.0, 81), {"l": 0.5, "g": 9.81, "c": 0.1})
+    problem = js.Problem(cart_pendulum, cost, jnp.zeros(4), jnp.linspace(0.0, 2.0, 81), CART_PENDULUM_PARAMS)
     discrete = js.pronto(problem, jnp.zeros((81, 1)), tol=1e-12)
     start = problem.simulate(0.5 * discrete.trajectory.us)
     lin = linearize(problem, start)
@@ -672,3 +667,29 @@ def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_disc
     np.testing.assert_allclose(float(_dh_zeta(lin, desc)), slope, rtol=1e-4)
     sol = js.pronto(problem, jnp.zeros((81, 1)), descent="continuous")
     np.testing.assert_allclose(float(sol.cost), float(discrete.cost), rtol=1e-8)
+
+
+def test_a_failed_second_order_search_falls_back_to_a_first_order_step(problem, monkeypatch):
+    """Where the line search along a second-order step fails, the next pass takes the
+    first-order step from the same iterate instead of ending the solve. Here every Newton step
+    is made a million times too long (still a descent direction, but 25 backtracks do not bring
+    it back: so a cart-pendulum swing-up's damped Newton step at tau = 0.9 ended its solve 43%
+    above the optimum, where one first-order step and Newton's after it reached it): the solve
+    then takes exactly order 1's iterates."""
+    from jaxsens import _pronto
+
+    descent = _pronto._descent
+
+    def too_long(problem, trajectory, lin, order, *args, **kwargs):
+        desc, tau, weights = descent(problem, trajectory, lin, order, *args, **kwargs)
+        if order == 2:
+            desc = eqx.tree_at(lambda d: (d.z, d.v), desc, (1e6 * desc.z, 1e6 * desc.v))
+        return desc, tau, weights
+
+    monkeypatch.setattr(_pronto, "_descent", too_long)
+    guess = jnp.zeros((problem.ts.shape[0], 1))
+    sabotaged = js.pronto(problem, guess, order=2, max_steps=6, throw=False)  # 6: not traced before
+    first = js.pronto(problem, guess, order=1, max_steps=6, throw=False)
+    assert sabotaged.status == first.status == "pronto_max_steps_reached", (sabotaged.status, first.status)
+    np.testing.assert_allclose(sabotaged.stats.cost, first.stats.cost, rtol=1e-12)
+    np.testing.assert_array_equal(sabotaged.stats.curvature, 0.0)
