@@ -71,10 +71,16 @@ class UnrolledAdjoint(AbstractAdjoint):
 
 
 class _ConvertedCost(AbstractCost):
-    """A cost whose `running` and `terminal` are closure-converted functions."""
+    """A cost whose `running` and `terminal` are closure-converted functions (of a cost as
+    `convex` as this one)."""
 
     running_fn: Callable
     terminal_fn: Callable
+    of_convex_cost: bool = eqx.field(static=True)
+
+    @property
+    def convex(self):
+        return self.of_convex_cost
 
     def running(self, t, x, u):
         return self.running_fn(t, x, u)
@@ -109,7 +115,7 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
     cost = problem.cost
     if captures(cost.running, t, x, u) or captures(cost.terminal, x):
         cost = _ConvertedCost(eqx.filter_closure_convert(cost.running, t, x, u),
-                              eqx.filter_closure_convert(cost.terminal, x))
+                              eqx.filter_closure_convert(cost.terminal, x), cost.convex)
         problem = eqx.tree_at(lambda p: p.cost, problem, cost)
     return problem
 

@@ -10,6 +10,7 @@ with JAX.
 """
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -21,7 +22,20 @@ from ._trajectory import Trajectory
 
 
 class AbstractCost(eqx.Module):
-    """A cost h = integral l(t, x, u) dt + m(x(T)). The final time is set by the problem."""
+    """A cost h = integral l(t, x, u) dt + m(x(T)). The final time is set by the problem.
+
+    PRONTO's first-order model and its default projection regulator (`pronto(metric="cost")`,
+    `Regulator()`) are the cost's curvature, d^2 l / d(x, u)^2 and d^2 m / dx^2, which their
+    Riccati recursions need positive semidefinite, and positive definite in u. For a cost that
+    does not declare itself `convex` (the default) each is shifted where it is not:
+    W - lambda_min(W) I (a non-convex penalty, such as an obstacle's, then still solves with the
+    defaults). A subclass whose curvature is semidefinite everywhere (as `QuadraticCost`'s) sets
+    the class attribute `convex = True`, which skips that check (an eigenvalue per grid point
+    and iteration). A curvature that is singular in u (a control without a cost) is not
+    shifted; there pass `Regulator(Q, R)` and `metric="identity"`.
+    """
+
+    convex: ClassVar[bool] = False
 
     @abc.abstractmethod
     def running(self, t, x, u) -> Float[Array, ""]:
@@ -92,6 +106,7 @@ class QuadraticCost(AbstractCost):
     neither a callable, a `Trajectory` nor a vector.
     """
 
+    convex: ClassVar[bool] = True  # Q and P semidefinite, R definite (checked where concrete)
     Q: Float[Array, "n n"]
     R: Float[Array, "m m"]
     P: Float[Array, "n n"]

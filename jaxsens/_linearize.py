@@ -32,7 +32,8 @@ The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weig
 (z_k, v_k) and W_P on z_{N-1}:
 - `"identity"`: W_k = dt_k I, W_P = I;
 - `"cost"`: W_k = dt_k d^2 l / d(x, u)^2 at (t_k, x_k, u_k), W_P = d^2 m / dx^2 (for the
-  paper's quadratic cost, (Q dt_k, R dt_k) and P: the model of its equation (3));
+  paper's quadratic cost, (Q dt_k, R dt_k) and P: the model of its equation (3)), each
+  shifted to semidefinite where it is not (`semidefinite`), unless the cost is `convex`;
 - second order: the Hessian of the Lagrangian with the discrete costate of the projection's
   closed loop (see `costate`), either `"exact"`: W_k = d^2/d(x, u)^2 [c_k +
   lambda_{k+1}' Phi_k], the discrete problem's own (the LQ step is then exactly Newton's step),
@@ -169,19 +170,36 @@ def costate(lin: Linearization, gains=None) -> Float[Array, "N n"]:
     return jnp.concatenate([lams, lin.p[None]])
 
 
+def semidefinite(W):
+    """W - min(lambda_min(W), 0) I: a symmetric W where it is positive semidefinite (exactly),
+    else shifted by its most negative eigenvalue until it is. The shift is differentiable
+    where lambda_min is simple (an eigenvalue clip, V max(Lambda, 0) V', is not where
+    eigenvalues repeat, as they do in a diagonal weight)."""
+    shift = jnp.minimum(jnp.linalg.eigvalsh(W)[0], 0)
+    return W - shift * jnp.eye(W.shape[0], dtype=W.dtype)
+
+
+def _curvature(cost, hessian):
+    """`hessian` as it is for a `convex` cost, else made semidefinite (`semidefinite`)."""
+    return hessian if cost.convex else lambda *args: semidefinite(hessian(*args))
+
+
 def running_metric(problem: Problem, metric: str, n: int, m: int):
     """(t, xu) -> the first-order model's running weight per unit time on the stacked (x, u):
-    the identity, or d^2 l / d(x, u)^2 for `metric="cost"`."""
+    the identity, or d^2 l / d(x, u)^2 for `metric="cost"` (`_curvature`)."""
     if metric == "identity":
         return lambda t, xu: jnp.eye(n + m, dtype=xu.dtype)
     if metric == "cost":
-        return jax.hessian(lambda t, xu: problem.cost.running(t, xu[:n], xu[n:]), argnums=1)
+        return _curvature(problem.cost, jax.hessian(lambda t, xu: problem.cost.running(t, xu[:n], xu[n:]), argnums=1))
     raise ValueError(f"`metric` must be 'cost' or 'identity', got {metric!r}.")
 
 
 def terminal_metric(problem: Problem, metric: str, xT):
-    """The first-order model's terminal weight W_P at x_{N-1}: the identity, or d^2 m / dx^2."""
-    return jnp.eye(xT.shape[0], dtype=xT.dtype) if metric == "identity" else jax.hessian(problem.cost.terminal)(xT)
+    """The first-order model's terminal weight W_P at x_{N-1}: the identity, or d^2 m / dx^2
+    (`_curvature`)."""
+    if metric == "identity":
+        return jnp.eye(xT.shape[0], dtype=xT.dtype)
+    return _curvature(problem.cost, jax.hessian(problem.cost.terminal))(xT)
 
 
 def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):

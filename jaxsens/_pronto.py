@@ -47,7 +47,8 @@ class Regulator(eqx.Module):
     """The projection's time-varying LQR weights: u = mu + K_r (alpha - x).
 
     By default (`Q = R = None`) the cost's curvature: d^2 l / d(x, u)^2 along the trajectory
-    (for the paper's quadratic cost, its Q and R) and d^2 m / dx^2 (its P). Or give both:
+    (for the paper's quadratic cost, its Q and R) and d^2 m / dx^2 (its P), shifted to
+    semidefinite where a cost that is not `convex` has it indefinite (`AbstractCost`). Or give both:
     - `Q`: (n, n), `R`: (m, m), and optionally `P`: (n, n) (default zero).
     - `method`: `"discrete"` (the exact discretization's Riccati recursion) or `"continuous"`
       (the differential Riccati equation integrated by diffrax, `tvlqr(method="continuous")`;
@@ -160,11 +161,12 @@ NEWTON_DAMPING = (1.0, 0.99, 0.97, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 
 def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind="lax",
-             descent="discrete", newton_weights=None):
+             descent="discrete", newton_weights=None, first_order=False):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
     model's weights (W_k, W_P) at that tau. `newton_weights`: the second-order weights to use
     at `order=2` where the loop carries them (reused Newton weights, or BFGS's); default: the
-    Lagrangian's Hessian along `trajectory` (`lagrangian_weights`).
+    Lagrangian's Hessian along `trajectory` (`lagrangian_weights`). `first_order`: at
+    `order=2`, where it holds (a boolean array), tau = 0.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
     tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
@@ -200,14 +202,15 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
         return jnp.where(jnp.any(good), jnp.argmax(good), len(good) - 1)
 
     if loop_kind == "bounded":
-        i = first_good(jax.vmap(lambda tau: solve(tau)[1])(taus))
+        i = first_good(jax.vmap(lambda tau: solve(tau)[1])(taus) & ~first_order)
         return solve(taus[i])[0], taus[i], model(taus[i])
 
     newton, newton_good = solve(taus[0])
+    newton_good = newton_good & ~first_order
 
     def damped():
         descs, good = jax.vmap(solve)(taus[1:])
-        j = first_good(good)
+        j = first_good(good & ~first_order)
         pick = lambda a, b: jnp.where(newton_good, a, b[j])  # a member whose Newton step is good keeps it
         return jax.tree.map(pick, newton, descs), jnp.where(newton_good, 0, j + 1)
 
@@ -298,24 +301,22 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
 
     def preferred(s, lin, gains, weights):
         """The direction the options ask for: the second-order one (after `first_order_steps`
-        first-order ones), or the continuous one."""
+        first-order ones; where `s.fallback` holds, tau = 0), or the continuous one."""
+        second_order = lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind,
+                                        newton_weights=weights, first_order=s.fallback)[:2]
         if order == 2 and first_order_steps > 0:
-            return jax.lax.cond(
-                s.step < first_order_steps,
-                lambda: first_order(s, lin, gains),
-                lambda: _descent(problem, s.trajectory, lin, 2, metric, hessian, gains, loop_kind,
-                                 newton_weights=weights)[:2],
-            )
-        return _descent(problem, s.trajectory, lin, order, metric, hessian, gains, loop_kind, descent,
-                        newton_weights=weights)[:2]
+            return jax.lax.cond(s.step < first_order_steps, lambda: first_order(s, lin, gains), second_order)
+        if order == 2:
+            return second_order()
+        return _descent(problem, s.trajectory, lin, 1, metric, hessian, gains, loop_kind, descent)[:2]
 
     def direction(s, lin, gains, weights):
-        """The descent direction, its tau, and whether it is the discrete first-order step:
-        the preferred direction of order 1, or that step taken in place of the preferred one
-        (`preferred`) where `s.fallback` holds, or where
-        the preferred direction's decrement -Dh.zeta falls below `tol` and it is one of two
-        directions that can stop a solve that has not converged, so that the discrete
-        first-order decrement, order 1's stopping test, decides instead:
+        """The descent direction, its tau, and whether it is the discrete first-order step
+        taken in place of the preferred one (`preferred`), or order 1's own. Two directions
+        can stop a solve that has not converged, so that where their decrement -Dh.zeta falls
+        below `tol` the discrete first-order decrement, order 1's stopping test, decides
+        instead; for them that step also replaces the preferred one where `s.fallback` holds
+        (Newton's is its tau = 0):
         - BFGS's steps (there the blocks restart where it was taken): their decrement depends
           on the blocks, which can overstate the curvature (on the vehicle's sensitivity
           problem the solve stopped at points exact Newton then descended from: 61.3372 to
@@ -329,11 +330,11 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         zero = jnp.zeros((), lin.A.dtype)
         if order == 1 and descent == "discrete":
             return (*first_order(s, lin, gains), jnp.array(True))
+        if descent == "discrete" and hessian != "bfgs":
+            return (*preferred(s, lin, gains, weights), jnp.array(False))
         desc, tau = jax.lax.cond(eqxi.unvmap_all(s.fallback), lambda: (_zero_descent(lin), zero),
                                  lambda: preferred(s, lin, gains, weights))
-        check = s.fallback
-        if descent == "continuous" or hessian == "bfgs":
-            check = check | (-_dh_zeta(lin, desc) < tol)
+        check = s.fallback | (-_dh_zeta(lin, desc) < tol)
         first, _ = jax.lax.cond(eqxi.unvmap_any(check), lambda: first_order(s, lin, gains), lambda: (desc, tau))
         pick = lambda a, b: jnp.where(check, a, b)
         return jax.tree.map(pick, first, desc), jnp.where(check, zero, tau), check
@@ -415,12 +416,14 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
             curvature=record(s.stats.curvature, tau),
         )
         if verbose:
-            jax.lax.cond(
-                first_pass,
-                lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=found.cost),
-                lambda: jax.debug.print(
-                    "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
-                    i=i, c=cost, d=dh, g=stats.step[i], o=tau),
+            jax.lax.switch(
+                jnp.where(first_pass, 0, jnp.where(retry, 1, 2)),
+                [lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=found.cost),
+                 lambda: jax.debug.print("pronto {i:4d}  line search failed (Dh.zeta {d:.3e}, tau {o:.2f}): "
+                                         "the discrete first-order step next, from the same iterate", i=i, d=dh, o=tau),
+                 lambda: jax.debug.print(
+                     "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
+                     i=i, c=cost, d=dh, g=stats.step[i], o=tau)],
             )
         return _State(trajectory, gains, cost, step, result, ~take & ~retry, stats, fallback, model)
 
@@ -503,7 +506,9 @@ def pronto(
       along a step with tau > 0 fails, the first-order step is taken from the same iterate
       instead (its entry in `Stats` replaces the failed search's), and the solve ends with
       `line_search_failed` only where that step's search fails too.
-    - `metric`: the first-order model: `"cost"` (the cost's Q and R) or `"identity"`.
+    - `metric`: the first-order model: `"cost"` (the cost's curvature: `QuadraticCost`'s Q, R
+      and P; for a cost that is not `convex`, shifted to semidefinite where it is not, see
+      `AbstractCost`) or `"identity"`.
     - `hessian`: the second-order model: `"exact"` (the default: the discrete problem's own
       Hessian, exact Newton steps, quadratic convergence) or `"sampled"` (continuous PRONTO's
       Hessian of l + lambda' f at the grid points: no second derivatives through the

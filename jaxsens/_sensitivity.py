@@ -121,6 +121,11 @@ class SensitivityCost(AbstractCost):
     terminal_weight: jax.Array
     n: int = eqx.field(static=True)
 
+    @property
+    def convex(self):
+        """As convex as the base cost (the sensitivity weights are semidefinite)."""
+        return self.base.convex
+
     def sensitivity(self, xbar):
         return xbar[self.n:]
 

@@ -19,9 +19,11 @@ class RESULTS(diffrax.RESULTS):
         "raise `substeps`; or loosen `tol`."
     )
     riccati_failed = (
-        "A Riccati recursion (the descent direction's, or the projection regulator's) broke down "
-        "(its control Hessian is not positive definite). Check that the cost's R (and "
-        "`Regulator(R=...)`) is positive definite, or pass `order=1`."
+        "A Riccati recursion (the descent direction's, or the projection regulator's) broke down: "
+        "its control Hessian R dt + B' P B is not positive definite. Check that the cost is "
+        "positive definite in u (`QuadraticCost`'s R; for a cost of your own, d^2 l / du^2 along "
+        "the trajectory), as `Regulator(R=...)` must be; for a cost without curvature in some "
+        "control, pass `metric='identity'` and an explicit `Regulator(Q, R)`."
     )
     pronto_max_steps_reached = (
         "PRONTO reached `max_steps` before -Dh.zeta fell below `tol`. The returned trajectory "
@@ -77,13 +79,16 @@ class Solution(eqx.Module):
     """What `jaxsens.pronto` returns.
 
     **Fields:**
-    - `trajectory`: the final iterate, a feasible `Trajectory` of the problem's dynamics.
+    - `trajectory`: the final iterate, a feasible `Trajectory` of the problem's dynamics;
+      except where the guess's own projection failed (`stats.iterations` 0 and `cost` inf,
+      with `riccati_failed` or `nonfinite`): then there is no iterate, and it is the guess as
+      given (a control guess: x0 held at every grid point).
     - `gains`: the regulator gains K_r(t_k) along `trajectory`, shape (N, m, n), so that
       u = mu + K_r (alpha - x) keeps trajectories near it. They come from the solver's last
       linearization: if it stopped at `max_steps`, they are the gains along the iterate before
       the last (whose projection gave `trajectory`). Their derivatives are those of the gains
       along `trajectory`.
-    - `cost`: h(trajectory).
+    - `cost`: h(trajectory) (inf where there is no iterate, above).
     - `result`: a `RESULTS` code.
     - `stats`: a `Stats` history.
 

@@ -1,5 +1,6 @@
 """Small test systems shared by the tests."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -41,3 +42,32 @@ def unicycle(t, x, u, p):
 
 
 UNICYCLE_PARAMS = {"k": 1.2, "drag": {"lin": 0.3, "quad": 0.05}}
+
+
+class ObstacleCost(js.AbstractCost):
+    """A unicycle's drive to `goal` past a round obstacle: a soft penalty
+    10 exp(-(d^2 - r^2) / 0.1) (d: the distance to `centre`), non-convex in the position, plus
+    control effort 0.1 |u|^2 and a terminal cost 25 |position error|^2 + 2.5 heading error^2."""
+
+    r: jax.Array
+    centre: jax.Array
+    goal: jax.Array
+
+    def running(self, t, x, u):
+        d2 = jnp.sum((x[:2] - self.centre) ** 2)
+        return 10.0 * jnp.exp(-(d2 - self.r**2) / 0.1) + 0.1 * jnp.sum(u**2)
+
+    def terminal(self, x):
+        e = x - self.goal
+        return 25.0 * (e[0] ** 2 + e[1] ** 2) + 2.5 * e[2] ** 2
+
+
+def unicycle_kinematics(t, x, u, p):
+    """x = [px, py, heading], u = [speed, turn rate]."""
+    return jnp.array([u[0] * jnp.cos(x[2]), u[0] * jnp.sin(x[2]), u[1]])
+
+
+def obstacle_problem(N=101, T=5.0):
+    """From the origin to (5, 0) heading 0 in T, past an obstacle of radius 0.8 at (2.5, 0.15)."""
+    cost = ObstacleCost(r=jnp.array(0.8), centre=jnp.array([2.5, 0.15]), goal=jnp.array([5.0, 0.0, 0.0]))
+    return js.Problem(unicycle_kinematics, cost, jnp.zeros(3), jnp.linspace(0.0, T, N), None)

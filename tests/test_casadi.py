@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxsens as js
-from systems import pendulum_problem
+from systems import obstacle_problem, pendulum_problem
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 import casadi_reference  # noqa: E402
@@ -47,3 +47,20 @@ def test_casadi_vehicle_equals_the_library_vehicle():
         x, u = rng.normal(size=8) * 0.3, rng.normal(size=3) * np.array([10.0, 0.3, 1.0])
         ours = jax.jit(viv.dynamics)(0.0, jnp.asarray(x), jnp.asarray(u), viv.Params())
         np.testing.assert_allclose(np.asarray(f(x, u)).ravel(), ours, rtol=1e-12, atol=1e-12)
+
+
+def test_a_non_convex_cost_matches_ipopt():
+    """The unicycle past an obstacle (`systems.obstacle_problem`), whose cost's curvature is
+    indefinite, solved from zero controls with the default metric and regulator (its curvature
+    shifted to semidefinite) and by IPOPT from a straight drive at unit speed (from zero controls
+    IPOPT ends in a worse minimum, 0.877 against 0.7347)."""
+    problem = obstacle_problem()
+    sol = js.pronto(problem, jnp.zeros((101, 2)), order=2, tol=1e-12)
+    f = lambda x, u: ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])
+    l = lambda t, x, u: 10 * ca.exp(-((x[0] - 2.5) ** 2 + (x[1] - 0.15) ** 2 - 0.64) / 0.1) + 0.1 * (u[0] ** 2 + u[1] ** 2)
+    m = lambda x: 25 * ((x[0] - 5) ** 2 + x[1] ** 2) + 2.5 * x[2] ** 2
+    ref = casadi_reference.solve_ms(f, l, m, np.zeros(3), np.asarray(problem.ts), np.tile([1.0, 0.0], (100, 1)),
+                                    ipopt_options={"print_level": 0, "tol": 1e-12})
+    assert ref["status"] == "Solve_Succeeded"
+    np.testing.assert_allclose(float(sol.cost), ref["cost"], rtol=1e-9)
+    np.testing.assert_allclose(sol.trajectory.us[:-1], ref["us"], atol=1e-5)

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxsens as js
-from systems import CART_PENDULUM_PARAMS, cart_pendulum, pendulum, pendulum_problem
+from systems import CART_PENDULUM_PARAMS, cart_pendulum, obstacle_problem, pendulum, pendulum_problem
 
 SEARCH = js.Armijo()
 
@@ -669,27 +669,58 @@ def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_disc
     np.testing.assert_allclose(float(sol.cost), float(discrete.cost), rtol=1e-8)
 
 
-def test_a_failed_second_order_search_falls_back_to_a_first_order_step(problem, monkeypatch):
+def test_a_failed_second_order_search_falls_back_to_a_first_order_step(problem, monkeypatch, capfd):
     """Where the line search along a second-order step fails, the next pass takes the
     first-order step from the same iterate instead of ending the solve. Here every Newton step
-    is made a million times too long (still a descent direction, but 25 backtracks do not bring
-    it back: so a cart-pendulum swing-up's damped Newton step at tau = 0.9 ended its solve 43%
-    above the optimum, where one first-order step and Newton's after it reached it): the solve
-    then takes exactly order 1's iterates."""
+    (tau > 0) is made a million times too long (still a descent direction, but 25 backtracks do
+    not bring it back: so a cart-pendulum swing-up's damped Newton step at tau = 0.9 ended its
+    solve 43% above the optimum, where one first-order step and Newton's after it reached it):
+    the solve then takes exactly order 1's iterates. Where the first-order step is too long as
+    well, the solve ends with `line_search_failed`, at either order."""
     from jaxsens import _pronto
 
     descent = _pronto._descent
 
-    def too_long(problem, trajectory, lin, order, *args, **kwargs):
-        desc, tau, weights = descent(problem, trajectory, lin, order, *args, **kwargs)
-        if order == 2:
-            desc = eqx.tree_at(lambda d: (d.z, d.v), desc, (1e6 * desc.z, 1e6 * desc.v))
-        return desc, tau, weights
+    def too_long(only_second_order):
+        def patched(problem, trajectory, lin, order, *args, **kwargs):
+            desc, tau, weights = descent(problem, trajectory, lin, order, *args, **kwargs)
+            scale = jnp.where(tau > 0, 1e6, 1.0) if only_second_order else 1e6
+            return eqx.tree_at(lambda d: (d.z, d.v), desc, (scale * desc.z, scale * desc.v)), tau, weights
 
-    monkeypatch.setattr(_pronto, "_descent", too_long)
+        return patched
+
     guess = jnp.zeros((problem.ts.shape[0], 1))
-    sabotaged = js.pronto(problem, guess, order=2, max_steps=6, throw=False)  # 6: not traced before
-    first = js.pronto(problem, guess, order=1, max_steps=6, throw=False)
+    solve = lambda order, steps, verbose=False: js.pronto(problem, guess, order=order, max_steps=steps,
+                                                          throw=False, verbose=verbose)
+    monkeypatch.setattr(_pronto, "_descent", too_long(only_second_order=True))
+    capfd.readouterr()
+    sabotaged, first = solve(2, 6, verbose=True), solve(1, 6)  # 6 steps: a solve not traced before, so patched
+    assert capfd.readouterr().out.count("line search failed") == 6
     assert sabotaged.status == first.status == "pronto_max_steps_reached", (sabotaged.status, first.status)
     np.testing.assert_allclose(sabotaged.stats.cost, first.stats.cost, rtol=1e-12)
     np.testing.assert_array_equal(sabotaged.stats.curvature, 0.0)
+    monkeypatch.setattr(_pronto, "_descent", too_long(only_second_order=False))
+    for order in (1, 2):
+        failed = solve(order, 5)
+        assert failed.status == "line_search_failed" and int(failed.stats.iterations) == 0, (order, failed.status)
+
+
+def test_a_non_convex_cost_solves_with_the_default_metric_and_regulator():
+    """The cost's curvature, PRONTO's default first-order metric and regulator weights, is
+    indefinite near an obstacle: taken as it was, both Riccati recursions broke down
+    (`riccati_failed` at every order, from every start, in a fresh-user trial). Shifted to
+    semidefinite (`semidefinite`), the defaults reach the optimum that the identity metric and
+    a regulator of fixed weights reach, which neither depends on."""
+    problem = obstacle_problem()
+    guess = jnp.zeros((101, 2))
+    sol = js.pronto(problem, guess, order=2, max_steps=100, tol=1e-13)
+    fixed = js.Regulator(Q=np.eye(3), R=0.1 * np.eye(2), P=np.diag([50.0, 50.0, 5.0]))
+    other = js.pronto(problem, guess, order=2, metric="identity", regulator=fixed, max_steps=100, tol=1e-13)
+    np.testing.assert_allclose(float(sol.cost), float(other.cost), rtol=1e-12)
+    np.testing.assert_allclose(sol.trajectory.xs, other.trajectory.xs, atol=1e-6)
+    from jaxsens._linearize import semidefinite
+
+    W = jnp.array([[2.0, 1.0], [1.0, -1.0]])
+    assert abs(float(jnp.linalg.eigvalsh(semidefinite(W))[0])) < 1e-14
+    psd = jnp.diag(jnp.array([1.0, 0.0]))
+    assert bool(jnp.all(semidefinite(psd) == psd))
