@@ -55,7 +55,8 @@ class Stats(eqx.Module):
     - `curvature`: the fraction tau of the Lagrangian's curvature in the model at iteration i:
       1 for Newton's step, 0 for the first-order step (see `pronto(order=2)`); with
       `hessian="bfgs"`, 1 for the blocks' step (at the first iteration the blocks are the
-      first-order metric) and 0 where the first-order step replaced it.
+      first-order metric) and 0 where the first-order step replaced it. An iteration whose
+      second-order step's line search failed records the first-order step taken instead.
     """
 
     iterations: Int[Array, ""]
