@@ -2,10 +2,13 @@
 
 A step gamma along the descent direction zeta is accepted when
 
-    h(P(xi + gamma zeta)) <= h(xi) + alpha gamma Dh(xi).zeta,
+    h(P(xi + gamma zeta)) - h(xi) <= alpha gamma Dh(xi).zeta,
 
 trying gamma = 1, beta, beta^2, ... at most `max_backtracks` times. A trial whose cost is not
-finite (the closed loop blew up) is rejected like any other.
+finite (the closed loop blew up) is rejected like any other. The decrease is taken first: as
+h(xi) + alpha gamma Dh.zeta, a predicted decrease below the cost's rounding added nothing, so
+a trial that did not lower the cost passed (a float32 solve then took the same step, of no
+decrease, until `max_steps`).
 
 With `max_step` > 1, where gamma = 1 is accepted at once, one more trial extrapolates: the
 minimizer of the quadratic through h(0), its slope Dh(xi).zeta and h(1),
@@ -87,7 +90,7 @@ class Armijo(eqx.Module):
         skip = jnp.asarray(skip, bool)
 
         def accepted(gamma, c):
-            return jnp.isfinite(c) & (c <= cost + self.alpha * gamma * dh_zeta)
+            return jnp.isfinite(c) & (c - cost <= self.alpha * gamma * dh_zeta)
 
         def cond(carry):
             gamma, i, traj, c = carry

@@ -50,8 +50,10 @@ def _parameter_split(params, wrt):
         try:
             eqx.tree_at(wrt, params, chosen)
         except (TypeError, ValueError) as e:
-            raise ValueError("`wrt` must select parts of `params` (like `eqx.tree_at`'s `where`, e.g. "
-                             "`lambda p: p.mu`), not compute new values from them.") from e
+            raise ValueError("`wrt` must select whole leaves of `params` (like `eqx.tree_at`'s `where`, e.g. "
+                             "`lambda p: p.mu` or `lambda p: (p['a'], p['b'])`), not compute new values from "
+                             "them nor index into an array (`p['drag'][1]`): to differentiate by one "
+                             "component of an array, make it a leaf of its own.") from e
     if not all(jnp.issubdtype(jnp.result_type(leaf), jnp.inexact) for leaf in jax.tree.leaves(chosen)):
         raise ValueError("the parameters of the sensitivity (all of `params`, or those `wrt` selects) must "
                          "be floating point, e.g. `2.0` rather than `2`; select the others out with `wrt`.")
@@ -80,7 +82,12 @@ def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
     **Arguments:**
     - `dynamics`: `f(t, x, u, params) -> x'`.
     - `wrt`: which parameters: `None` for all leaves of `params`, or a function selecting part
-      of the pytree (as `eqx.tree_at`'s `where`, e.g. `lambda p: p.mu`).
+      of the pytree (as `eqx.tree_at`'s `where`, e.g. `lambda p: p.mu`): whole leaves, so one
+      component of an array parameter needs a leaf of its own.
+
+    The dynamics must be smooth (twice continuously differentiable in x, u and p): fbar holds
+    f_x, so a kink in f (as |v| in a drag v |v|) is a jump in fbar, and PRONTO's steps on it can
+    stall; smooth it (v sqrt(v^2 + eps)).
 
     **Returns:** `fbar(t, xbar, u, params)`, with xbar = concatenate([x, S.reshape(-1)]).
     Each column of f_x S + f_p is one forward-mode product (`jax.jvp`), so f_x is never formed.
@@ -103,7 +110,12 @@ class AugmentedDynamics(eqx.Module):
         x, S = xbar[:n], xbar[n:].reshape(n, k)
 
         def f(x, p):
-            return self.dynamics(t, x, u, full(p))
+            try:
+                return self.dynamics(t, x, u, full(p))
+            except Exception as e:
+                e.add_note(f"(inside `augment_sensitivity`, which called `dynamics` with the nominal state, x "
+                           f"of shape {x.shape}, of the augmented state [x, vec(S)] of shape {xbar.shape}.)")
+                raise
 
         tangent = lambda s, e: jax.jvp(f, (x, p), (s, e))
         dx, dS = jax.vmap(tangent, in_axes=(1, 0), out_axes=(None, 1))(S, jnp.eye(k, dtype=p.dtype))
@@ -139,8 +151,13 @@ class SensitivityCost(AbstractCost):
 
 
 def _weight(name, w, size, dtype):
+    """A sensitivity weight as an (n k, n k) matrix: a scalar times the identity, a vector on the
+    diagonal, or the matrix itself."""
     w = jnp.asarray(w, dtype)
-    w = w * jnp.eye(size, dtype=dtype) if w.ndim == 0 else w
+    if w.ndim == 1 and w.shape[0] != size:
+        raise ValueError(f"`{name}` as a vector is the diagonal of W_S on vec(S): it must have n k = {size} "
+                         f"entries, got {w.shape[0]}.")
+    w = w * jnp.eye(size, dtype=dtype) if w.ndim == 0 else jnp.diag(w) if w.ndim == 1 else w
     check_square(name, w, size)
     check_positive_semidefinite(name, w)
     return w
@@ -151,7 +168,8 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
 
     **Arguments:**
     - `problem`: the nominal `Problem`.
-    - `weight`: W_S, a scalar (times the identity) or an (n k, n k) matrix on vec(S).
+    - `weight`: W_S on vec(S): a scalar (times the identity), a vector of n k (its diagonal:
+      entry i k + j weighs dx_i / dp_j) or an (n k, n k) matrix.
     - `terminal_weight`: W_S,T likewise (default 0).
     - `wrt`: which parameters (see `augment_sensitivity`).
 

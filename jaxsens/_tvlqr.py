@@ -31,8 +31,13 @@ from ._trajectory import Trajectory
 
 def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
     """The weights' shapes, and where they are concrete their values (`QuadraticCost`'s checks)."""
-    check_square("Q", Q, trajectory.n)
-    check_square("R", R, trajectory.m)
+    try:
+        check_square("Q", Q, trajectory.n)
+        check_square("R", R, trajectory.m)
+    except ValueError as e:  # as a sensitivity solve's trajectory passed with the nominal weights
+        raise ValueError(f"{e} (`trajectory` has {trajectory.n} states and {trajectory.m} controls; a "
+                         f"sensitivity-augmented one holds [x, vec(S)]: pass its first n states, "
+                         f"`Trajectory(ts, xs[:, :n], us)`.)") from None
     try:
         QuadraticCost(Q, R, P)
     except TypeError as e:  # as params passed in P's place

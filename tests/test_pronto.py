@@ -217,6 +217,9 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: 2 * p["c"]), "wrt"),
         (lambda: js.with_sensitivity(problem, weight=1.0, wrt="c"), "wrt"),
         (lambda: js.augment_sensitivity(pendulum, wrt="c"), "wrt"),
+        (lambda: js.with_sensitivity(problem, weight=jnp.ones(3), wrt=lambda p: p["c"]), "n k = 2 entries"),
+        (lambda: js.tvlqr(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), np.eye(2), np.eye(1),
+                          None, problem.params), "sensitivity-augmented"),
         (lambda: js.rollout(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
          r"shape \(4,\) like the trajectory's states"),
         (lambda: js.tvlqr(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), np.eye(4), np.eye(1),
@@ -276,6 +279,9 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1)), TypeError, "params None"),
         (lambda: js.with_sensitivity(problem, 1.0, wrt=lambda p: p["drag"]), KeyError, "`wrt(params)` with the "
          "problem's params, a dict with keys"),
+        (lambda: js.with_sensitivity(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,
+                                                problem.params), 1.0, wrt=lambda p: p["c"]).simulate(guess),
+         KeyError, "inside `augment_sensitivity`, which called `dynamics` with the nominal state, x of shape (2,)"),
     ]
     for make, error, note in cases:
         with pytest.raises(error) as info:
@@ -528,6 +534,18 @@ def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
     # reverse mode where the fit's curvature is zero (h linear: gamma = max_step, h = 10 + 4 s)
     slope = jax.grad(lambda s: js.Armijo(max_step=4.0)(lambda g: (g, 10.0 + s * g), 10.0, s, "bounded").cost)
     assert float(slope(-1.0)) == 4.0
+
+
+def test_a_trial_of_no_decrease_fails_the_search_below_the_costs_rounding():
+    """In float32 the predicted decrease alpha gamma Dh.zeta (here at most 4e-9) is below the
+    rounding of a cost of 10: added to the cost it added nothing, so a trial that did not lower
+    the cost passed (a float32 sensitivity solve took such steps, of no decrease, until
+    `max_steps`). A decrease as large as predicted still passes."""
+    f32 = lambda v: jnp.asarray(v, jnp.float32)
+    flat = js.Armijo()(lambda g: (g, f32(10.0)), f32(10.0), f32(-1e-8))
+    assert not bool(flat.accepted) and int(flat.backtracks) == 25
+    lower = js.Armijo()(lambda g: (g, f32(10.0) - f32(1e-6) * g), f32(10.0), f32(-1e-6))
+    assert bool(lower.accepted) and float(lower.step) == 1.0
 
 
 def test_extrapolating_search_makes_up_for_overstated_curvature(problem, overstated_bfgs):

@@ -145,3 +145,5 @@ def test_with_sensitivity_pads_state_and_cost():
     np.testing.assert_allclose(aug.cost.terminal(xbar), nominal.cost.terminal(xbar[:2]))
     with pytest.raises(ValueError, match="weight"):
         js.with_sensitivity(nominal, weight=jnp.eye(3))
+    diagonal = js.with_sensitivity(nominal, weight=jnp.array([2.0, 3.0]), wrt=lambda p: p["c"])
+    np.testing.assert_array_equal(diagonal.cost.weight, np.diag([2.0, 3.0]))
