@@ -708,15 +708,18 @@ def test_a_failed_second_order_search_falls_back_to_a_first_order_step(problem, 
         return patched
 
     guess = jnp.zeros((problem.ts.shape[0], 1))
-    solve = lambda order, steps, verbose=False: js.pronto(problem, guess, order=order, max_steps=steps,
-                                                          throw=False, verbose=verbose)
+    solve = lambda order, steps, **kwargs: js.pronto(problem, guess, order=order, max_steps=steps, throw=False,
+                                                     **kwargs)
     monkeypatch.setattr(_pronto, "_descent", too_long(only_second_order=True))
     capfd.readouterr()
     sabotaged, first = solve(2, 6, verbose=True), solve(1, 6)  # 6 steps: a solve not traced before, so patched
     assert capfd.readouterr().out.count("line search failed") == 6
-    assert sabotaged.status == first.status == "pronto_max_steps_reached", (sabotaged.status, first.status)
-    np.testing.assert_allclose(sabotaged.stats.cost, first.stats.cost, rtol=1e-12)
-    np.testing.assert_array_equal(sabotaged.stats.curvature, 0.0)
+    # BFGS's blocks restart after a failed step (its first step, with the first blocks, is first-order)
+    bfgs = solve(2, 6, hessian="bfgs", first_order_steps=1)
+    for sol in (sabotaged, bfgs):
+        assert sol.status == first.status == "pronto_max_steps_reached", (sol.status, first.status)
+        np.testing.assert_allclose(sol.stats.cost, first.stats.cost, rtol=1e-12)
+        np.testing.assert_array_equal(sol.stats.curvature, 0.0)
     monkeypatch.setattr(_pronto, "_descent", too_long(only_second_order=False))
     for order in (1, 2):
         failed = solve(order, 5)
