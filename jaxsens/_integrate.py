@@ -8,7 +8,17 @@ integrate the running cost as a quadrature state:
     x' = f(t, x, u_k, p),   c' = l(t, x, u_k),   x(t_k) = x_k,  c(t_k) = 0,
 
 giving the interval map (x_{k+1}, c_k) = Phi_k(x_k, u_k). Its exact Jacobians (by `jax.jacfwd`)
-are the discrete linearization that PRONTO's LQ subproblems use.
+are the discrete linearization that PRONTO's LQ subproblems use. A stage at t_{k+1} (RK4's last)
+is evaluated at t_{k+1} itself, so a time dependence that jumps at grid points takes its next
+interval's value there: a `Trajectory` reference's held controls (weight 1/6 on the next
+interval's), and the vehicle's desired heading at its corners (MODEL.md's path; the IPOPT
+reference, `benchmarks/casadi_reference.py`, takes the same convention). Evaluating that stage
+just before t_{k+1} would make such quadratures the interval's own; it moves the vehicle's
+optima (the multistart's costs by 0.003-0.11%), so it waits for a reproduction of every published number.
+
+The solver is an explicit one-step Runge-Kutta method (`check_solver`): each interval is
+integrated by fresh steps, so a multistep or otherwise stateful method would silently run as
+its starting step.
 """
 
 import operator
@@ -86,6 +96,23 @@ class RK4(diffrax.AbstractSolver):
 
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
+
+
+def check_solver(solver):
+    """Raise `TypeError` unless `solver` is an explicit one-step Runge-Kutta method that jaxsens
+    can differentiate through: `RK4`, `diffrax.Euler` or a diffrax `AbstractERK` built with
+    `scan_kind="bounded"`."""
+    if isinstance(solver, diffrax.AbstractERK):
+        if getattr(solver, "scan_kind", None) != "bounded":
+            raise TypeError(f"`solver={type(solver).__name__}()` must be built with `scan_kind='bounded'` "
+                            f"(e.g. `diffrax.{type(solver).__name__}(scan_kind='bounded')`): its default stage "
+                            f"loop has no forward-mode derivatives, which PRONTO's linearization takes.")
+    elif not isinstance(solver, (RK4, diffrax.Euler)):
+        raise TypeError(f"`solver` must be an explicit one-step Runge-Kutta method: `jaxsens.RK4()`, "
+                        f"`diffrax.Euler()` or an explicit diffrax Runge-Kutta solver built with "
+                        f"`scan_kind='bounded'` (e.g. `diffrax.Tsit5(scan_kind='bounded')`); got "
+                        f"{type(solver).__name__} (each interval is integrated by fresh steps, so a multistep, "
+                        f"implicit or stochastic solver does not apply).")
 
 
 def interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running=None):

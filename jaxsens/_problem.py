@@ -8,7 +8,7 @@ import numpy as np
 from jaxtyping import Array, Float, PyTree
 
 from ._cost import AbstractCost, QuadraticCost
-from ._integrate import RK4, interval_flow
+from ._integrate import RK4, check_solver, interval_flow
 from ._jit import jit
 from ._misc import as_pytree_callable, check_dynamics, floating, is_concrete
 from ._simulate import rollout
@@ -44,12 +44,15 @@ class Problem(eqx.Module):
       float if both are integers), the problem's dtype: the states, controls and costs of its
       solves have it.
     - `params`: the nominal parameters, any pytree of arrays (vmappable, differentiable).
-    - `solver`: the diffrax Runge-Kutta solver used on each interval (default `RK4()`).
+    - `solver`: the explicit Runge-Kutta solver used on each interval (default `RK4()`;
+      `diffrax.Euler()`, or a diffrax one built with `scan_kind="bounded"`, as
+      `diffrax.Tsit5(scan_kind="bounded")`).
     - `substeps`: Runge-Kutta steps per grid interval (default 1).
 
     **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, the
     cost's weights do not match `x0`, or `substeps` is not a positive integer; `TypeError` if
-    `cost` has no `running` and `terminal` methods or `solver` is not a diffrax solver; `pronto`
+    `cost` has no `running` and `terminal` methods or `solver` is not an explicit one-step
+    Runge-Kutta method (`_integrate.check_solver`); `pronto`
     raises if `dynamics` does not return a vector of the state's shape and dtype, the running
     cost a scalar of that dtype, or the terminal cost a scalar.
     """
@@ -71,8 +74,7 @@ class Problem(eqx.Module):
         if not all(callable(getattr(cost, name, None)) for name in ("running", "terminal")):
             raise TypeError(f"`cost` must be a `QuadraticCost`, another `AbstractCost`, or an object with "
                             f"`running(t, x, u)` and `terminal(x)` methods; got {type(cost).__name__}.")
-        if not isinstance(solver, diffrax.AbstractSolver):
-            raise TypeError(f"`solver` must be a diffrax solver such as `jaxsens.RK4()`, got {type(solver).__name__}.")
+        check_solver(solver)
         self.cost = cost
         self.params = params
         self.solver = solver
@@ -138,7 +140,9 @@ class Problem(eqx.Module):
     def simulate(self, us) -> Trajectory:
         """The feasible trajectory of the controls `us` (N, m) applied open loop from x0,
         x_{k+1} = Phi_k(x_k, u_k), by the problem's integrator: a guess that `pronto` starts
-        from as it is (it is its own projection).
+        from as it is (it is its own projection). The last control never acts (the grid's
+        intervals end at its last point): the returned `us[-1]` is `us[-2]`, `Trajectory`'s
+        convention.
 
         **Raises:** `ValueError` if `us` is not of shape (N, m) on the problem's grid."""
         us = jnp.asarray(us)

@@ -12,7 +12,7 @@ pure and vmappable over `params`: `jax.vmap` of it is the friction sweep.
 import jax.numpy as jnp
 import numpy as np
 
-from ._integrate import RK4
+from ._integrate import RK4, check_solver
 from ._jit import jit
 from ._misc import check_dynamics, floating, is_concrete
 from ._projection import closed_loop
@@ -44,6 +44,7 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
 
     **Returns:** the simulated `Trajectory` (its controls are the ones applied).
     """
+    check_solver(solver)
     N, n, m = trajectory.ts.shape[0], trajectory.n, trajectory.m
     if gains is None:
         gains = jnp.zeros((N, m, n), trajectory.xs.dtype)

@@ -22,12 +22,14 @@ from ._misc import floating, is_concrete
 
 
 def check_grid(ts, name="ts"):
-    """Raise `ValueError` unless `ts` is a 1-D, strictly increasing grid of >= 2 points."""
+    """Raise `ValueError` unless `ts` is a 1-D, strictly increasing, finite grid of >= 2 points."""
     if jnp.ndim(ts) != 1 or jnp.shape(ts)[0] < 2:
         raise ValueError(f"`{name}` must be a 1-D grid of at least 2 times, got shape {jnp.shape(ts)}.")
     if isinstance(ts, jax.core.Tracer):  # only known at run time: not checked
         return
     concrete = np.asarray(ts)
+    if not np.all(np.isfinite(concrete)):
+        raise ValueError(f"`{name}` must hold finite times, got {concrete[~np.isfinite(concrete)][:3]} among them.")
     if not np.all(np.diff(concrete) > 0):
         raise ValueError(f"`{name}` must be strictly increasing; sort it, e.g. `jnp.sort({name})`.")
 

@@ -1,5 +1,6 @@
 """PRONTO on nonlinear problems: feasibility, Armijo decrease, jit/vmap, bad input."""
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -238,6 +239,14 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, substeps=1.5), "substeps"),
         (lambda: js.Problem(pendulum, "cost", problem.x0, problem.ts, problem.params), "cost"),
         (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver="rk4"), "solver"),
+        (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params,
+                            solver=diffrax.LeapfrogMidpoint()), "one-step"),  # its state dropped: Euler's steps
+        (lambda: js.Problem(pendulum, problem.cost, problem.x0, jnp.array([0.0, 1.0, jnp.inf]), problem.params),
+         "finite"),
+        (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5()),
+         "scan_kind='bounded'"),
+        (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, solver=diffrax.Kvaerno5()),
+         "one-step"),
         (lambda: js.pronto(js.Problem(pendulum, _VectorTerminalCost(), problem.x0, problem.ts, problem.params), guess),
          "terminal"),
         (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([0.5, 1.0])),
@@ -251,6 +260,7 @@ def test_bad_values_raise_named_errors(problem):
     js.Armijo(max_backtracks=np.int64(10))
     js.pronto(problem, guess, regulator=None, search=None, max_steps=2, throw=False)  # DESIGN.md's defaults
     js.Problem(pendulum, _DuckCost(), problem.x0, problem.ts, problem.params, substeps=2.0)  # not an AbstractCost
+    js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5(scan_kind="bounded"))
     js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([True, False]))
     f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
     scalar_u_ref = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: 0.0)
@@ -745,3 +755,21 @@ def test_a_non_convex_cost_solves_with_the_default_metric_and_regulator():
     assert abs(float(jnp.linalg.eigvalsh(semidefinite(W))[0])) < 1e-14
     psd = jnp.diag(jnp.array([1.0, 0.0]))
     assert bool(jnp.all(semidefinite(psd) == psd))
+
+
+@pytest.mark.xfail(strict=True, reason="known defect: RK4's last stage takes the next interval's held "
+                   "reference (`_integrate`'s module docstring); its fix moves the vehicle's published optima")
+def test_a_held_control_reference_is_the_intervals_own_at_its_end():
+    """A `Trajectory` reference's controls are held over each interval, and RK4's last stage
+    sits at the interval's end, where `Trajectory.evaluate` gives the next interval's control:
+    evaluated there, the cost weighs the next reference by 1/6, so that with only R in the
+    cost the optimum misses the reference it should equal (by 0.6 on a fresh-user trial's
+    geometric grid). Evaluated just before the end (a draft: `t = min(t, nextafter(t1, t0))`
+    in `interval_flow`), the optimum is the reference."""
+    ts = jnp.linspace(0.0, 2.0, 201) ** 1.5  # a non-uniform grid
+    u_ref = jnp.sin(3 * ts)[:, None]
+    cost = js.QuadraticCost(np.zeros((2, 2)), np.eye(1), u_ref=js.Trajectory(ts, jnp.zeros((201, 2)), u_ref))
+    held = js.Problem(pendulum, cost, jnp.zeros(2), ts, {"g": 9.81, "c": 0.1})
+    sol = js.pronto(held, jnp.zeros((201, 1)), order=2)
+    np.testing.assert_allclose(sol.trajectory.us[:-1], u_ref[:-1], atol=1e-9)
+    assert float(sol.cost) < 1e-15
