@@ -5,11 +5,13 @@ Q, R, P, the LQR gain is K(t) = R^{-1} B(t)' P(t), with the differential Riccati
 
     -P' = A' P + P A - P B R^{-1} B' P + Q,   P(T) = P_T,                        (continuous)
 
-so that u = u(t) + K(t) (x(t) - x) tracks xi. `method="discrete"` (the default) solves the exact
-discretization of the same problem on the trajectory's grid (z_{k+1} = A_k z_k + B_k v_k with
-v held over each interval, weights Q dt_k and R dt_k) by the recursion of `_riccati`: it is what
-the sample-and-hold loop really needs, costs one scan, and converges to the continuous gains as
-the grid is refined (tested). `method="continuous"` integrates the equation above backwards with
+so that u = u(t) + K(t) (x(t) - x) tracks xi. `method="discrete"` (the default) solves the
+discrete problem on the trajectory's grid, the dynamics' exact discretization z_{k+1} = A_k z_k
++ B_k v_k with v held over each interval and the weights' rectangle rule, Q dt_k and R dt_k
+(not the exact integral of z' Q z over the interval), by the recursion of `_riccati`: it is
+what the sample-and-hold loop really needs, costs one scan, and converges to the continuous
+gains as the grid is refined (tested; about first order, slowest near T where a stiff P_T
+meets the largest steps). `method="continuous"` integrates the equation above backwards with
 diffrax (Tsit5, adaptive, stepping exactly onto the grid where the held control jumps).
 """
 
