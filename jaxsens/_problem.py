@@ -49,7 +49,7 @@ class Problem(eqx.Module):
       `diffrax.Tsit5(scan_kind="bounded")`).
     - `substeps`: Runge-Kutta steps per grid interval (default 1).
 
-    **Raises:** `ValueError` if `x0` is not a vector, `ts` is not an increasing grid, the
+    **Raises:** `ValueError` if `x0` is not a vector, `ts` is not a finite increasing grid, the
     cost's weights do not match `x0`, or `substeps` is not a positive integer; `TypeError` if
     `cost` has no `running` and `terminal` methods or `solver` is not an explicit one-step
     Runge-Kutta method (`_integrate.check_solver`); `pronto`
