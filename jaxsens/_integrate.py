@@ -14,8 +14,8 @@ interval's value there: a `Trajectory` reference's held controls (weight 1/6 on 
 interval's), and the vehicle's desired heading at its corners (MODEL.md's path; the IPOPT
 reference, `benchmarks/casadi_reference.py`, takes the same convention). Evaluating that stage
 just before t_{k+1} would make such quadratures the interval's own (a known defect, the xfail
-test of `tests/test_pronto.py`); it moves the vehicle's optima (the multistart's costs by
-0.003-0.11%), so it waits for a reproduction of every published number.
+test of `tests/test_pronto.py`); it moves the vehicle's optima (a draft lowered the
+multistart's costs by 0.003-0.11%), so it waits for a reproduction of every published number.
 
 The solver is an explicit one-step Runge-Kutta method (`check_solver`): each interval is
 integrated by fresh steps, so a multistep or otherwise stateful method would silently run as
