@@ -17,6 +17,7 @@ from ._search import Armijo as Armijo
 from ._sensitivity import (
     SensitivityCost as SensitivityCost,
     augment_sensitivity as augment_sensitivity,
+    nominal as nominal,
     with_sensitivity as with_sensitivity,
 )
 from ._simulate import l2_error as l2_error, rollout as rollout

@@ -26,6 +26,7 @@ from ._cost import AbstractCost
 from ._misc import check_positive_semidefinite, check_square
 from ._problem import Problem
 from ._scalarize import Scalarized
+from ._trajectory import Trajectory
 
 
 def _check_wrt(wrt):
@@ -191,3 +192,18 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
         jnp.concatenate([problem.x0, jnp.zeros(n * k, dtype)]), problem.ts, problem.params,
         solver=problem.solver, substeps=problem.substeps,
     )
+
+
+def nominal(problem: Problem, trajectory: Trajectory) -> Trajectory:
+    """The nominal part (x, u) of a `trajectory` of the sensitivity-augmented `problem`
+    (`with_sensitivity`'s): its first n states, n the nominal problem's, as `rollout`, `tvlqr`
+    and `l2_error` take it with the nominal dynamics.
+
+    **Raises:** `TypeError` if `problem`'s cost is not a `SensitivityCost`; `ValueError` if
+    `trajectory` does not have its states."""
+    if not isinstance(problem.cost, SensitivityCost):
+        raise TypeError("`problem` must be a sensitivity-augmented problem (`with_sensitivity(...)`), "
+                        f"whose cost is a `SensitivityCost`; got a cost {type(problem.cost).__name__}.")
+    if trajectory.n != problem.n:
+        raise ValueError(f"`trajectory` must have the problem's {problem.n} states [x, vec(S)], got {trajectory.n}.")
+    return Trajectory(trajectory.ts, trajectory.xs[..., : problem.cost.n], trajectory.us)

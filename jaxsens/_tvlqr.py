@@ -38,8 +38,8 @@ def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
         check_square("R", R, trajectory.m)
     except ValueError as e:  # as a sensitivity solve's trajectory passed with the nominal weights
         raise ValueError(f"{e} (`trajectory` has {trajectory.n} states and {trajectory.m} controls; a "
-                         f"sensitivity-augmented one holds [x, vec(S)]: pass its first n states, "
-                         f"`Trajectory(ts, xs[:, :n], us)`.)") from None
+                         f"sensitivity-augmented one holds [x, vec(S)]: pass its nominal part, "
+                         f"`jaxsens.nominal(problem, trajectory)`.)") from None
     try:
         QuadraticCost(Q, R, P)
     except TypeError as e:  # as params passed in P's place

@@ -145,5 +145,10 @@ def test_with_sensitivity_pads_state_and_cost():
     np.testing.assert_allclose(aug.cost.terminal(xbar), nominal.cost.terminal(xbar[:2]))
     with pytest.raises(ValueError, match="weight"):
         js.with_sensitivity(nominal, weight=jnp.eye(3))
+    us = jnp.linspace(0.0, 1.0, 51)[:, None]
+    part = js.nominal(aug, aug.simulate(us))
+    np.testing.assert_array_equal(part.xs, nominal.simulate(us).xs)  # S does not feed back into x
+    with pytest.raises(TypeError, match="sensitivity-augmented"):
+        js.nominal(nominal, nominal.simulate(us))
     diagonal = js.with_sensitivity(nominal, weight=jnp.array([2.0, 3.0]), wrt=lambda p: p["c"])
     np.testing.assert_array_equal(diagonal.cost.weight, np.diag([2.0, 3.0]))
