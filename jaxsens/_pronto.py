@@ -327,11 +327,11 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
           (Dh.zeta > 0; a planar quadrotor's solve, 101 points, stopped so 1.1% above the
           discrete optimum, reported as a success).
         Under `jax.vmap` of the solver each direction is computed where any member needs it."""
-        zero = jnp.zeros((), lin.A.dtype)
         if order == 1 and descent == "discrete":
             return (*first_order(s, lin, gains), jnp.array(True))
         if descent == "discrete" and hessian != "bfgs":
             return (*preferred(s, lin, gains, weights), jnp.array(False))
+        zero = jnp.zeros((), lin.A.dtype)
         desc, tau = jax.lax.cond(eqxi.unvmap_all(s.fallback), lambda: (_zero_descent(lin), zero),
                                  lambda: preferred(s, lin, gains, weights))
         check = s.fallback | (-_dh_zeta(lin, desc) < tol)
