@@ -5,7 +5,8 @@ Discretization (the same as the library's, so that costs agree to ~1e-4):
 - grid t_0 < ... < t_N (the given `ts`); zero-order-hold controls, u(t) = u_k on [t_k, t_{k+1});
 - on interval k, `substeps` classical RK4 steps of size h = (t_{k+1} - t_k) / substeps integrate
   the augmented ODE  z = (x, c),  x' = f(x, u_k),  c' = l(t, x, u_k),  from (x_k, 0); with stage
-  times t, t + h/2, t + h,
+  times t, t + h/2, t + h (the last substep's t + h taken as the float just below t_{k+1}, so
+  that a time dependence jumping at grid points, the vehicle's corners, is the interval's own),
 
       k1 = F(t, z),            k2 = F(t + h/2, z + h/2 k1),
       k3 = F(t + h/2, z + h/2 k2), k4 = F(t + h, z + h k3),
@@ -49,7 +50,7 @@ VIV_Q = np.diag([15.0, 15.0, 100.0, 45.0, 0.5, 0.5, 0.1, 1.0])
 VIV_R = np.diag([1.0 / 4000.0, 900.0 / np.pi, 1.0])
 VIV_P = np.diag([2.5, 2.5, 50.0, 25.0, 2.5, 2.5, 0.25, 2.0])
 VIV_X0 = np.array([0.0, 0.0, 0.0, 0.0, 0.7, 0.0, 0.0, 0.0])
-VIV_TS = np.linspace(0.0, 10.0, 701)
+
 
 _SPEED = 0.7
 # Desired path segments: (start time, start point, unit direction, heading theta_d). The corners
@@ -64,12 +65,25 @@ _SEGMENTS = (
 )
 
 
+def viv_grid(n_intervals=700):
+    """MODEL.md's grid on [0, 10] s, uniform; with a multiple of 14 intervals laid out segment by
+    segment, so that each corner is a grid point to the float."""
+    if n_intervals % 14:
+        return np.linspace(0.0, 10.0, n_intervals + 1)
+    breaks = [0.0] + [seg[0] for seg in _SEGMENTS[1:]] + [10.0]
+    per = n_intervals // 14
+    pieces = [np.linspace(a, b, k * per, endpoint=False) for a, b, k in zip(breaks[:-1], breaks[1:], (4, 1, 4, 1, 4))]
+    return np.concatenate([*pieces, [10.0]])
+
+
 def _rk4_interval(f, l, n, m, substeps):
-    """The SX Function (x_k, u_k, t_k, dt_k) -> (Phi_k, c_k) of `substeps` RK4 steps."""
+    """The SX Function (x_k, u_k, t_k, dt_k, t_end_k) -> (Phi_k, c_k) of `substeps` RK4 steps;
+    t_end_k is the last stage's time (the float just below t_{k+1}, `_interval_times`)."""
     x = ca.SX.sym("x", n)
     u = ca.SX.sym("u", m)
     t0 = ca.SX.sym("t0")
     dt = ca.SX.sym("dt")
+    t_end = ca.SX.sym("t_end")
     h = dt / substeps
 
     def rhs(t, z):
@@ -81,9 +95,14 @@ def _rk4_interval(f, l, n, m, substeps):
         k1 = rhs(t, z)
         k2 = rhs(t + h / 2, z + h / 2 * k1)
         k3 = rhs(t + h / 2, z + h / 2 * k2)
-        k4 = rhs(t + h, z + h * k3)
+        k4 = rhs(t_end if j == substeps - 1 else t + h, z + h * k3)
         z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("interval", [x, u, t0, dt], [z[:n], z[n]])
+    return ca.Function("interval", [x, u, t0, dt, t_end], [z[:n], z[n]])
+
+
+def _interval_times(ts):
+    """The rows (t_k, dt_k, t_end_k), k = 0..N-1, that `_rk4_interval`'s map takes."""
+    return ts[:-1][None, :], np.diff(ts)[None, :], np.nextafter(ts[1:], ts[:-1])[None, :]
 
 
 def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=None, repeats=1):
@@ -102,14 +121,14 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
     u_guess = np.asarray(u_guess, dtype=float)
     N, (n, nu) = len(ts) - 1, (len(x0), u_guess.shape[1])
     interval = _rk4_interval(f, l, n, nu, substeps)
-    t_k, dt_k = ts[:-1][None, :], np.diff(ts)[None, :]
+    times = _interval_times(ts)
     if x_guess is None:
-        x_path = interval.mapaccum(N)(x0, u_guess.T, t_k, dt_k)[0]
+        x_path = interval.mapaccum(N)(x0, u_guess.T, *times)[0]
         x_guess = np.vstack([x0, np.array(x_path).T])
 
     X = ca.MX.sym("X", n, N + 1)
     U = ca.MX.sym("U", nu, N)
-    X_next, c = interval.map(N)(X[:, :N], U, t_k, dt_k)
+    X_next, c = interval.map(N)(X[:, :N], U, *times)
     cost = ca.sum2(c) + m(X[:, N])
     defects = ca.vec(X_next - X[:, 1:])
     w = ca.veccat(X, U)
@@ -174,17 +193,15 @@ def viv_desired_state_casadi(t):
     return ca.vertcat(*_desired(t, ca.if_else))
 
 
-def solve_viv(ts=VIV_TS, sensitivity=False, u_guess=None, substeps=1, ipopt_options=None,
-              params=None, repeats=1):
-    """MODEL.md's VIV problem, standard or (sensitivity=True) sensitivity-augmented.
+def viv_problem(ts, sensitivity=False, params=None):
+    """MODEL.md's VIV problem on the grid `ts`, standard or (sensitivity=True) sensitivity-
+    augmented, as `solve_ms`'s `(f, l, m, x0)`.
 
     Standard: l = 1/2 (X - Xd)' Q (X - Xd) + 1/2 U' R U, m = 1/2 (X(T) - Xd(T))' P (X(T) - Xd(T)).
     Sensitivity: state [X, S], S = dX/dmu, S' = f_x S + f_mu, S(0) = 0; l adds 1/2 S' S, m is
-    unchanged (zero terminal weight on S). Returns `solve_ms`'s dict (`repeats` solves).
+    unchanged (zero terminal weight on S).
     """
     params = dict(VIV_PARAMS, **(params or {}))
-    ts = np.asarray(ts, dtype=float)
-    u_guess = np.zeros((len(ts) - 1, 3)) if u_guess is None else u_guess
     xd_T = viv_desired_state(ts[-1])
 
     def m(x):
@@ -211,7 +228,25 @@ def solve_viv(ts=VIV_TS, sensitivity=False, u_guess=None, substeps=1, ipopt_opti
         run = 0.5 * ca.bilin(VIV_Q, d, d) + 0.5 * ca.bilin(VIV_R, u, u)
         return run + 0.5 * ca.sumsqr(x[8:]) if sensitivity else run
 
+    return f, l, m, x0
+
+
+def solve_viv(ts=None, sensitivity=False, u_guess=None, substeps=1, ipopt_options=None,
+              params=None, repeats=1):
+    """`viv_problem` on `ts` (default `viv_grid()`) solved by `solve_ms` from `u_guess` (default
+    zero controls); returns `solve_ms`'s dict (`repeats` solves)."""
+    ts = viv_grid() if ts is None else np.asarray(ts, dtype=float)
+    u_guess = np.zeros((len(ts) - 1, 3)) if u_guess is None else u_guess
+    f, l, m, x0 = viv_problem(ts, sensitivity, params)
     return solve_ms(f, l, m, x0, ts, u_guess, substeps=substeps, ipopt_options=ipopt_options, repeats=repeats)
+
+
+def discrete_cost(f, l, m, x0, ts, us, substeps=1):
+    """The discrete cost sum_k c_k + m(x_N) of the controls `us` (N, m), rolled out from `x0`."""
+    ts = np.asarray(ts, dtype=float)
+    interval = _rk4_interval(f, l, len(x0), us.shape[1], substeps)
+    xs, cs = interval.mapaccum(len(ts) - 1)(x0, np.asarray(us, float).T, *_interval_times(ts))
+    return float(np.sum(np.array(cs)) + np.array(ca.evalf(m(ca.DM(np.array(xs)[:, -1])))).item())
 
 
 def jaxsens_controls(path, method):

@@ -14,7 +14,7 @@ import casadi_reference
 
 def ipopt_solve(n_intervals, sensitivity, repeats, guess_file=None, save_file=None):
     """Worker: `repeats` IPOPT solves from zero controls or from `guess_file`'s controls `us`."""
-    ts = np.linspace(0.0, 10.0, n_intervals + 1)
+    ts = casadi_reference.viv_grid(n_intervals)
     guess = None if guess_file is None else np.load(guess_file)["us"][:n_intervals]
     res = casadi_reference.solve_viv(ts, sensitivity=sensitivity, u_guess=guess, repeats=repeats)
     if save_file is not None:

@@ -96,10 +96,10 @@ class QuadraticCost(AbstractCost):
       not refused) or a constant vector (n,); default zero. A callable may return, and a
       constant be, a scalar: the same reference for every state.
     - `u_ref`: the desired control, likewise (a `Trajectory` gives its controls); default zero.
-      A `Trajectory`'s controls jump at its grid points, and on the problem's own grid RK4's
-      last stage of each interval, at its end, takes the next interval's (a known defect:
-      `_integrate`'s module docstring); a callable that is smooth within each interval is
-      integrated as accurately as the dynamics.
+      A `Trajectory`'s controls jump at its grid points; on the problem's own grid each
+      interval's quadrature takes that interval's control throughout (RK4's last stage is
+      taken just below the interval's end, `_integrate`'s module docstring); a callable that
+      is smooth within each interval is integrated as accurately as the dynamics.
     - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
       to its grid's last time (replacing any other, as of a cost taken from another problem).
 

@@ -9,13 +9,10 @@ integrate the running cost as a quadrature state:
 
 giving the interval map (x_{k+1}, c_k) = Phi_k(x_k, u_k). Its exact Jacobians (by `jax.jacfwd`)
 are the discrete linearization that PRONTO's LQ subproblems use. A stage at t_{k+1} (RK4's last)
-is evaluated at t_{k+1} itself, so a time dependence that jumps at grid points takes its next
-interval's value there: a `Trajectory` reference's held controls (weight 1/6 on the next
-interval's), and the vehicle's desired heading at its corners (MODEL.md's path; the IPOPT
-reference, `benchmarks/casadi_reference.py`, takes the same convention). Evaluating that stage
-just before t_{k+1} would make such quadratures the interval's own (a known defect, the xfail
-test of `tests/test_pronto.py`); it moves the vehicle's optima (a draft lowered the
-multistart's costs by 0.003-0.11%), so it waits for a reproduction of every published number.
+is evaluated at the float just below t_{k+1}, so that a time dependence that jumps at grid
+points takes its interval's value on all of [t_k, t_{k+1}): a `Trajectory` reference's held
+controls, and the vehicle's desired heading at its corners (which `viv.grid` places exactly on
+grid points). The IPOPT reference, `benchmarks/casadi_reference.py`, takes the same convention.
 
 The solver is an explicit one-step Runge-Kutta method (`check_solver`): each interval is
 integrated by fresh steps, so a multistep or otherwise stateful method would silently run as
@@ -123,7 +120,13 @@ def interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running=None
     which may return a scalar or an array (integrated element by element).
     """
 
+    # The last stage's time is the float just below t1 (with t1's derivative), not t1: a time
+    # dependence that jumps at t1 takes its value on [t0, t1), the interval's own.
+    s0, s1 = jax.lax.stop_gradient((t0, t1))  # nextafter has no derivative rule
+    t_end = t1 + (jnp.nextafter(s1, s0) - s1)
+
     def rhs(t, y, args):
+        t = jnp.minimum(t, t_end)
         x, c = y
         dc = jnp.zeros_like(c) if running is None else running(t, x, u)
         return dynamics(t, x, u, params), dc

@@ -49,6 +49,23 @@ def test_casadi_vehicle_equals_the_library_vehicle():
         np.testing.assert_allclose(np.asarray(f(x, u)).ravel(), ours, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("sensitivity", [False, True])
+def test_casadi_vehicle_cost_equals_the_librarys(sensitivity):
+    """The IPOPT reference's discretization of MODEL.md's problem is the library's: the same
+    grid (`viv_grid`, corners on grid points) and, for any controls, the same discrete cost.
+    The desired heading jumps at the corners; the cost agrees only because both take RK4's
+    last stage just below the interval's end (at the end itself, 3e-6 apart on this grid)."""
+    from jaxsens.models import viv
+
+    ts = casadi_reference.viv_grid(140)
+    np.testing.assert_array_equal(ts, viv.grid(140))
+    us = np.random.default_rng(0).normal(size=(140, 3)) * np.array([5.0, 0.1, 0.05])
+    ref = casadi_reference.discrete_cost(*casadi_reference.viv_problem(ts, sensitivity), ts, us)
+    problem = viv.problem(sensitivity=sensitivity, n_intervals=140)
+    ours = problem.cost_of(problem.simulate(jnp.vstack([us, us[-1:]])))
+    np.testing.assert_allclose(float(ours), ref, rtol=1e-13)
+
+
 def test_a_non_convex_cost_matches_ipopt():
     """The unicycle past an obstacle (`systems.obstacle_problem`), whose cost's curvature is
     indefinite, solved from zero controls with the default metric and regulator (its curvature

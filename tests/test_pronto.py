@@ -757,15 +757,13 @@ def test_a_non_convex_cost_solves_with_the_default_metric_and_regulator():
     assert bool(jnp.all(semidefinite(psd) == psd))
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: RK4's last stage takes the next interval's held "
-                   "reference (`_integrate`'s module docstring); its fix moves the vehicle's published optima")
 def test_a_held_control_reference_is_the_intervals_own_at_its_end():
-    """A `Trajectory` reference's controls are held over each interval, and RK4's last stage
-    sits at the interval's end, where `Trajectory.evaluate` gives the next interval's control:
-    evaluated there, the cost weighs the next reference by 1/6, so that with only R in the
-    cost the optimum misses the reference it should equal (by 0.6 on a fresh-user trial's
-    geometric grid). Evaluated just before the end (a draft: `t = min(t, nextafter(t1, t0))`
-    in `interval_flow`), the optimum is the reference."""
+    """A `Trajectory` reference's controls are held over each interval, and `Trajectory`
+    evaluated at a grid point gives the next interval's control: RK4's last stage, taken at
+    the interval's end, weighed the next reference by 1/6, so that with only R in the cost the
+    optimum missed the reference it should equal (by 0.6 on a fresh-user trial's geometric
+    grid). `interval_flow` takes that stage just below the end, and the optimum is the
+    reference."""
     ts = jnp.linspace(0.0, 2.0, 201) ** 1.5  # a non-uniform grid
     u_ref = jnp.sin(3 * ts)[:, None]
     cost = js.QuadraticCost(np.zeros((2, 2)), np.eye(1), u_ref=js.Trajectory(ts, jnp.zeros((201, 2)), u_ref))

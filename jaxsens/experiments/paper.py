@@ -130,7 +130,7 @@ def _mass_at_hairpins(solution) -> list[float]:
     return [float(tr.evaluate(t)[0][3]) for t in viv.HAIRPIN_TIMES]
 
 
-def solve(quick: bool = False, progress=print) -> dict:
+def solve(quick: bool = False, progress=print, hessian=SENSITIVITY_HESSIAN, search=SENSITIVITY_SEARCH) -> dict:
     """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
 
     The local minima found are manoeuvres of the movable mass at the two hairpins (to the front
@@ -145,8 +145,8 @@ def solve(quick: bool = False, progress=print) -> dict:
     problem's, so it is solved from each manoeuvre's standard optimum (the
     `config(quick)["sensitivity_starts"]` cheapest manoeuvres) taken whole, states and
     sensitivity included (`_sensitivity_guess`), by second-order PRONTO with BFGS blocks
-    (`SENSITIVITY_HESSIAN`) and the extrapolating line search (`SENSITIVITY_SEARCH`), the
-    cheapest kept.
+    (`hessian`, default `SENSITIVITY_HESSIAN`) and the extrapolating line search (`search`,
+    default `SENSITIVITY_SEARCH`), the cheapest kept.
     """
     cfg = config(quick)
     problems = _problems(cfg)
@@ -166,8 +166,7 @@ def solve(quick: bool = False, progress=print) -> dict:
     like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
     t_build = time.perf_counter()
     lowered = _solve.lower(standard, zeros, cfg["max_steps"])
-    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], SENSITIVITY_HESSIAN,
-                              SENSITIVITY_SEARCH)
+    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], hessian, search)
     solve_standard = lowered.compile()
     compile_s = time.perf_counter() - t_build
 
@@ -207,7 +206,7 @@ def solve(quick: bool = False, progress=print) -> dict:
 
     def warm_start(k):
         return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"],
-                    SENSITIVITY_HESSIAN, SENSITIVITY_SEARCH)
+                    hessian, search)
 
     warm = {k: pool.submit(warm_start, k) for k in starts}
     warm = {k: f.result() for k, f in warm.items()}

@@ -136,8 +136,16 @@ class Reference(eqx.Module):
 
 
 def grid(n_intervals: int = 700):
-    """The time grid on [0, 10] s; with a multiple of 14 intervals the corners are grid points."""
-    return jnp.linspace(0.0, T_FINAL, n_intervals + 1)
+    """The uniform time grid on [0, 10] s. With a multiple of 14 intervals the corners are grid
+    points, to the float: the grid is laid out segment by segment, so that `desired_state` at a
+    corner's grid point is the next segment's, and the interval that ends there keeps its own
+    segment's heading (`jnp.linspace(0, 10, 701)` puts three corners an ulp or two early)."""
+    if n_intervals % 14:
+        return jnp.linspace(0.0, T_FINAL, n_intervals + 1)
+    breaks = np.array([0.0, *CORNERS, T_FINAL])
+    counts = np.rint(np.diff(breaks) * n_intervals / T_FINAL).astype(int)
+    pieces = [np.linspace(a, b, k, endpoint=False) for a, b, k in zip(breaks[:-1], breaks[1:], counts)]
+    return jnp.asarray(np.concatenate([*pieces, [T_FINAL]]))
 
 
 def problem(*, sensitivity: bool = False, params: Params | None = None, n_intervals: int = 700,
