@@ -24,7 +24,9 @@ autodiff-derived model; `solve_viv` poses MODEL.md's standard and sensitivity pr
 
 Run `python benchmarks/casadi_reference.py [--sensitivity]` to solve the VIV problem on the
 default grid from zero controls, or add `--from-solutions out/solutions.eqx` to start IPOPT
-from the controls of the optimum that `jaxsens reproduce --out out` found for that problem.
+from the controls of the optimum that `jaxsens reproduce --out out` found for that problem, or
+`--random-guess SEED` to start from white-noise controls; it prints the optimum's cost and
+where the movable mass sits at the two hairpins (the manoeuvre, `paper.MANOEUVRES`).
 """
 
 import argparse
@@ -63,6 +65,10 @@ _SEGMENTS = (
     (45.0 / 7.0, (0.0, 0.5), (0.0, 1.0), np.pi / 2),
     (50.0 / 7.0, (0.0, 1.0), (1.0, 0.0), 0.0),
 )
+
+
+# Mid-hairpin times (s): halfway along the 0.5 m segments.
+HAIRPIN_TIMES = ((20 / 7 + 25 / 7) / 2, (45 / 7 + 50 / 7) / 2)
 
 
 def viv_grid(n_intervals=700):
@@ -266,6 +272,9 @@ if __name__ == "__main__":
     parser.add_argument("--limited-memory", action="store_true", help="L-BFGS Hessian")
     parser.add_argument("--from-solutions", metavar="FILE",
                         help="start from the controls of jaxsens's optimum in FILE (solutions.eqx of a full reproduce)")
+    parser.add_argument("--random-guess", metavar="SEED", type=int,
+                        help="start from white-noise controls of scale (5 N, 0.1 rad, 0.5 m/s^2), as "
+                             "`random_starts.py`'s, drawn with numpy's generator of this seed")
     args = parser.parse_args()
     options = {"print_level": 5}
     if args.limited_memory:
@@ -274,6 +283,10 @@ if __name__ == "__main__":
     if args.from_solutions:
         u_guess = jaxsens_controls(args.from_solutions, "sensitivity" if args.sensitivity else "standard")
         print(f"start: jaxsens's {'sensitivity' if args.sensitivity else 'standard'} optimum from {args.from_solutions}")
+    elif args.random_guess is not None:
+        u_guess = np.random.default_rng(args.random_guess).normal(size=(len(viv_grid()) - 1, 3)) * [5.0, 0.1, 0.5]
     result = solve_viv(sensitivity=args.sensitivity, u_guess=u_guess, ipopt_options=options)
     for key in ("cost", "defect", "status", "iterations", "build_s", "solve_s", "hessian"):
         print(f"{key}: {result[key]}")
+    hairpins = [np.argmin(np.abs(result["ts"] - t)) for t in HAIRPIN_TIMES]
+    print(f"mass at the hairpins: {np.round(result['xs'][hairpins, 3], 2).tolist()} m")

@@ -150,6 +150,22 @@ def test_desired_path_at_and_between_corners():
         np.testing.assert_allclose(d(Tc - 1e-9)[:2], d(Tc)[:2], atol=1e-8)
 
 
+@pytest.mark.parametrize("n_intervals", [14, 140, 700])
+def test_every_interval_sees_its_own_segment(n_intervals):
+    """`viv.grid` puts each corner on a grid point to the float, so that with RK4's stages
+    (`_integrate.interval_flow`: t_k, ..., just below t_{k+1}) the interval that starts at a
+    corner takes the next segment's heading and the one that ends there its own."""
+    ts = np.asarray(viv.grid(n_intervals))
+    assert ts.shape == (n_intervals + 1,) and ts[0] == 0.0 and ts[-1] == viv.T_FINAL
+    np.testing.assert_allclose(np.diff(ts), viv.T_FINAL / n_intervals, rtol=1e-12)
+    heading = lambda t: float(viv.desired_state(t)[2])
+    headings = (0.0, np.pi / 2, np.pi, np.pi / 2, 0.0)
+    for i, corner in enumerate(viv.CORNERS):
+        k = int(np.flatnonzero(ts == corner)[0])  # raises if the corner is not a grid point
+        assert heading(ts[k]) == headings[i + 1]
+        assert heading(np.nextafter(ts[k], ts[k - 1])) == headings[i]
+
+
 def test_dynamics_vmap_over_mu_and_grad_every_field():
     x = jnp.array([0.1, 0.2, 0.3, 0.02, 0.7, 0.1, 0.4, 0.05])
     u = jnp.array([5.0, 0.1, 0.3])
