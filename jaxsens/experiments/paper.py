@@ -135,7 +135,7 @@ def solve(quick: bool = False, progress=print, hessian=SENSITIVITY_HESSIAN, sear
 
     The local minima found are manoeuvres of the movable mass at the two hairpins (to the front
     or to the back at each, `MANOEUVRES`), and worse ones that leave it near the centre: from
-    zero controls PRONTO stops 1.6% above the best one found and IPOPT 3.3%, and white-noise
+    zero controls PRONTO stops 1.6% above the best one found and IPOPT 3.2%, and white-noise
     guesses reach the best one rarely (2 of 24 on the 351-point grid,
     `benchmarks/random_starts.py`). So the standard problem is solved from zero controls and
     from each manoeuvre: first the guide problem whose reference asks for it
