@@ -521,13 +521,13 @@ def pronto(
       derivatives of the solution, `ImplicitAdjoint`, still use the exact Hessian at the
       optimum; where the BFGS step's decrement falls below `tol`, the first-order step is
       taken and the blocks restarted, so the solve stops on the first-order decrement). On the vehicle's
-      sensitivity problem from the standard optimum `"bfgs"` took 126 iterations (56 with
-      `search=Armijo(max_step=4)`) instead of exact Newton's 39, each a fifth to a seventh of
-      the cost, to a neighbouring minimum 6.9e-5 lower (relative), with neither the exact
-      Hessian's compile nor its memory (a third to a sixth of the build time, about a third of
-      the peak memory: `benchmarks/README.md`, section 2); from zero controls on the standard
-      problem it ended in a worse minimum (49.54 against 45.62): a method for warm starts where
-      the exact Hessian is expensive.
+      sensitivity problem from the standard optimum `"bfgs"` took 46 iterations (44 with
+      `search=Armijo(max_step=4)`) instead of exact Newton's 24, each a fifth to a seventh of
+      the cost, to a neighbouring minimum 1.5e-4 lower (relative), with neither the exact
+      Hessian's compile nor its memory (about a quarter of the build time, a third of the peak
+      memory: `benchmarks/README.md`, section 2); from zero controls on the standard problem
+      it ended in a worse minimum (49.49 against 45.57): a method for warm starts where the
+      exact Hessian is expensive.
     - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
       every this many Newton iterations and reuse it in between (the linearization, gradient
       and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where

@@ -71,11 +71,11 @@ VEHICLE = scalarize(viv.dynamics)
 
 # The sensitivity solves' second-order model: damped BFGS blocks instead of Newton's exact
 # Hessian, which needs third derivatives of the vehicle and was most of each iteration. Paired
-# reproductions (701 points, load average 0.2-1.8; a draft whose four solves took the same
-# iterations): 42.4 s cold and 33.1 s warm against 61.0 and
-# 42.6 s with the exact Hessian at every second iteration; the four warm starts end in
-# neighbouring minima (60.5914, 61.2169, 59.5336, 59.7836 against 60.5940, 61.2149, 59.5289,
-# 59.7891: the best 0.008% higher), the same manoeuvres.
+# reproductions (701 points, load average 0.2-1.8, the sixteenth session): 42.4 s cold and
+# 33.1 s warm against 61.0 and 42.6 s with the exact Hessian at every second iteration. The
+# four warm starts end in neighbouring minima of the same manoeuvres as exact Newton's
+# (`benchmarks/sensitivity_variants.py`: 60.5778, 61.1728, 59.4956, 59.7249 against 60.5701,
+# 61.1728, 59.4893, 59.7479; the best 0.011% higher).
 SENSITIVITY_HESSIAN = "bfgs"
 # Their line search extrapolates after a full step (`Armijo(max_step=...)`): along BFGS's steps
 # the cost fell 1.3-1.5 times as much as the blocks predicted (`benchmarks/README.md`, section 5,
