@@ -1,6 +1,7 @@
 """An independent CasADi + IPOPT reference ("peer") for jaxsens's optimal-control problems.
 
-Discretization (the same as the library's, so that costs agree to ~1e-4):
+Discretization (the same as the library's, so that the discrete costs of the same controls
+agree to rounding, `tests/test_casadi.py`):
 
 - grid t_0 < ... < t_N (the given `ts`); zero-order-hold controls, u(t) = u_k on [t_k, t_{k+1});
 - on interval k, `substeps` classical RK4 steps of size h = (t_{k+1} - t_k) / substeps integrate
@@ -52,7 +53,6 @@ VIV_Q = np.diag([15.0, 15.0, 100.0, 45.0, 0.5, 0.5, 0.1, 1.0])
 VIV_R = np.diag([1.0 / 4000.0, 900.0 / np.pi, 1.0])
 VIV_P = np.diag([2.5, 2.5, 50.0, 25.0, 2.5, 2.5, 0.25, 2.0])
 VIV_X0 = np.array([0.0, 0.0, 0.0, 0.0, 0.7, 0.0, 0.0, 0.0])
-
 
 _SPEED = 0.7
 # Desired path segments: (start time, start point, unit direction, heading theta_d). The corners
