@@ -66,7 +66,6 @@ class _Jit:
         self._check = check
         self._made = {}
         self._lock = threading.Lock()
-        functools.update_wrapper(self, fn)
 
     def _jitted(self):
         top_level = _trace_state_clean()
@@ -92,7 +91,17 @@ class _Jit:
 
 def jit(fn=None, *, check=None):
     """Decorator: `fn` compiled as `equinox.filter_jit` does, with `compiler_options()` at the
-    top level; `@jit(check=f)` first calls `f` on the arguments (see `_Jit`)."""
+    top level; `@jit(check=f)` first calls `f` on the arguments (see `_Jit`). What it returns
+    is a plain function with `fn`'s name, docstring and signature (so that `help` shows them;
+    a `_Jit` object showed none) and `_Jit.lower` as its `lower`."""
     if fn is None:
-        return functools.partial(_Jit, check=check)
-    return _Jit(fn, check)
+        return functools.partial(jit, check=check)
+    compiled = _Jit(fn, check)
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        __tracebackhide__ = True
+        return compiled(*args, **kwargs)
+
+    call.lower = compiled.lower
+    return call

@@ -56,7 +56,7 @@ class Regulator(eqx.Module):
 
     Concrete weights are checked here (R positive definite, Q and P semidefinite). Traced ones
     (a `Regulator` built inside `jax.jit` or `jax.vmap`) cannot be: the solve then ends with
-    `RESULTS.riccati_failed` where the discrete recursion's control Hessian R dt + B' P B is
+    `RESULTS.regulator_failed` where the discrete recursion's control Hessian R dt + B' P B is
     not positive definite (the continuous method's where R is not), and runs with that
     recursion's gains where it is (as it can be for R = 0: a valid projection, but not the
     regulator asked for).
@@ -403,7 +403,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         result = RESULTS.where(desc.ok, result, RESULTS.riccati_failed)
         # a regulator whose recursion broke down on a finite linearization (a bad R under jit)
         finite = lambda *arrays: jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in arrays]))
-        result = RESULTS.where(finite(lin.A, lin.B) & ~finite(gains), RESULTS.riccati_failed, result)
+        result = RESULTS.where(finite(lin.A, lin.B) & ~finite(gains), RESULTS.regulator_failed, result)
         i = s.step
         step = i + (take & ~first_pass).astype(int)
         record = lambda history, value: history.at[i].set(jnp.where(first_pass, history[i], value))

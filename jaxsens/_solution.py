@@ -19,11 +19,17 @@ class RESULTS(diffrax.RESULTS):
         "raise `substeps`; or loosen `tol`."
     )
     riccati_failed = (
-        "A Riccati recursion (the descent direction's, or the projection regulator's) broke down: "
-        "its control Hessian R dt + B' P B is not positive definite. Check that the cost is "
-        "positive definite in u (`QuadraticCost`'s R; for a cost of your own, d^2 l / du^2 along "
-        "the trajectory), as `Regulator(R=...)` must be; for a cost without curvature in some "
-        "control, pass `metric='identity'` and an explicit `Regulator(Q, R)`."
+        "The descent direction's Riccati recursion broke down: its control Hessian R dt + B' P B "
+        "is not positive definite. Check that the cost is positive definite in u "
+        "(`QuadraticCost`'s R; for a cost of your own, d^2 l / du^2 along the trajectory); for a "
+        "cost without curvature in some control, pass `metric='identity'`."
+    )
+    regulator_failed = (
+        "The projection regulator's Riccati recursion broke down: its control Hessian "
+        "R_r dt + B' P B is not positive definite. The regulator's R must be positive definite: "
+        "pass `regulator=Regulator(Q, R)` with a positive definite R (by default the regulator "
+        "takes the cost's weights, so a cost with R not positive definite, or a cost of your own "
+        "without curvature in some control, needs one)."
     )
     pronto_max_steps_reached = (
         "PRONTO reached `max_steps` before -Dh.zeta fell below `tol`. The returned trajectory "
@@ -82,7 +88,7 @@ class Solution(eqx.Module):
     **Fields:**
     - `trajectory`: the final iterate, a feasible `Trajectory` of the problem's dynamics;
       except where the guess's own projection failed (`stats.iterations` 0 and `cost` inf,
-      with `riccati_failed` or `nonfinite`): then there is no iterate, and it is the guess as
+      with `regulator_failed` or `nonfinite`): then there is no iterate, and it is the guess as
       given (a control guess: x0 held at every grid point).
     - `gains`: the regulator gains K_r(t_k) along `trajectory`, shape (N, m, n), so that
       u = mu + K_r (alpha - x) keeps trajectories near it. They come from the solver's last
@@ -121,11 +127,12 @@ class Solution(eqx.Module):
     @property
     def status(self):
         """The name of `result` ("successful", "line_search_failed", "riccati_failed",
-        "pronto_max_steps_reached", "not_differentiable", "nonfinite", else "other"), for a
+        "regulator_failed", "pronto_max_steps_reached", "not_differentiable", "nonfinite", else
+        "other"), for a
         solution outside jit: a `str`, or for a batch of solutions (`jax.vmap(pronto)`) a numpy
         array of them."""
         names = np.full(np.shape(np.asarray(self.converged)), "other", dtype=object)
-        for name in ("successful", "line_search_failed", "riccati_failed", "pronto_max_steps_reached",
-                     "not_differentiable", "nonfinite"):
+        for name in ("successful", "line_search_failed", "riccati_failed", "regulator_failed",
+                     "pronto_max_steps_reached", "not_differentiable", "nonfinite"):
             names[np.asarray(self.result == getattr(RESULTS, name))] = name
         return str(names[()]) if names.ndim == 0 else names

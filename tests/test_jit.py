@@ -2,6 +2,8 @@
 level, without them inside a transformation (where JAX refuses them), and without them where
 XLA lacks the option or JAX does not say whether it is tracing."""
 
+import pydoc
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -23,7 +25,10 @@ def _options_of(lowered):
 @pytest.mark.parametrize("entry_point", [js.pronto, js.rollout, js.tvlqr, js._sweep._sharded_map,
                                          paper._solve, paper._tvlqr, paper.sweep])
 def test_every_entry_point_is_compiled_by_jaxsens_jit(entry_point):
-    assert isinstance(entry_point, _jit._Jit)
+    assert isinstance(entry_point.lower.__self__, _jit._Jit)
+    # a plain function to `help`, which shows its signature (a `_Jit` object showed none)
+    name = entry_point.__name__
+    assert f"{name}(" in pydoc.render_doc(entry_point, renderer=pydoc.plaintext)
 
 
 def test_top_level_calls_compile_with_the_options_and_nested_ones_without():

@@ -378,12 +378,21 @@ def test_nan_and_blowup_give_result_codes(problem):
         return js.pronto(eqx.tree_at(lambda p: p.cost, problem, cost), jnp.zeros((201, 1)), max_steps=3,
                          throw=False, regulator=regulator)
 
-    assert list(jax.vmap(with_R)(jnp.array([0.01, -0.01])).status) == ["pronto_max_steps_reached", "riccati_failed"]
+    # the default regulator takes the cost's R, so its recursion is the one that fails, and the
+    # result names it
+    assert list(jax.vmap(with_R)(jnp.array([0.01, -0.01])).status) == ["pronto_max_steps_reached", "regulator_failed"]
     # with a regulator of its own only the descent direction's recursion breaks down (its
     # nans made the result "nonfinite" before)
     regulator = js.Regulator(np.diag([1.0, 0.1]), np.array([[0.01]]))
     statuses = jax.vmap(lambda r: with_R(r, regulator))(jnp.array([0.01, -0.5])).status
     assert list(statuses) == ["pronto_max_steps_reached", "riccati_failed"]
+    # and a regulator of its own whose R (traced) is not positive definite, under a good cost
+    traced = jax.vmap(lambda r: js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False,
+                                          regulator=js.Regulator(np.diag([1.0, 0.1]), r * jnp.eye(1))))
+    assert list(traced(jnp.array([0.01, -0.5])).status) == ["pronto_max_steps_reached", "regulator_failed"]
+    with pytest.raises(Exception, match="projection regulator's Riccati recursion broke down"):
+        jax.jit(lambda r: js.pronto(problem, jnp.zeros((201, 1)), max_steps=3,
+                                    regulator=js.Regulator(np.diag([1.0, 0.1]), r * jnp.eye(1))))(-0.5)
 
 
 def test_max_steps_is_reported(problem):
