@@ -69,7 +69,12 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
     try:
         out = jax.eval_shape(dynamics, t, x, u, params)
     except Exception as e:
-        given = "None" if params is None else f"a {type(params).__name__}"
+        if params is None:
+            given = "None"
+        elif hasattr(params, "shape") and hasattr(params, "dtype"):  # an array, traced or not
+            given = f"an array of shape {jnp.shape(params)} (a Module or a dict names its fields)"
+        else:
+            given = f"a {type(params).__name__}"
         e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
                    f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.)")
         raise
@@ -77,6 +82,11 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
         raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
                          f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one).")
     if out.shape != jnp.shape(x):
+        n, n_x = out.shape[-1:] or (1,), jnp.shape(x)[-1:] or (1,)
+        augmented = len(out.shape) == 1 and n_x[0] > n[0] and n_x[0] % n[0] == 0
+        hint = (f" If {state} belong to a sensitivity-augmented problem (the state and dx/dp: "
+                f"{n_x[0]} = {n[0]} x {n_x[0] // n[0]}), pass its nominal part, "
+                f"`jaxsens.nominal(problem, trajectory)`.") if augmented else ""
         raise ValueError(f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
-                         f"derivative, shape {jnp.shape(x)} like {state}.")
+                         f"derivative, shape {jnp.shape(x)} like {state}.{hint}")
     return out

@@ -94,7 +94,11 @@ class Solution(eqx.Module):
       u = mu + K_r (alpha - x) keeps trajectories near it. They come from the solver's last
       linearization: if it stopped at `max_steps`, they are the gains along the iterate before
       the last (whose projection gave `trajectory`). Their derivatives are those of the gains
-      along `trajectory`.
+      along `trajectory`. On a sensitivity-augmented problem (`with_sensitivity`) n counts the
+      augmented state (x, dx/dp), and the gains are the augmented regulator's; their first
+      columns are not a design for the nominal system: for feedback on the system itself, take
+      `tvlqr` along the nominal part (`jaxsens.nominal(problem, trajectory)`), as
+      `jaxsens reproduce` does.
     - `cost`: h(trajectory) (inf where there is no iterate, above).
     - `result`: a `RESULTS` code.
     - `stats`: a `Stats` history.

@@ -150,5 +150,8 @@ def test_with_sensitivity_pads_state_and_cost():
     np.testing.assert_array_equal(part.xs, nominal.simulate(us).xs)  # S does not feed back into x
     with pytest.raises(TypeError, match="sensitivity-augmented"):
         js.nominal(nominal, nominal.simulate(us))
+    # the augmented trajectory passed where the nominal one belongs: the error says what to pass
+    with pytest.raises(ValueError, match=r"returned shape \(2,\).*jaxsens\.nominal\(problem, trajectory\)"):
+        js.rollout(nominal.dynamics, aug.simulate(us), None, nominal.params)
     diagonal = js.with_sensitivity(nominal, weight=jnp.array([2.0, 3.0]), wrt=lambda p: p["c"])
     np.testing.assert_array_equal(diagonal.cost.weight, np.diag([2.0, 3.0]))

@@ -34,6 +34,8 @@ def test_sweep_equals_vmap_and_rejects_bad_batches():
     np.testing.assert_allclose(E, ref, rtol=1e-12)
     with pytest.raises(ValueError, match="same leading size"):
         js.sweep(lambda b: b["a"], {"a": c, "b": c[:3]})
+    with pytest.raises(ValueError, match=r"got a list of 3 scalars: `jnp.asarray\(batch\)`"):
+        js.sweep(lambda b: b, [0.4, 0.5, 0.6])
     with pytest.raises(TypeError, match="args"):
         js.sweep(sweep_worker.error, c, nominal[0])
     with pytest.raises(ValueError, match="chunk_size"):
