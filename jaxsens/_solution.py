@@ -132,9 +132,8 @@ class Solution(eqx.Module):
     def status(self):
         """The name of `result` ("successful", "line_search_failed", "riccati_failed",
         "regulator_failed", "pronto_max_steps_reached", "not_differentiable", "nonfinite", else
-        "other"), for a
-        solution outside jit: a `str`, or for a batch of solutions (`jax.vmap(pronto)`) a numpy
-        array of them."""
+        "other"), for a solution outside jit: a `str`, or for a batch of solutions
+        (`jax.vmap(pronto)`) a numpy array of them."""
         names = np.full(np.shape(np.asarray(self.converged)), "other", dtype=object)
         for name in ("successful", "line_search_failed", "riccati_failed", "regulator_failed",
                      "pronto_max_steps_reached", "not_differentiable", "nonfinite"):

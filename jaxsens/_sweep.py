@@ -55,9 +55,11 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     """
     leaves = jax.tree.leaves(batch)
     if not leaves or any(jnp.ndim(x) == 0 for x in leaves):
-        got = (f" got a {type(batch).__name__} of {len(leaves)} scalars: `jnp.asarray(batch)` makes it one array"
-               if isinstance(batch, (list, tuple)) and leaves and all(jnp.ndim(x) == 0 for x in leaves) else "")
-        raise ValueError(f"`batch` must be a pytree of arrays with a common leading (batch) axis;{got or ' got ' + repr(batch)[:80]}.")
+        if isinstance(batch, (list, tuple)) and leaves and all(jnp.ndim(x) == 0 for x in leaves):
+            got = f"a {type(batch).__name__} of {len(leaves)} scalars: `jnp.asarray(batch)` makes it one array"
+        else:
+            got = repr(batch)[:80]
+        raise ValueError(f"`batch` must be a pytree of arrays with a common leading (batch) axis; got {got}.")
     B = jnp.shape(leaves[0])[0]
     if any(jnp.shape(x)[0] != B for x in leaves):
         shapes = [jnp.shape(x) for x in leaves]
