@@ -142,7 +142,12 @@ class QuadraticCost(AbstractCost):
         """Raise `ValueError` unless x_ref(t) has shape (n,) and u_ref(t) (m,), or either is a
         scalar (the same for every component)."""
         for name, ref, dim in (("x_ref", self.desired_state, n), ("u_ref", self.desired_control, m)):
-            shape = jax.eval_shape(ref, t).shape
+            try:
+                shape = jax.eval_shape(ref, t).shape
+            except jax.errors.ConcretizationTypeError as e:  # its TracerBoolConversionError too
+                e.add_note(f"(the cost's `{name}` is called with a traced t, inside jaxsens's jit: branch "
+                           f"with `jnp.where(t < t_switch, a, b)`, not Python's `if`.)")
+                raise
             if shape not in ((), (dim,)):
                 raise ValueError(f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},) "
                                  f"(or a scalar, the same for every component).")

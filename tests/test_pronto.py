@@ -287,6 +287,10 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         (lambda: js.rollout(unpack, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
          ValueError, "x of shape (4,) (the trajectory's states)"),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1)), TypeError, "params None"),
+        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(2)
+                                                                 if t < 1.0 else jnp.ones(2)),
+                                      problem.x0, problem.ts, problem.params), guess),
+         jax.errors.TracerBoolConversionError, "`jnp.where(t < t_switch, a, b)`, not Python's `if`"),
         (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -p.g * x[0] + u[0]]), problem.cost,
                                       problem.x0, problem.ts, np.array([9.81, 0.1])), guess),
          AttributeError, "params an array of shape (2,) (a Module or a dict names its fields)"),
