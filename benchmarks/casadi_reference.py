@@ -252,7 +252,7 @@ def discrete_cost(f, l, m, x0, ts, us, substeps=1):
     ts = np.asarray(ts, dtype=float)
     interval = _rk4_interval(f, l, len(x0), us.shape[1], substeps)
     xs, cs = interval.mapaccum(len(ts) - 1)(x0, np.asarray(us, float).T, *_interval_times(ts))
-    return float(np.sum(np.array(cs)) + np.array(ca.evalf(m(ca.DM(np.array(xs)[:, -1])))).item())
+    return float(np.sum(np.array(cs))) + float(m(ca.DM(np.array(xs)[:, -1])))
 
 
 def jaxsens_controls(path, method):

@@ -82,11 +82,15 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
         raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
                          f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one).")
     if out.shape != jnp.shape(x):
-        n, n_x = out.shape[-1:] or (1,), jnp.shape(x)[-1:] or (1,)
-        augmented = len(out.shape) == 1 and n_x[0] > n[0] and n_x[0] % n[0] == 0
-        hint = (f" If {state} belong to a sensitivity-augmented problem (the state and dx/dp: "
-                f"{n_x[0]} = {n[0]} x {n_x[0] // n[0]}), pass its nominal part, "
-                f"`jaxsens.nominal(problem, trajectory)`.") if augmented else ""
+        n, n_x = out.size, jnp.size(x)
+        hint = ""
+        if out.ndim == jnp.ndim(x) == 1 and n_x > n > 0 and n_x % n == 0:  # plausibly [x, vec(S)]
+            hint = (f" If {state} are a sensitivity-augmented trajectory's [x, vec(S)] "
+                    f"({n_x} = {n} x {n_x // n}), {NOMINAL_PART}.")
         raise ValueError(f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
                          f"derivative, shape {jnp.shape(x)} like {state}.{hint}")
     return out
+
+
+# What to pass where a sensitivity-augmented trajectory met a nominal function.
+NOMINAL_PART = "pass its nominal part, `jaxsens.nominal(problem, trajectory)`"

@@ -25,7 +25,7 @@ from ._cost import QuadraticCost
 from ._integrate import RK4
 from ._jit import jit
 from ._linearize import linearize, metric_weights
-from ._misc import check_dynamics, check_square
+from ._misc import NOMINAL_PART, check_dynamics, check_square
 from ._problem import Problem
 from ._riccati import riccati
 from ._trajectory import Trajectory
@@ -38,8 +38,7 @@ def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
         check_square("R", R, trajectory.m)
     except ValueError as e:  # as a sensitivity solve's trajectory passed with the nominal weights
         raise ValueError(f"{e} (`trajectory` has {trajectory.n} states and {trajectory.m} controls; a "
-                         f"sensitivity-augmented one holds [x, vec(S)]: pass its nominal part, "
-                         f"`jaxsens.nominal(problem, trajectory)`.)") from None
+                         f"sensitivity-augmented one holds [x, vec(S)]: {NOMINAL_PART}.)") from None
     try:
         QuadraticCost(Q, R, P)
     except TypeError as e:  # as params passed in P's place
