@@ -120,22 +120,23 @@ def test_vmap_over_problems_equals_loop_with_one_trace():
     assert bool(jnp.all(batched.converged))
 
 
-@pytest.mark.parametrize("transform", ["jit(grad)", "grad", "jacfwd", "unrolled"])
-def test_values_captured_by_closures_are_differentiated(transform):
+@pytest.mark.parametrize("adjoint", ["implicit", "unrolled"])
+def test_values_captured_by_closures_are_differentiated(adjoint):
     """A value of the caller's transformation captured by a Python closure (the dynamics'
     damping c, the reference's target angle a) is differentiated like a leaf of the problem:
     the same derivatives as the same values passed as parameters and as a `Trajectory` (under
-    an outer jit they had come out zero; without it JAX had raised)."""
+    an outer jit they had come out zero; without it JAX had raised). The implicit derivative
+    under jit(grad), grad and jacfwd, the unrolled one under grad."""
     base = pendulum_problem(101)
     Q, R, P = base.cost.Q, base.cost.R, base.cost.P
     # unrolled: the derivative of 6 first-order iterations (both ways alike), which is cheaper to
     # compile (the derivative through Newton's steps has its own tests)
-    adjoint, order, max_steps = ((js.UnrolledAdjoint(), 1, 6) if transform == "unrolled"
-                                 else (js.ImplicitAdjoint(), 2, 30))
+    unrolled = adjoint == "unrolled"
+    options = (dict(adjoint=js.UnrolledAdjoint(), order=1, max_steps=6) if unrolled
+               else dict(adjoint=js.ImplicitAdjoint(), order=2, max_steps=30))
 
     def solve(problem):
-        return js.pronto(problem, jnp.zeros((101, 1)), order=order, max_steps=max_steps, throw=False,
-                         adjoint=adjoint).cost
+        return js.pronto(problem, jnp.zeros((101, 1)), throw=False, **options).cost
 
     def captured(theta):
         c, a = theta
@@ -149,12 +150,13 @@ def test_values_captured_by_closures_are_differentiated(transform):
         cost = js.QuadraticCost(Q, R, P, x_ref=x_ref)
         return solve(js.Problem(pendulum, cost, base.x0, base.ts, {**base.params, "c": c}))
 
-    derivative = {"jit(grad)": lambda f: jax.jit(jax.grad(f)), "grad": jax.grad, "jacfwd": jax.jacfwd,
-                  "unrolled": jax.grad}[transform]
     theta = jnp.array([0.1, jnp.pi])
     expected = jax.grad(as_leaves)(theta)
     assert np.all(np.abs(expected) > 1e-3)
-    np.testing.assert_allclose(derivative(captured)(theta), expected, rtol=1e-8)
+    derivatives = ({"grad": jax.grad} if unrolled else
+                   {"jit(grad)": lambda f: jax.jit(jax.grad(f)), "grad": jax.grad, "jacfwd": jax.jacfwd})
+    for name, derivative in derivatives.items():
+        np.testing.assert_allclose(derivative(captured)(theta), expected, rtol=1e-8, err_msg=name)
 
 
 class _DoubleWell(js.AbstractCost):

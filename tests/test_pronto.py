@@ -1,5 +1,7 @@
 """PRONTO on nonlinear problems: feasibility, Armijo decrease, jit/vmap, bad input."""
 
+import functools
+
 import diffrax
 import equinox as eqx
 import jax
@@ -703,12 +705,16 @@ def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_disc
     problem = js.Problem(cart_pendulum, cost, jnp.zeros(4), jnp.linspace(0.0, 2.0, 81), CART_PENDULUM_PARAMS)
     discrete = js.pronto(problem, jnp.zeros((81, 1)), tol=1e-12)
     start = problem.simulate(0.5 * discrete.trajectory.us)
-    lin = linearize(problem, start)
-    gains = _regulator_gains(problem, start, lin, Regulator())
-    desc = _descent(problem, start, lin, 1, "cost", "exact", gains, descent="continuous")[0]
-    g = 1e-6
-    slope = (float(_trial(problem, start, desc, gains, g)[1]) - float(_trial(problem, start, desc, gains, -g)[1])) / (2 * g)
-    np.testing.assert_allclose(float(_dh_zeta(lin, desc)), slope, rtol=1e-4)
+
+    @functools.partial(jax.jit, compiler_options=js.compiler_options())  # op by op the test took 1.7x longer
+    def dh_zeta_and_slope(g):
+        lin = linearize(problem, start)
+        gains = _regulator_gains(problem, start, lin, Regulator())
+        desc = _descent(problem, start, lin, 1, "cost", "exact", gains, descent="continuous")[0]
+        return _dh_zeta(lin, desc), (_trial(problem, start, desc, gains, g)[1] - _trial(problem, start, desc, gains, -g)[1]) / (2 * g)
+
+    dh_zeta, slope = dh_zeta_and_slope(1e-6)
+    np.testing.assert_allclose(float(dh_zeta), float(slope), rtol=1e-4)
     sol = js.pronto(problem, jnp.zeros((81, 1)), descent="continuous")
     np.testing.assert_allclose(float(sol.cost), float(discrete.cost), rtol=1e-8)
 

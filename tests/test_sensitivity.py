@@ -111,7 +111,9 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
         problem = eqx.tree_at(lambda p: p.dynamics, problem, js.scalarize(problem.dynamics))
     trajectory = problem.simulate(jnp.stack([jnp.sin(ts), 0.5 * jnp.cos(2 * ts)], axis=-1))
     assert np.max(np.abs(trajectory.xs[:, 4:])) > 0.1  # a sensitivity that is not small
-    lin, full = linearize(problem, trajectory), jacobian_linearization(problem, trajectory)
+    # compiled, as `pronto` runs them (op by op the test took 2.3x longer)
+    jit = lambda fn: jax.jit(fn, compiler_options=js.compiler_options())
+    lin, full = (jit(lambda: fn(problem, trajectory))() for fn in (linearize, jacobian_linearization))
     for name in ("A", "B", "q", "r", "p"):
         got, want = getattr(lin, name), getattr(full, name)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(want))), err_msg=name)
@@ -126,7 +128,7 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
 
     # reverse mode transposes the rule, so this checks forward mode's tangents too
     args = (trajectory.xs, problem.params["drag"])
-    got, want = (jax.grad(lambda *a: scalar(fn, *a), argnums=(0, 1))(*args)
+    got, want = (jit(jax.grad(lambda *a: scalar(fn, *a), argnums=(0, 1)))(*args)
                  for fn in (linearize, jacobian_linearization))
     for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
         np.testing.assert_allclose(g, w, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(w))))
