@@ -170,10 +170,12 @@ def test_dynamics_vmap_over_mu_and_grad_every_field():
     x = jnp.array([0.1, 0.2, 0.3, 0.02, 0.7, 0.1, 0.4, 0.05])
     u = jnp.array([5.0, 0.1, 0.3])
     mus = jnp.linspace(0.3, 1.2, 7)
-    batched = jax.vmap(lambda mu: viv.dynamics(0.0, x, u, viv.Params(mu=mu)))(mus)
-    loop = jnp.stack([viv.dynamics(0.0, x, u, viv.Params(mu=mu)) for mu in mus])
+    jit = lambda fn: jax.jit(fn, compiler_options=js.compiler_options())  # op by op: 5.6x longer
+    dynamics = jit(viv.dynamics)
+    batched = jax.vmap(lambda mu: dynamics(0.0, x, u, viv.Params(mu=mu)))(mus)
+    loop = jnp.stack([dynamics(0.0, x, u, viv.Params(mu=mu)) for mu in mus])
     np.testing.assert_allclose(batched, loop, rtol=1e-13)
-    grads = jax.grad(lambda p: jnp.sum(viv.dynamics(0.0, x, u, p) ** 2))(viv.Params())
+    grads = jit(jax.grad(lambda p: jnp.sum(viv.dynamics(0.0, x, u, p) ** 2)))(viv.Params())
     for name in FIELDS:
         assert np.isfinite(getattr(grads, name)) and getattr(grads, name) != 0, name
 
@@ -238,4 +240,5 @@ def test_spd_solve_derivatives_match_lapack_solve_to_third_order():
     theta = jnp.array([0.3, -0.7])
     third = lambda f: jax.jacfwd(jax.jacrev(jax.jacfwd(f)))
     for derivative in (lambda f: f, jax.jacfwd, jax.jacrev, third):
-        np.testing.assert_allclose(derivative(ours)(theta), derivative(lapack)(theta), rtol=1e-10, atol=1e-12)
+        got, want = (jax.jit(derivative(f))(theta) for f in (ours, lapack))  # op by op: 2.3x longer
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
