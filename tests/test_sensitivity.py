@@ -111,7 +111,7 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
         problem = eqx.tree_at(lambda p: p.dynamics, problem, js.scalarize(problem.dynamics))
     trajectory = problem.simulate(jnp.stack([jnp.sin(ts), 0.5 * jnp.cos(2 * ts)], axis=-1))
     assert np.max(np.abs(trajectory.xs[:, 4:])) > 0.1  # a sensitivity that is not small
-    # compiled, as `pronto` runs them (op by op the test took 2.3x longer)
+    # compiled, as `pronto` runs them (op by op the test took 1.9x longer)
     jit = lambda fn: jax.jit(fn, compiler_options=js.compiler_options())
     lin, full = (jit(lambda: fn(problem, trajectory))() for fn in (linearize, jacobian_linearization))
     for name in ("A", "B", "q", "r", "p"):
