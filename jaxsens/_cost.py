@@ -66,8 +66,14 @@ def _reference(ref, name):
         value = jnp.asarray(ref)
     except TypeError:
         value = None
-    if value is None or value.ndim > 1:
-        raise TypeError(f"`{name}` must be a callable of t, a Trajectory or a constant vector, got {ref!r}.")
+    if value is None:
+        raise TypeError(f"`{name}` must be a callable of t, a Trajectory or a constant vector, got a "
+                        f"{type(ref).__name__}.")
+    if value.ndim > 1:
+        raise TypeError(f"`{name}` must be a callable of t, a Trajectory or a constant vector, got an array "
+                        f"of shape {value.shape}: for a reference sampled on a grid, pass a "
+                        f"`jaxsens.Trajectory(ts, xs, us)`, whose {'states' if name == 'x_ref' else 'controls'} "
+                        f"`{name}` then follows.")
     return _Constant(value)
 
 
@@ -90,7 +96,8 @@ class QuadraticCost(AbstractCost):
     - `Q`: (n, n) state weight, positive semidefinite.
     - `R`: (m, m) control weight, positive definite.
     - `P`: (n, n) terminal weight, positive semidefinite (default: zero).
-    - `x_ref`: the desired state, a jit-traceable callable of t returning (n,), a
+    - `x_ref`: the desired state, a jit-traceable callable of t returning (n,) (an array, or a
+      list of scalars), a
       `Trajectory` (its interpolated states, held at its first and last values outside its
       grid, as `Trajectory.evaluate` does: one that covers less than the problem's horizon is
       not refused) or a constant vector (n,); default zero. A callable may return, and a
@@ -157,14 +164,14 @@ class QuadraticCost(AbstractCost):
             return jnp.zeros(self.Q.shape[0], self.Q.dtype)
         if isinstance(self.x_ref, Trajectory):
             return self.x_ref.evaluate(t)[0]
-        return self.x_ref(t)
+        return jnp.asarray(self.x_ref(t))
 
     def desired_control(self, t):
         if self.u_ref is None:
             return jnp.zeros(self.R.shape[0], self.R.dtype)
         if isinstance(self.u_ref, Trajectory):
             return self.u_ref.evaluate(t)[1]
-        return self.u_ref(t)
+        return jnp.asarray(self.u_ref(t))
 
     def running(self, t, x, u):
         dx = x - self.desired_state(t)

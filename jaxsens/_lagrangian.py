@@ -50,7 +50,7 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
 
     **Raises:** `ValueError` for a bad `n_kinematic`; when `f` is called, `ValueError` for an
     `x` that is not [q, q'] with a dynamic coordinate left, fewer controls than kinematic
-    coordinates, or forces of the wrong shape, and `TypeError` if `scalar_coordinates=True` and
+    coordinates, a Lagrangian that is not a scalar or forces of the wrong shape, and `TypeError` if `scalar_coordinates=True` and
     `lagrangian` does array operations on q or q'.
     """
     if not isinstance(n_kinematic, numbers.Integral) or n_kinematic < 0:
@@ -111,12 +111,21 @@ def _with_arrays(dynamics):
     return with_arrays
 
 
+def _check_scalar(value):
+    """Raise `ValueError` unless the Lagrangian's `value` (from `jax.eval_shape`) is a scalar."""
+    shape = getattr(value, "shape", None)
+    if shape != ():
+        got = f"shape {shape}" if shape is not None else f"a {type(value).__name__}"
+        raise ValueError(f"`lagrangian(q, qdot, params)` must return a scalar, the Lagrangian; got {got}.")
+
+
 def _array_terms(lagrangian, params, x):
     """M, dL/dq and C q' by forward mode on the arrays q, q' (the inputs are few: measured
     1.5x faster than `jax.hessian`)."""
     nq = x.shape[0] // 2
     q, qdot = x[:nq], x[nq:]
     L = lambda q, qdot: lagrangian(q, qdot, params)
+    _check_scalar(jax.eval_shape(L, q, qdot))
     momentum = lambda q, qdot: jax.jacfwd(L, argnums=1)(q, qdot)
     M = jax.jacfwd(momentum, argnums=1)(q, qdot)
     dL_dq = jax.jacfwd(L, argnums=0)(q, qdot)
@@ -131,13 +140,14 @@ def _scalar_lagrangian(lagrangian, params, x):
     coords = tuple(x[i] for i in range(2 * nq))
     L = lambda *c: lagrangian(c[:nq], c[nq:], params)
     try:
-        jax.eval_shape(L, *coords)
+        value = jax.eval_shape(L, *coords)
     except TypeError as error:
         raise TypeError(
             "`lagrangian_dynamics(..., scalar_coordinates=True)` passes q and q' to the Lagrangian as "
             "tuples of scalars, which it may only index or unpack; this one failed on them. Pass "
             "`scalar_coordinates=False` for a Lagrangian that uses array operations."
         ) from error
+    _check_scalar(value)
     return L, coords
 
 

@@ -75,8 +75,10 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
             given = f"an array of shape {jnp.shape(params)} (a Module or a dict names its fields)"
         else:
             given = f"a {type(params).__name__}"
+        hint = (f" If the trajectory is a sensitivity-augmented one, [x, vec(S)], {NOMINAL_PART}."
+                if state == TRAJECTORY_STATES else "")
         e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
-                   f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.)")
+                   f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.{hint})")
         raise
     if not isinstance(out, jax.ShapeDtypeStruct):
         raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
@@ -94,3 +96,5 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
 
 # What to pass where a sensitivity-augmented trajectory met a nominal function.
 NOMINAL_PART = "pass its nominal part, `jaxsens.nominal(problem, trajectory)`"
+# `check_dynamics`'s `state` where x comes from a trajectory (`rollout`, `tvlqr`).
+TRAJECTORY_STATES = "the trajectory's states"

@@ -91,24 +91,32 @@ class Problem(eqx.Module):
             raise ValueError(f"`x0` must be a vector of shape (n,), got shape {self.x0.shape}.")
         check_grid(self.ts)
         if isinstance(self.cost, QuadraticCost) and self.cost.Q.shape[0] != self.n:
+            k = self.cost.Q.shape[0]
             raise ValueError(
-                f"the cost's Q is {self.cost.Q.shape} but `x0` has {self.n} states: pass a "
-                f"({self.n}, {self.n}) Q (and P)."
+                f"the cost's Q is {self.cost.Q.shape} but `x0` has {self.n} states: they must agree, "
+                f"and with the dynamics' state: pass an `x0` of shape ({k},) or a ({self.n}, {self.n}) "
+                f"Q (and P), whichever is wrong."
             )
 
     @property
     def n(self) -> int:
         return self.x0.shape[0]
 
+    def _check_controls(self, m: int, given: str):
+        """Raise `ValueError` unless a `QuadraticCost`'s R is (m, m) for the m controls `given`."""
+        if isinstance(self.cost, QuadraticCost) and self.cost.R.shape[0] != m:
+            k = self.cost.R.shape[0]
+            raise ValueError(
+                f"{given} has {m} controls but the cost's R is {self.cost.R.shape}: they must agree, and "
+                f"with the dynamics' controls: pass controls of shape (N, {k}) or an R of shape ({m}, {m}), "
+                f"whichever is wrong."
+            )
+
     def check_functions(self, m: int):
         """Raise `ValueError` unless the dynamics and the cost accept m controls and return
         the problem's shapes and dtype."""
         if isinstance(self.cost, QuadraticCost):
-            if self.cost.R.shape[0] != m:
-                raise ValueError(
-                    f"the guess has {m} controls but the cost's R is {self.cost.R.shape}: pass a guess "
-                    f"with controls of shape (N, {self.cost.R.shape[0]})."
-                )
+            self._check_controls(m, "the guess")
             self.cost.check_references(self.ts[0], self.n, m)
         u = jnp.zeros(m, self.x0.dtype)
         out = check_dynamics(self.dynamics, self.ts[0], self.x0, u, self.params, "`x0`")
@@ -144,11 +152,13 @@ class Problem(eqx.Module):
         intervals end at its last point): the returned `us[-1]` is `us[-2]`, `Trajectory`'s
         convention.
 
-        **Raises:** `ValueError` if `us` is not of shape (N, m) on the problem's grid."""
+        **Raises:** `ValueError` if `us` is not of shape (N, m) on the problem's grid, with m
+        the size of a `QuadraticCost`'s R."""
         us = jnp.asarray(us)
         N = self.ts.shape[0]
         if us.ndim != 2 or us.shape[0] != N:
             raise ValueError(f"`us` must have shape (N, m) = ({N}, m) on the problem's grid, got {us.shape}.")
+        self._check_controls(us.shape[1], "`us`")
         curve = Trajectory(self.ts, jnp.broadcast_to(self.x0, (N, self.n)), us)
         return rollout(self.dynamics, curve, None, self.params, x0=self.x0, solver=self.solver,
                        substeps=self.substeps)

@@ -14,7 +14,7 @@ import numpy as np
 
 from ._integrate import RK4, check_solver
 from ._jit import jit
-from ._misc import check_dynamics, floating, is_concrete
+from ._misc import TRAJECTORY_STATES, check_dynamics, floating, is_concrete
 from ._projection import closed_loop
 from ._trajectory import Trajectory, same_grid
 
@@ -57,7 +57,7 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
     x0 = jnp.asarray(trajectory.xs[0] if x0 is None else x0, floating(trajectory.xs.dtype))
     if x0.shape != (n,):
         raise ValueError(f"`x0` must have shape ({n},) like the trajectory's states, got {x0.shape}.")
-    check_dynamics(dynamics, trajectory.ts[0], x0, trajectory.us[0], params, "the trajectory's states")
+    check_dynamics(dynamics, trajectory.ts[0], x0, trajectory.us[0], params, TRAJECTORY_STATES)
     simulated, _ = closed_loop(dynamics, solver, substeps, trajectory.ts, x0,
                                trajectory.xs, trajectory.us, gains, params, state_as_tuple=True)
     return simulated

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from ._misc import is_concrete
 from ._trajectory import Trajectory
 
 
@@ -133,7 +134,12 @@ class Solution(eqx.Module):
         """The name of `result` ("successful", "line_search_failed", "riccati_failed",
         "regulator_failed", "pronto_max_steps_reached", "not_differentiable", "nonfinite", else
         "other"), for a solution outside jit: a `str`, or for a batch of solutions
-        (`jax.vmap(pronto)`) a numpy array of them."""
+        (`jax.vmap(pronto)`) a numpy array of them. Inside jit it raises `TypeError`: compare
+        `result` with `RESULTS` members there (or use `converged`)."""
+        if not is_concrete(self.result):
+            raise TypeError("`Solution.status` reads a concrete result, outside `jax.jit` and other "
+                            "transformations; inside them compare `solution.result == RESULTS.successful` "
+                            "(or use `solution.converged`).")
         names = np.full(np.shape(np.asarray(self.converged)), "other", dtype=object)
         for name in ("successful", "line_search_failed", "riccati_failed", "regulator_failed",
                      "pronto_max_steps_reached", "not_differentiable", "nonfinite"):

@@ -25,7 +25,7 @@ from ._cost import QuadraticCost
 from ._integrate import RK4
 from ._jit import jit
 from ._linearize import linearize, metric_weights
-from ._misc import NOMINAL_PART, check_dynamics, check_square
+from ._misc import NOMINAL_PART, TRAJECTORY_STATES, check_dynamics, check_square
 from ._problem import Problem
 from ._riccati import riccati
 from ._trajectory import Trajectory
@@ -84,7 +84,7 @@ def tvlqr(
     R = 0 with a P that makes B' P B positive definite).
     """
     cost = QuadraticCost(Q, R, P)
-    check_dynamics(dynamics, trajectory.ts[0], trajectory.xs[0], trajectory.us[0], params, "the trajectory's states")
+    check_dynamics(dynamics, trajectory.ts[0], trajectory.xs[0], trajectory.us[0], params, TRAJECTORY_STATES)
     if method == "discrete":
         problem = Problem(dynamics, cost, trajectory.xs[0], trajectory.ts, params,
                           solver=solver, substeps=substeps)

@@ -142,9 +142,13 @@ def test_a_converged_pass_runs_no_line_search_and_prints_what_stats_record(probl
 def test_bad_shapes_raise_named_errors(problem):
     with pytest.raises(ValueError, match="guess"):
         js.pronto(problem, jnp.zeros((200, 1)))
-    with pytest.raises(ValueError, match="R"):
+    # a count that disagrees with the cost's weight: either may be wrong, so both fixes are named
+    with pytest.raises(ValueError, match=r"the guess has 2 controls but the cost's R is \(1, 1\).*"
+                                         r"controls of shape \(N, 1\) or an R of shape \(2, 2\)"):
         js.pronto(problem, jnp.zeros((201, 2)))
-    with pytest.raises(ValueError, match="Q"):
+    with pytest.raises(ValueError, match=r"`us` has 2 controls"):  # the dynamics had failed on them
+        problem.simulate(jnp.zeros((201, 2)))
+    with pytest.raises(ValueError, match=r"an `x0` of shape \(2,\) or a \(3, 3\) Q"):
         js.Problem(pendulum, problem.cost, jnp.zeros(3), problem.ts, problem.params)
     with pytest.raises(ValueError, match="ts"):
         js.Problem(pendulum, problem.cost, jnp.zeros(2), jnp.array([0.0, 2.0, 1.0]), problem.params)
@@ -206,6 +210,9 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), u_ref=lambda t: jnp.zeros(2)),
                                       problem.x0, problem.ts, problem.params), guess), "u_ref"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref="up"), "x_ref"),
+        (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros((201, 2))),  # not its 402 numbers
+         r"^`x_ref` .* got an array of shape \(201, 2\): .* pass a `jaxsens.Trajectory\(ts, xs, us\)`, whose states"),
+        (lambda: jax.jit(lambda: js.pronto(problem, guess, max_steps=1, throw=False).status)(), "concrete result"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=[2.0]), "x_ref"),  # truncated, not broadcast
         (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.ones(1)),
                                       problem.x0, problem.ts, problem.params), guess), "x_ref"),
@@ -258,14 +265,14 @@ def test_bad_values_raise_named_errors(problem):
         with pytest.raises((ValueError, TypeError), match=match):
             make()
     # and what they must still accept: numpy integers, a float32 copy of the grid, references
-    # that broadcast, `l2_error` under jit with its states traced
+    # that broadcast or return a list, `l2_error` under jit with its states traced
     js.Armijo(max_backtracks=np.int64(10))
     js.pronto(problem, guess, regulator=None, search=None, max_steps=2, throw=False)  # DESIGN.md's defaults
     js.Problem(pendulum, _DuckCost(), problem.x0, problem.ts, problem.params, substeps=2.0)  # not an AbstractCost
     js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5(scan_kind="bounded"))
     js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([True, False]))
     f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
-    scalar_u_ref = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: 0.0)
+    scalar_u_ref = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: [0.0])
     js.pronto(js.Problem(pendulum, scalar_u_ref, problem.x0, problem.ts, problem.params), f32_grid,
               max_steps=2, throw=False)
     sim = problem.simulate(jnp.ones((201, 1)))
@@ -287,7 +294,8 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         (lambda: js.pronto(js.Problem(lambda x, u, p: x, problem.cost, problem.x0, problem.ts, problem.params), guess),
          TypeError, "x of shape (2,) (`x0`), u of shape (1,)"),
         (lambda: js.rollout(unpack, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
-         ValueError, "x of shape (4,) (the trajectory's states)"),
+         ValueError, "x of shape (4,) (the trajectory's states), u of shape (1,) and params a dict, in this order. "
+         "If the trajectory is a sensitivity-augmented one, [x, vec(S)], pass its nominal part, `jaxsens.nominal("),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1)), TypeError, "params None"),
         (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(2)
                                                                  if t < 1.0 else jnp.ones(2)),

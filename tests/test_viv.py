@@ -74,8 +74,8 @@ def test_double_pendulum_matches_textbook_equations(scalar_coordinates):
 def test_lagrangian_dynamics_refuses_bad_shapes():
     """A force of the wrong size (which would broadcast over the coordinates), a bad
     n_kinematic, a state that is not [q, q'] (also with scalar coordinates, where the tuples
-    were built first and an odd length gave an IndexError) and missing kinematic controls
-    raise by name."""
+    were built first and an odd length gave an IndexError), missing kinematic controls and a
+    Lagrangian that is not a scalar (a dot_general error from its derivatives) raise by name."""
     L = lambda q, qd, p: 0.5 * qd @ qd - jnp.cos(q[0])
     zeros = lambda t, q, qd, u, p: jnp.zeros(2 - p)
     cases = [(lambda: js.lagrangian_dynamics(L, lambda t, q, qd, u, p: u[:1])(0.0, jnp.ones(4), jnp.ones(1), None), "force"),
@@ -84,7 +84,10 @@ def test_lagrangian_dynamics_refuses_bad_shapes():
              (lambda: js.lagrangian_dynamics(lambda q, qd, p: 0.5 * qd[0] ** 2 - jnp.cos(q[0]), zeros,
                                              scalar_coordinates=True)(0.0, jnp.ones(3), jnp.ones(0), 0), "x"),
              (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=2)(0.0, jnp.ones(4), jnp.ones(2), 2), "x"),
-             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(0), 1), "controls")]
+             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(0), 1), "controls"),
+             *[(lambda s=s: js.lagrangian_dynamics(lambda q, qd, p: jnp.stack([qd[0] ** 2, qd[1] ** 2]), zeros,
+                                                   scalar_coordinates=s)(0.0, jnp.ones(4), jnp.ones(0), 0),
+                r"must return a scalar, the Lagrangian; got shape \(2,\)") for s in (False, True)]]
     for make, match in cases:
         with pytest.raises(ValueError, match=match):
             make()
