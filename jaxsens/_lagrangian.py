@@ -50,8 +50,8 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
 
     **Raises:** `ValueError` for a bad `n_kinematic`; when `f` is called, `ValueError` for an
     `x` that is not [q, q'] with a dynamic coordinate left, fewer controls than kinematic
-    coordinates, a Lagrangian that is not a scalar or forces of the wrong shape, and `TypeError` if `scalar_coordinates=True` and
-    `lagrangian` does array operations on q or q'.
+    coordinates, a Lagrangian that is not a scalar, or forces of the wrong shape, and
+    `TypeError` if `scalar_coordinates=True` and `lagrangian` does array operations on q or q'.
     """
     if not isinstance(n_kinematic, numbers.Integral) or n_kinematic < 0:
         raise ValueError(f"`n_kinematic` must be a non-negative int, got {n_kinematic!r}.")
