@@ -99,8 +99,8 @@ class QuadraticCost(AbstractCost):
     - `x_ref`: the desired state, a jit-traceable callable of t returning (n,) (an array or a
       list of scalars), a `Trajectory` (its interpolated states, held at its first and last
       values outside its grid, as `Trajectory.evaluate` does: one that covers less than the
-      problem's horizon is not refused) or a constant vector (n,); default zero. A callable may return, and a
-      constant be, a scalar: the same reference for every state.
+      problem's horizon is not refused) or a constant vector (n,); default zero. A callable
+      may return, and a constant be, a scalar: the same reference for every state.
     - `u_ref`: the desired control, likewise (a `Trajectory` gives its controls); default zero.
       A `Trajectory`'s controls jump at its grid points; on the problem's own grid each
       interval's quadrature takes that interval's control throughout (RK4's last stage is
