@@ -52,9 +52,21 @@ class AbstractAdjoint(eqx.Module):
 
 
 class ImplicitAdjoint(AbstractAdjoint):
-    """Differentiate the optimum by the implicit function theorem (the module docstring): the
-    default. Memory and time of one LQ solve per tangent, whatever the number of iterations;
-    the guess gets no derivative."""
+    """Differentiate the optimum by the implicit function theorem: the default.
+
+    At the local minimum found, the optimality conditions (the dynamics, and the stationarity
+    of the discrete Lagrangian c_k + lambda_{k+1}' Phi_k in (x_k, u_k)) are differentiated in
+    every floating-point array of the `Problem` (dynamics parameters, x0, cost weights, a
+    reference stored as arrays, values the dynamics or the cost close over). The tangent
+    dxi*/dtheta dtheta is the solution of an LQ problem weighted by the Lagrangian's Hessian
+    (Newton's `hessian="exact"` model), so `jax.grad`, `jax.jacfwd` and `jax.vjp` cost one LQ
+    solve per direction, whatever the number of iterations; the guess gets no derivative.
+
+    It is the derivative of the minimum where the solve stopped: accurate to the solve's
+    tolerance if it converged (tighten `tol` where derivatives must be accurate), meaningless
+    if it did not. Where the Hessian is not positive definite along the optimum (a saddle),
+    the differentiated solve's result is `RESULTS.not_differentiable` and its derivatives nan.
+    The equations are in the module docstring of `jaxsens._adjoint`."""
 
     def apply(self, solve, problem, guess):
         return _implicit(problem, guess, solve=solve)

@@ -44,6 +44,9 @@ class Problem(eqx.Module):
       float if both are integers), the problem's dtype: the states, controls and costs of its
       solves have it.
     - `params`: the nominal parameters, any pytree of arrays (vmappable, differentiable).
+      Python floats in it are stored as (weakly typed) arrays, so that `pronto` traces them
+      and compiles once for all their values; `with_constant_params` compiles them in as
+      constants instead.
     - `solver`: the explicit Runge-Kutta solver used on each interval (default `RK4()`;
       `diffrax.Euler()`, or a diffrax one built with `scan_kind="bounded"`, as
       `diffrax.Tsit5(scan_kind="bounded")`).
@@ -76,7 +79,7 @@ class Problem(eqx.Module):
                             f"`running(t, x, u)` and `terminal(x)` methods; got {type(cost).__name__}.")
         check_solver(solver)
         self.cost = cost
-        self.params = params
+        self.params = jax.tree.map(lambda leaf: jnp.asarray(leaf) if type(leaf) is float else leaf, params)
         self.solver = solver
         try:
             whole = int(substeps) == substeps and substeps >= 1

@@ -509,33 +509,28 @@ def pronto(
     - `metric`: the first-order model: `"cost"` (the cost's curvature: `QuadraticCost`'s Q, R
       and P; for a cost that is not `convex`, shifted to semidefinite where it is not, see
       `AbstractCost`) or `"identity"`.
-    - `hessian`: the second-order model: `"exact"` (the default: the discrete problem's own
-      Hessian, exact Newton steps, quadratic convergence) or `"sampled"` (continuous PRONTO's
-      Hessian of l + lambda' f at the grid points: no second derivatives through the
-      integrator's stages, but only linear convergence) or `"bfgs"` (no second derivatives at
-      all: each interval's block of the Lagrangian Hessian estimated from the change of its
-      gradient between iterates by a damped BFGS update, `_quasi_newton`, from the first-order
-      metric's weights, so the first step is the first-order one; a convex model where those
-      weights are positive definite and the terminal cost's Hessian semidefinite (the paper's
-      Q, R, P), so no damping towards the first-order step; superlinear convergence at best;
-      derivatives of the solution, `ImplicitAdjoint`, still use the exact Hessian at the
-      optimum; where the BFGS step's decrement falls below `tol`, the first-order step is
-      taken and the blocks restarted, so the solve stops on the first-order decrement). On the vehicle's
-      sensitivity problem from the standard optimum `"bfgs"` took 46 iterations (44 with
-      `search=Armijo(max_step=4)`) instead of exact Newton's 24, each a fifth to a seventh of
-      the cost, to a neighbouring minimum 1.5e-4 lower (relative), with neither the exact
-      Hessian's compile nor its memory (about a quarter of the build time, a third of the peak
-      memory: `benchmarks/README.md`, section 2); from zero controls on the standard problem
-      it ended in a worse minimum (49.49 against 45.57): a method for warm starts where the
-      exact Hessian is expensive.
-    - `hessian_every`: with `order=2`, compute the second-order model's Lagrangian Hessian at
-      every this many Newton iterations and reuse it in between (the linearization, gradient
-      and regulator stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). Where
-      the Hessian is most of an iteration, as on the vehicle's sensitivity problem (third
-      derivatives of the dynamics), 2 made the solve from the standard optimum 1.4-2.8x
-      faster (`benchmarks/run_all.py` on two machines: 37 iterations instead of 39, to a
-      minimum 2.6e-4 lower in absolute terms); on the standard problem from zero controls it
-      took more iterations to worse minima.
+    - `hessian`: the second-order model, with `order=2`:
+      - `"exact"` (the default): the discrete problem's own Hessian, so exact Newton steps and
+        quadratic convergence;
+      - `"sampled"`: continuous PRONTO's Hessian of l + lambda' f at the grid points, which
+        needs no second derivatives through the integrator's stages but converges linearly;
+      - `"bfgs"`: no second derivatives at all. Each interval's block of the Lagrangian
+        Hessian is estimated from the change of its gradient between iterates by a damped
+        BFGS update (`_quasi_newton`), starting from the first-order metric's weights, so the
+        first step is the first-order one. The model is convex where those weights are
+        positive definite and the terminal cost's Hessian semidefinite (the paper's Q, R, P),
+        so it needs no damping; convergence is superlinear at best. Where the BFGS step's
+        decrement falls below `tol` the first-order step is taken and the blocks restart, so
+        the solve stops on the first-order decrement. Derivatives of the solution
+        (`ImplicitAdjoint`) still use the exact Hessian at the optimum. A method for warm
+        starts where the exact Hessian is expensive (third derivatives of the dynamics, as
+        on the vehicle's sensitivity problem: README, "Second order"); from cold starts it
+        can end in worse minima than Newton's.
+    - `hessian_every`: with `order=2`, compute the Lagrangian Hessian at every this many
+      Newton iterations and reuse it in between (the linearization, gradient and regulator
+      stay fresh at each: Shamanskii's chord steps, superlinear near a minimum). It pays where
+      the Hessian is most of an iteration (the vehicle's sensitivity problem: 2 made its solve
+      1.4x faster); from cold starts it can take more iterations to worse minima.
     - `descent`: how the first-order LQ problem is solved: `"discrete"` (its exact
       discretization, a Riccati recursion) or `"continuous"` (the continuous-time Riccati,
       affine and z ODEs integrated by diffrax, mapped onto the discrete trajectories' tangents
@@ -546,11 +541,12 @@ def pronto(
       the discrete decrement, at the discrete problem's optimum.
     - `regulator`: the projection's LQR weights (`Regulator`; None: `Regulator()`).
     - `search`: the line search (`Armijo`; None: `Armijo()`, backtracking from gamma = 1;
-      `Armijo(max_step=4)` also extrapolates after a full step, which on the vehicle's
-      sensitivity problem halved the iterations of `hessian="bfgs"`, whose blocks overstate
-      the curvature along its steps: see `Armijo`).
+      `Armijo(max_step=4)` also extrapolates after a full step, for steps whose model
+      overstates the curvature along them, as `hessian="bfgs"`'s blocks do on the vehicle's
+      sensitivity problem: see `Armijo`).
     - `max_steps`: the most descent iterations (0: only project the guess; as for any solve
       stopped by `max_steps`, the result is then `pronto_max_steps_reached`: pass `throw=False`).
+      Sensitivity problems and swing-ups from far can need more than the default 100.
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
     - `tol`: stop when -Dh(xi).zeta < tol.

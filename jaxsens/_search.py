@@ -19,8 +19,9 @@ clipped to `max_step`, is tried where it exceeds 1 by more than `EXTRAPOLATE_ABO
 if its cost is lower. It is for steps whose model overstates the curvature along them, such as
 the quasi-Newton blocks of `pronto(hessian="bfgs")` on the vehicle's sensitivity problem: there
 full steps decreased the cost 1.3-1.5 times as much as the model predicted (quartiles), and
-with `max_step=4` the solve took 56 iterations instead of 126 (`benchmarks/README.md`, section
-5, eighteenth session). A trial whose cost is lower is taken without Armijo's test at its
+with `max_step=4` the benchmark's solve took 44 iterations instead of 46 (56 instead of 126
+before a rounding-level change of the quadrature moved both paths: `benchmarks/README.md`,
+sections 5 and 7). A trial whose cost is lower is taken without Armijo's test at its
 step: the accepted gamma = 1 already gave a sufficient decrease.
 """
 

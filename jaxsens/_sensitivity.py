@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from ._cost import AbstractCost
-from ._misc import check_positive_semidefinite, check_square
+from ._misc import check_positive_semidefinite, check_square, is_concrete
 from ._problem import Problem
 from ._scalarize import Scalarized
 from ._trajectory import Trajectory
@@ -155,6 +155,8 @@ def _weight(name, w, size, dtype):
     """A sensitivity weight as an (n k, n k) matrix: a scalar times the identity, a vector on the
     diagonal, or the matrix itself."""
     w = jnp.asarray(w, dtype)
+    if w.ndim == 0 and is_concrete(w) and not w >= 0:
+        raise ValueError(f"`{name}` as a scalar (times the identity) must be non-negative, got {float(w)}.")
     if w.ndim == 1 and w.shape[0] != size:
         raise ValueError(f"`{name}` as a vector is the diagonal of W_S on vec(S): it must have n k = {size} "
                          f"entries, got {w.shape[0]}.")
@@ -170,12 +172,17 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
     **Arguments:**
     - `problem`: the nominal `Problem`.
     - `weight`: W_S on vec(S): a scalar (times the identity), a vector of n k (its diagonal:
-      entry i k + j weighs dx_i / dp_j) or an (n k, n k) matrix.
+      entry i k + j weighs dx_i / dp_j) or an (n k, n k) matrix. It may be traced (a value
+      of your `jax.grad`, to tune it through `pronto`).
     - `terminal_weight`: W_S,T likewise (default 0).
     - `wrt`: which parameters (see `augment_sensitivity`).
 
     **Returns:** a `Problem` on xbar = [x, vec(S)] with x0 padded by S(T0) = 0, the dynamics
     `augment_sensitivity(problem.dynamics, wrt)` and a `SensitivityCost`.
+
+    **Raises:** `ValueError` if the problem has no parameters, or a concrete weight is negative
+    (a scalar), of the wrong size or not positive semidefinite; `TypeError` for a `wrt` that
+    is not a function selecting leaves of the parameters.
     """
     k = sensitivity_size(problem.params, wrt)
     n = problem.n
@@ -187,11 +194,12 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
         terminal_weight=_weight("terminal_weight", terminal_weight, n * k, dtype),
         n=n,
     )
-    return Problem(
+    augmented = Problem(
         augment_sensitivity(problem.dynamics, wrt), cost,
         jnp.concatenate([problem.x0, jnp.zeros(n * k, dtype)]), problem.ts, problem.params,
         solver=problem.solver, substeps=problem.substeps,
     )
+    return eqx.tree_at(lambda p: p.params, augmented, problem.params)  # constant ones stay constant
 
 
 def nominal(problem: Problem, trajectory: Trajectory) -> Trajectory:

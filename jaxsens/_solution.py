@@ -54,7 +54,7 @@ class Stats(eqx.Module):
     **Fields:**
     - `iterations`: the number of accepted descent steps.
     - `cost`: `cost[i]` is h(xi_i), the cost of the i-th feasible iterate (`cost[0]` is the
-      projected guess).
+      projected guess); nan after entry `iterations` (compare with `equal_nan=True`).
     - `dh_zeta`: `dh_zeta[i]` is the directional derivative Dh(xi_i).zeta_i (negative).
     - `step`: the Armijo step gamma accepted at iteration i (above 1 where
       `Armijo(max_step=...)` extrapolated; 0 where none was).

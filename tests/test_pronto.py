@@ -80,6 +80,29 @@ def test_jit_does_not_retrace_and_vmap_equals_loop(problem):
     assert batched.status.tolist() == ["successful"] * 3
 
 
+def test_python_float_params_are_traced_so_other_values_do_not_compile_again(problem):
+    """A `Problem` stores the Python floats of its params as arrays, which `pronto` traces: a
+    second value traces only the up-front checks (as static floats, every value compiled the
+    whole solve again); `with_sensitivity` keeps constant params constant."""
+    traces = []
+
+    def counted(t, x, u, p):
+        traces.append(None)
+        return pendulum(t, x, u, p)
+
+    added, sols = [], []
+    for g in (9.81, 4.0):
+        floats = js.Problem(counted, problem.cost, problem.x0, problem.ts, {"g": g, "c": 0.1})
+        assert all(eqx.is_array(v) for v in floats.params.values())
+        before = len(traces)
+        sols.append(js.pronto(floats, jnp.zeros((201, 1)), max_steps=3, throw=False))
+        added.append(len(traces) - before)
+    assert added[1] < added[0] / 4, added
+    assert not np.allclose(sols[0].cost, sols[1].cost)  # each solved with its own value
+    constant = js.with_sensitivity(problem.with_constant_params(), 1.0, wrt=lambda p: p["c"])
+    assert all(type(v) is float for v in constant.params.values())
+
+
 def test_constant_params_solve_as_traced_ones_at_each_value(problem):
     """`Problem.with_constant_params` turns the scalar parameters into Python numbers, which
     `pronto`'s `filter_jit` compiles in: the same solve as with traced parameters, at each
@@ -201,7 +224,7 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.pronto(problem, guess, tol=-1.0), "tol"),
         (lambda: js.pronto(problem, guess, order=2, first_order_steps=-1), "first_order_steps"),
         (lambda: js.pronto(problem, guess, first_order_steps=2), "order=2"),
-        (lambda: js.with_sensitivity(problem, weight=-1.0), "weight"),
+        (lambda: js.with_sensitivity(problem, weight=-1.0), "`weight` as a scalar .* must be non-negative, got -1.0"),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), -np.eye(1), None, problem.params), "R"),
         (lambda: js.pronto(problem, js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "guess.ts"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros(3)), "x_ref"),
