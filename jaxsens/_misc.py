@@ -77,6 +77,9 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
             given = f"a {type(params).__name__}"
         hint = (f" If the trajectory is a sensitivity-augmented one, [x, vec(S)], {NOMINAL_PART}."
                 if state == TRAJECTORY_STATES else "")
+        if isinstance(e, jax.errors.ConcretizationTypeError):  # its TracerBoolConversionError too
+            hint += (" x, u and params are traced: branch with `jnp.where`, not Python's `if`, or hold "
+                     "scalar params as constants with `Problem.with_constant_params()`.")
         e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
                    f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.{hint})")
         raise

@@ -324,6 +324,10 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
                                                                  if t < 1.0 else jnp.ones(2)),
                                       problem.x0, problem.ts, problem.params), guess),
          jax.errors.TracerBoolConversionError, "`jnp.where(t < t_switch, a, b)`, not Python's `if`"),
+        (lambda: js.pronto(js.Problem(lambda t, x, u, p: pendulum(t, x, u, p) if p["g"] > 0 else -x, problem.cost,
+                                      problem.x0, problem.ts, {"g": 9.81, "c": 0.1}), guess),
+         jax.errors.TracerBoolConversionError, "params are traced: branch with `jnp.where`, not Python's `if`, or "
+         "hold scalar params as constants with `Problem.with_constant_params()`."),
         (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -p.g * x[0] + u[0]]), problem.cost,
                                       problem.x0, problem.ts, np.array([9.81, 0.1])), guess),
          AttributeError, "params an array of shape (2,) (a Module or a dict names its fields)"),
