@@ -66,8 +66,11 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
     """The shape and dtype of `dynamics(t, x, u, params)`; `ValueError` unless it is one array of
     x's shape (`state` names where x comes from). A call that fails raises its own error, with
     a note of the shapes jaxsens called it with."""
+    # traced as `pronto`'s filter_jit traces them: the arrays of params, not its numbers
+    arrays, numbers = eqx.partition(params, eqx.is_array)
     try:
-        out = jax.eval_shape(dynamics, t, x, u, params)
+        out = jax.eval_shape(lambda t, x, u, arrays: dynamics(t, x, u, eqx.combine(arrays, numbers)),
+                             t, x, u, arrays)
     except Exception as e:
         if params is None:
             given = "None"

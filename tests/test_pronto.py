@@ -313,6 +313,9 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         a, b = x
         return jnp.array([b, -a + u[0]])
 
+    branching = js.Problem(lambda t, x, u, p: pendulum(t, x, u, p) if p["g"] > 0 else -x, problem.cost,
+                           problem.x0, problem.ts, {"g": 9.81, "c": 0.1})
+
     cases = [
         (lambda: js.pronto(js.Problem(lambda x, u, p: x, problem.cost, problem.x0, problem.ts, problem.params), guess),
          TypeError, "x of shape (2,) (`x0`), u of shape (1,)"),
@@ -324,9 +327,7 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
                                                                  if t < 1.0 else jnp.ones(2)),
                                       problem.x0, problem.ts, problem.params), guess),
          jax.errors.TracerBoolConversionError, "`jnp.where(t < t_switch, a, b)`, not Python's `if`"),
-        (lambda: js.pronto(js.Problem(lambda t, x, u, p: pendulum(t, x, u, p) if p["g"] > 0 else -x, problem.cost,
-                                      problem.x0, problem.ts, {"g": 9.81, "c": 0.1}), guess),
-         jax.errors.TracerBoolConversionError, "params are traced: branch with `jnp.where`, not Python's `if`, or "
+        (lambda: js.pronto(branching, guess), jax.errors.TracerBoolConversionError, "params are traced: branch with `jnp.where`, not Python's `if`, or "
          "hold scalar params as constants with `Problem.with_constant_params()`."),
         (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -p.g * x[0] + u[0]]), problem.cost,
                                       problem.x0, problem.ts, np.array([9.81, 0.1])), guess),
@@ -341,6 +342,9 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         with pytest.raises(error) as info:
             make()
         assert any(note in n for n in getattr(info.value, "__notes__", [])), info.value
+    # as the note says, with its params held as constants that dynamics solves (its up-front
+    # check traces the params as `pronto` does: the arrays only)
+    js.pronto(branching.with_constant_params(), guess, max_steps=1, throw=False)
 
 
 def test_inputs_take_the_problem_dtype(problem):
