@@ -295,8 +295,8 @@ def test_bad_values_raise_named_errors(problem):
     js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5(scan_kind="bounded"))
     js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([True, False]))
     f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
-    scalar_u_ref = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: [0.0])
-    js.pronto(js.Problem(pendulum, scalar_u_ref, problem.x0, problem.ts, problem.params), f32_grid,
+    loose_refs = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: [0.0])
+    js.pronto(js.Problem(pendulum, loose_refs, problem.x0, problem.ts, problem.params), f32_grid,
               max_steps=2, throw=False)
     sim = problem.simulate(jnp.ones((201, 1)))
     np.testing.assert_allclose(jax.jit(js.l2_error)(sim, problem.simulate(guess), (0,)),
@@ -327,8 +327,9 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
                                                                  if t < 1.0 else jnp.ones(2)),
                                       problem.x0, problem.ts, problem.params), guess),
          jax.errors.TracerBoolConversionError, "`jnp.where(t < t_switch, a, b)`, not Python's `if`"),
-        (lambda: js.pronto(branching, guess), jax.errors.TracerBoolConversionError, "params are traced: branch with `jnp.where`, not Python's `if`, or "
-         "hold scalar params as constants with `Problem.with_constant_params()`."),
+        (lambda: js.pronto(branching, guess), jax.errors.TracerBoolConversionError,
+         "params are traced: branch with `jnp.where`, not Python's `if`, or hold scalar params as constants "
+         "with `Problem.with_constant_params()`."),
         (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -p.g * x[0] + u[0]]), problem.cost,
                                       problem.x0, problem.ts, np.array([9.81, 0.1])), guess),
          AttributeError, "params an array of shape (2,) (a Module or a dict names its fields)"),
