@@ -1,5 +1,8 @@
 """Small helpers shared by the modules."""
 
+import sys
+import warnings
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -18,6 +21,15 @@ def as_pytree_callable(fn):
     if not callable(fn):
         raise TypeError(f"expected a callable, got {type(fn).__name__}")
     return jtu.Partial(fn)
+
+
+def warn(message: str):
+    """`warnings.warn(message)`, attributed to the first caller outside jaxsens, equinox and JAX
+    (a warning from inside `pronto`'s trace would otherwise name a line of equinox's jit)."""
+    frame, level = sys._getframe(1), 2
+    while frame is not None and frame.f_globals.get("__name__", "").split(".")[0] in ("jaxsens", "equinox", "jax"):
+        frame, level = frame.f_back, level + 1
+    warnings.warn(message, stacklevel=level)
 
 
 def is_concrete(*arrays) -> bool:

@@ -38,6 +38,7 @@ from ._projection import projection
 from ._quasi_newton import damped_bfgs
 from ._riccati import LQSolution, lq_solve, riccati
 from ._search import Armijo
+from ._sensitivity import warn_unused_parameters
 from ._solution import RESULTS, Solution, Stats
 from ._trajectory import Trajectory, same_grid
 from ._tvlqr import tvlqr
@@ -567,6 +568,9 @@ def pronto(
     `hessian` (or one other than "exact" without `order=2`), `hessian_every`, `descent`,
     `max_steps`, `first_order_steps` or `tol`; `TypeError` for a `regulator`, `search`,
     `adjoint` or `tol` of the wrong type; with `throw=True`, an error naming the `RESULTS` code.
+
+    **Warns:** `UserWarning` (when it compiles) if the dynamics are `augment_sensitivity`'s and
+    do not depend on a parameter that they differentiate by.
     """
     if not isinstance(max_steps, numbers.Integral) or max_steps < 0:
         raise ValueError(f"`max_steps` must be a non-negative Python int (0 projects the guess), got {max_steps!r}.")
@@ -598,6 +602,7 @@ def pronto(
                          "never computes it: leave `hessian_every` at 1.")
     guess = _as_guess(problem, guess)
     problem.check_functions(guess.m)
+    warn_unused_parameters(problem, guess.m)
     regulator.check_shapes(problem.n, guess.m)
     problem = with_closed_over_tracers_as_leaves(problem, guess.m)
 

@@ -19,11 +19,12 @@ from typing import Callable
 
 import equinox as eqx
 import jax
+import jax.extend as jex
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from ._cost import AbstractCost
-from ._misc import check_positive_semidefinite, check_square, is_concrete
+from ._misc import check_positive_semidefinite, check_square, is_concrete, warn
 from ._problem import Problem
 from ._scalarize import Scalarized
 from ._trajectory import Trajectory
@@ -77,6 +78,55 @@ def augmented_parameter_count(dynamics, params) -> int | None:
     return sensitivity_size(params, dynamics.wrt) if isinstance(dynamics, AugmentedDynamics) else None
 
 
+def _depends_on(fn, *args) -> list[bool]:
+    """For each argument (an array) of `fn`, whether `fn`'s outputs depend on it: a path of
+    operations from it to an output in `fn`'s jaxpr. An operation that holds programs of its
+    own (a jit, a loop) counts every input for every output, so `False` means never used."""
+    jaxpr = jax.make_jaxpr(fn)(*args).jaxpr
+    reach = {v: {i} for i, v in enumerate(jaxpr.invars)}
+
+    def sources(variables):
+        return set().union(*(reach.get(v, ()) for v in variables if not isinstance(v, jex.core.Literal)))
+
+    for eqn in jaxpr.eqns:
+        reach.update(dict.fromkeys(eqn.outvars, sources(eqn.invars)))
+    used = sources(jaxpr.outvars)
+    return [i in used for i in range(len(jaxpr.invars))]
+
+
+def warn_unused_parameters(problem: Problem, m: int):
+    """Warn if `problem`'s dynamics are `augment_sensitivity`'s and the nominal dynamics do not
+    depend on a parameter they are differentiated by: its columns of S are zero on every
+    trajectory, so they only enlarge the state (`pronto` calls this with m controls)."""
+    augmented = problem.dynamics
+    while isinstance(augmented, Scalarized):
+        augmented = augmented.fn
+    if not isinstance(augmented, AugmentedDynamics):
+        return
+    leaves, treedef = jax.tree.flatten(problem.params)
+    positions = jax.tree.unflatten(treedef, range(len(leaves)))
+    chosen = jax.tree.leaves(positions if augmented.wrt is None else augmented.wrt(positions))
+    traced = sorted(set(chosen) | {i for i, leaf in enumerate(leaves) if eqx.is_array(leaf)})
+
+    def dynamics(t, x, u, *values):
+        full = list(leaves)
+        for i, value in zip(traced, values):
+            full[i] = value
+        return augmented.dynamics(t, x, u, jax.tree.unflatten(treedef, full))
+
+    n = problem.n // (sensitivity_size(problem.params, augmented.wrt) + 1)
+    spec = lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))
+    t, x = spec(problem.ts[0]), spec(problem.x0[:n])
+    u = jax.ShapeDtypeStruct((m,), x.dtype)
+    used = dict(zip(traced, _depends_on(dynamics, t, x, u, *(spec(leaves[i]) for i in traced))[3:]))
+    paths = [path for path, _ in jax.tree_util.tree_flatten_with_path(problem.params)[0]]
+    names = [f"params{jax.tree_util.keystr(paths[i])}" for i in chosen if not used[i]]
+    if names:
+        warn(f"the dynamics do not depend on {', '.join(names)}, which the sensitivity differentiates "
+             f"by (`wrt`): the sensitivity to each is zero on every trajectory, so its weight has no "
+             f"effect and its part of S only enlarges the state; leave it out of `wrt`.")
+
+
 def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
     """The sensitivity-augmented dynamics fbar(t, xbar, u, params) (see the module docstring).
 
@@ -84,7 +134,8 @@ def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
     - `dynamics`: `f(t, x, u, params) -> x'`.
     - `wrt`: which parameters: `None` for all leaves of `params`, or a function selecting part
       of the pytree (as `eqx.tree_at`'s `where`, e.g. `lambda p: p.mu`): whole leaves, so one
-      component of an array parameter needs a leaf of its own.
+      component of an array parameter needs a leaf of its own. `pronto` warns of a leaf that
+      the dynamics never use (its sensitivity is zero).
 
     The dynamics must be smooth (twice continuously differentiable in x, u and p): fbar holds
     f_x, so a kink in f (as |v| in a drag v |v|) is a jump in fbar, and PRONTO's steps on it can

@@ -157,3 +157,23 @@ def test_with_sensitivity_pads_state_and_cost():
         js.rollout(nominal.dynamics, aug.simulate(us), None, nominal.params)
     diagonal = js.with_sensitivity(nominal, weight=jnp.array([2.0, 3.0]), wrt=lambda p: p["c"])
     np.testing.assert_array_equal(diagonal.cost.weight, np.diag([2.0, 3.0]))
+
+
+def test_pronto_warns_of_parameters_the_dynamics_do_not_use():
+    # (the suite turns this warning into an error, pyproject.toml: no other test's solve
+    # differentiates by an unused parameter, the vehicle's friction among them)
+    def drag_free(t, x, u, p):  # the pendulum of `systems` without its "c" term
+        return jnp.array([x[1], -p["g"] * jnp.sin(x[0]) + u[0]])
+
+    ts = jnp.linspace(0.0, 1.0, 11)
+    cost = js.QuadraticCost(np.eye(2), np.eye(1))
+    params = {"g": 9.81, "c": 0.1, "lengths": jnp.ones(2)}
+    problem = js.Problem(drag_free, cost, jnp.zeros(2), ts, params)
+    guess = jnp.zeros((11, 1))
+    robust = js.with_sensitivity(problem, 1.0, wrt=lambda p: (p["g"], p["c"]))
+    with pytest.warns(UserWarning, match=r"do not depend on params\['c'\], which") as record:
+        js.pronto(robust, guess, max_steps=0, throw=False)
+    assert record[0].filename == __file__  # the warning names the caller's line, not jaxsens's
+    # all of params by default; a constant one (compiled in) is checked too
+    with pytest.warns(UserWarning, match=r"params\['c'\], params\['lengths'\], which"):
+        js.pronto(js.with_sensitivity(problem.with_constant_params(), 1.0), guess, max_steps=0, throw=False)
