@@ -40,7 +40,7 @@ from ._riccati import LQSolution, lq_solve, riccati
 from ._search import Armijo
 from ._sensitivity import warn_unused_parameters
 from ._solution import RESULTS, Solution, Stats
-from ._trajectory import Trajectory, same_grid
+from ._trajectory import Trajectory, off_grid, same_grid
 from ._tvlqr import tvlqr
 
 
@@ -137,6 +137,10 @@ class _BFGSBlocks(eqx.Module):
     lin: Linearization
 
 
+OFF_GRID = ("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that grid "
+            "(e.g. `problem.simulate(us)`), or the controls alone.")
+
+
 def _as_guess(problem: Problem, guess) -> Trajectory:
     """A guess as a (possibly infeasible) curve on the problem's grid, in its dtype: a
     Trajectory, or controls (N, m) from x0."""
@@ -144,6 +148,7 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
     if isinstance(guess, Trajectory):
         if guess.xs.shape != (N, problem.n):
             raise ValueError(f"`guess.xs` must have shape ({N}, {problem.n}), got {guess.xs.shape}.")
+        guess = eqx.error_if(guess, off_grid(guess.ts, problem.ts, jnp), OFF_GRID)  # if traced, checked here
         return jax.tree.map(lambda a: a.astype(dtype), guess)
     us = jnp.asarray(guess, dtype)
     if us.ndim != 2 or us.shape[0] != N:
@@ -461,11 +466,10 @@ def _regulator_and_search(regulator, search):
 
 
 def _check_guess(problem, guess, **kwargs):
-    """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding), and a
-    concrete guess finite."""
+    """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding; a traced
+    one is checked at run time, `_as_guess`), and a concrete guess finite."""
     if isinstance(guess, Trajectory) and not same_grid(guess.ts, problem.ts):
-        raise ValueError("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that "
-                         "grid (e.g. `problem.simulate(us)`), or the controls alone.")
+        raise ValueError(OFF_GRID)
     arrays = (guess.xs, guess.us) if isinstance(guess, Trajectory) else (guess,)
     if is_concrete(*arrays) and not all(np.all(np.isfinite(np.asarray(a))) for a in arrays):
         raise ValueError("`guess` holds nan or inf values: pass finite controls (or a finite Trajectory).")
@@ -562,12 +566,14 @@ def pronto(
 
     **Returns:** a `Solution`.
 
-    **Raises:** `ValueError` for a guess of the wrong shape or (where concrete) off the
-    problem's grid or not finite, dynamics or a running cost of the wrong output shape or dtype, references
-    of the wrong size, regulator weights of the wrong shape, or a bad `order`, `metric`,
-    `hessian` (or one other than "exact" without `order=2`), `hessian_every`, `descent`,
-    `max_steps`, `first_order_steps` or `tol`; `TypeError` for a `regulator`, `search`,
-    `adjoint` or `tol` of the wrong type; with `throw=True`, an error naming the `RESULTS` code.
+    **Raises:** `ValueError` for a guess of the wrong shape, off the problem's grid or (where
+    concrete) not finite, dynamics or a running cost of the wrong output shape or dtype,
+    references of the wrong size, regulator weights of the wrong shape, or a bad `order`,
+    `metric`, `hessian` (or one other than "exact" without `order=2`), `hessian_every`,
+    `descent`, `max_steps`, `first_order_steps` or `tol`; `TypeError` for a `regulator`,
+    `search`, `adjoint` or `tol` of the wrong type; with `throw=True`, an error naming the
+    `RESULTS` code. A traced guess off the grid (under your jit) raises at run time, as
+    `throw=True` does.
 
     **Warns:** `UserWarning` (when it compiles) if the dynamics are `augment_sensitivity`'s and
     do not depend on a parameter that they differentiate by.

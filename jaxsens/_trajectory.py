@@ -34,16 +34,20 @@ def check_grid(ts, name="ts"):
         raise ValueError(f"`{name}` must be strictly increasing; sort it, e.g. `jnp.sort({name})`.")
 
 
+def off_grid(ts, other, xp=np):
+    """Whether the grid `ts` differs from `other`, of its length, by more than the rounding of
+    the coarser dtype: with `xp=jnp`, as a JAX boolean, which may be traced."""
+    eps = max(np.finfo(floating(jnp.result_type(a))).eps for a in (ts, other))
+    return xp.any(xp.abs(ts - other) > 64 * eps * xp.max(xp.abs(other)))
+
+
 def same_grid(ts, other) -> bool:
     """Whether two concrete grids (trailing axis) are equal, to the rounding of the coarser
     dtype; True where either is traced (only known at run time: not checked)."""
     if not is_concrete(ts, other):
         return True
     a, b = np.asarray(ts), np.asarray(other)
-    if a.shape[-1:] != b.shape[-1:]:
-        return False
-    eps = max(np.finfo(floating(d)).eps for d in (a.dtype, b.dtype))
-    return bool(np.all(np.abs(a - b) <= 64 * eps * np.max(np.abs(b))))
+    return a.shape[-1:] == b.shape[-1:] and not off_grid(a, b)
 
 
 class Trajectory(eqx.Module):
