@@ -57,13 +57,15 @@ class _Jit:
     transformation (JAX refuses compiler options on a nested jit, as inside your `jit` or
     `grad`; under any transformation the call goes without them). Each is made at its first
     call, so that importing jaxsens starts no JAX backend (and under a lock: `jaxsens
-    reproduce` builds two solves at once, in two threads). `check(*args, **kwargs)`, if given,
-    runs on the arguments at every call, before the jit: outside any transformation they are
-    concrete and can be checked by value (under one, it sees tracers and must skip them)."""
+    reproduce` builds two solves at once, in two threads). `prepare(*args, **kwargs)`, if
+    given, runs on the arguments at every call, before the jit: outside any transformation they
+    are concrete and can be checked by value (under one, it sees tracers and must skip them).
+    It returns None, or `(args, kwargs)` to call `fn` with instead (as arrays for Python
+    numbers, which the jit would otherwise compile in)."""
 
-    def __init__(self, fn, check=None):
+    def __init__(self, fn, prepare=None):
         self._fn = fn
-        self._check = check
+        self._prepare = prepare
         self._made = {}
         self._lock = threading.Lock()
 
@@ -76,27 +78,29 @@ class _Jit:
                     self._made[top_level] = eqx.filter_jit(self._fn, compiler_options=options)
         return self._made[top_level]
 
+    def _prepared(self, args, kwargs):
+        prepared = None if self._prepare is None else self._prepare(*args, **kwargs)
+        return (args, kwargs) if prepared is None else prepared
+
     def __call__(self, *args, **kwargs):
         __tracebackhide__ = True
-        if self._check is not None:
-            self._check(*args, **kwargs)
+        args, kwargs = self._prepared(args, kwargs)
         return self._jitted()(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
         __tracebackhide__ = True
-        if self._check is not None:
-            self._check(*args, **kwargs)
+        args, kwargs = self._prepared(args, kwargs)
         return self._jitted().lower(*args, **kwargs)
 
 
-def jit(fn=None, *, check=None):
+def jit(fn=None, *, prepare=None):
     """Decorator: `fn` compiled as `equinox.filter_jit` does, with `compiler_options()` at the
-    top level; `@jit(check=f)` first calls `f` on the arguments (see `_Jit`). What it returns
-    is a plain function with `fn`'s name, docstring and signature (so that `help` shows them;
-    a `_Jit` object showed none) and `_Jit.lower` as its `lower`."""
+    top level; `@jit(prepare=f)` first calls `f` on the arguments (see `_Jit`). What it
+    returns is a plain function with `fn`'s name, docstring and signature (so that `help`
+    shows them; a `_Jit` object showed none) and `_Jit.lower` as its `lower`."""
     if fn is None:
-        return functools.partial(jit, check=check)
-    compiled = _Jit(fn, check)
+        return functools.partial(jit, prepare=prepare)
+    compiled = _Jit(fn, prepare)
 
     @functools.wraps(fn)
     def call(*args, **kwargs):

@@ -465,17 +465,34 @@ def _regulator_and_search(regulator, search):
     return regulator, search
 
 
-def _check_guess(problem, guess, **kwargs):
-    """A `Trajectory` guess, where it is concrete, on the problem's grid (to rounding; a traced
-    one is checked at run time, `_as_guess`), and a concrete guess finite."""
+# `pronto`'s default tolerance (named, since `_prepare` sees only the arguments passed).
+TOL = 1e-8
+
+
+def _prepare(problem, guess, *, tol=TOL, **options):
+    """`pronto`'s arguments as it compiles them (see `_jit.jit`), checked: a `Trajectory` guess,
+    where it is concrete, on the problem's grid (to rounding; a traced one is checked at run
+    time, `_as_guess`), and a concrete guess finite; the guess's states and controls arrays in
+    the problem's dtype (a weakly typed guess, as `jnp.full` makes, or a list would compile a
+    program of its own) and a number `tol` an array (one program serves every tolerance)."""
     if isinstance(guess, Trajectory) and not same_grid(guess.ts, problem.ts):
         raise ValueError(OFF_GRID)
     arrays = (guess.xs, guess.us) if isinstance(guess, Trajectory) else (guess,)
     if is_concrete(*arrays) and not all(np.all(np.isfinite(np.asarray(a))) for a in arrays):
         raise ValueError("`guess` holds nan or inf values: pass finite controls (or a finite Trajectory).")
+    if not isinstance(tol, (numbers.Real, jax.Array, np.ndarray)):
+        raise TypeError(f"`tol` must be a number, got {type(tol).__name__}.")
+    if isinstance(tol, numbers.Real) and not tol >= 0:
+        raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
+    as_array = lambda a: jnp.asarray(a, problem.x0.dtype)
+    if isinstance(guess, Trajectory):
+        guess = eqx.tree_at(lambda g: (g.xs, g.us), guess, (as_array(guess.xs), as_array(guess.us)))
+    else:
+        guess = as_array(guess)
+    return (problem, guess), dict(options, tol=jnp.asarray(tol))
 
 
-@jit(check=_check_guess)
+@jit(prepare=_prepare)
 def pronto(
     problem: Problem,
     guess,
@@ -489,7 +506,7 @@ def pronto(
     search: Armijo | None = None,
     max_steps: int = 100,
     first_order_steps: int = 0,
-    tol: float = 1e-8,
+    tol: float = TOL,
     throw: bool = True,
     verbose: bool = False,
     adjoint: AbstractAdjoint = ImplicitAdjoint(),
@@ -554,7 +571,8 @@ def pronto(
       Sensitivity problems and swing-ups from far can need more than the default 100.
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
-    - `tol`: stop when -Dh(xi).zeta < tol.
+    - `tol`: stop when -Dh(xi).zeta < tol (a number or a JAX scalar: one compiled solve serves
+      every value).
     - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`). The
       error is equinox's `EquinoxRuntimeError` with the `RESULTS` message, also inside your
       own `equinox.filter_jit`; inside a plain `jax.jit` JAX reports it as a `JaxRuntimeError`
@@ -591,10 +609,6 @@ def pronto(
     if not isinstance(adjoint, AbstractAdjoint):
         raise TypeError(f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
                         f"got {type(adjoint).__name__}.")
-    if not isinstance(tol, (numbers.Real, jax.Array, np.ndarray)):
-        raise TypeError(f"`tol` must be a number, got {type(tol).__name__}.")
-    if isinstance(tol, numbers.Real) and not tol >= 0:
-        raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
     if not isinstance(first_order_steps, numbers.Integral) or first_order_steps < 0:
         raise ValueError(f"`first_order_steps` must be a non-negative Python int, got {first_order_steps!r}.")
     if first_order_steps > 0 and order != 2:

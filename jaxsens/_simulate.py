@@ -26,7 +26,7 @@ def _check_state_mask(*args, state_mask=None, **kwargs):
                          "to scale the gains, scale `gains` itself.")
 
 
-@jit(check=_check_state_mask)
+@jit(prepare=_check_state_mask)
 def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_mask=None,
             solver=RK4(unroll=True), substeps: int = 1) -> Trajectory:
     """Simulate the tracking law U = u* + K (x* - x) about `trajectory`.

@@ -46,7 +46,7 @@ def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
                         f"parameters come after P; pass them as `params=...`.)") from None
 
 
-@jit(check=_check_weights)
+@jit(prepare=_check_weights)
 def tvlqr(
     dynamics,
     trajectory: Trajectory,

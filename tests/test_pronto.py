@@ -80,10 +80,12 @@ def test_jit_does_not_retrace_and_vmap_equals_loop(problem):
     assert batched.status.tolist() == ["successful"] * 3
 
 
-def test_python_float_params_are_traced_so_other_values_do_not_compile_again(problem):
-    """A `Problem` stores the Python floats of its params as arrays, which `pronto` traces: a
-    second value traces only the up-front checks (as static floats, every value compiled the
-    whole solve again); `with_sensitivity` keeps constant params constant."""
+def test_python_numbers_are_traced_so_other_values_do_not_compile_again(problem):
+    """A `Problem` stores the Python floats of its params as arrays, `pronto` takes a number
+    `tol` as an array and a guess in the problem's dtype, strongly typed: another value of g,
+    another `tol` and a weakly typed guess (`jnp.full`'s) each trace only the up-front checks
+    (as static floats, or a weak type, each compiled the whole solve again); `with_sensitivity`
+    keeps constant params constant."""
     traces = []
 
     def counted(t, x, u, p):
@@ -91,13 +93,14 @@ def test_python_float_params_are_traced_so_other_values_do_not_compile_again(pro
         return pendulum(t, x, u, p)
 
     added, sols = [], []
-    for g in (9.81, 4.0):
+    for g, tol, guess in ((9.81, 1e-8, jnp.zeros((201, 1))), (4.0, 1e-8, jnp.zeros((201, 1))),
+                          (4.0, 1e-6, jnp.zeros((201, 1))), (4.0, 1e-6, jnp.full((201, 1), 0.0))):
         floats = js.Problem(counted, problem.cost, problem.x0, problem.ts, {"g": g, "c": 0.1})
         assert all(eqx.is_array(v) for v in floats.params.values())
         before = len(traces)
-        sols.append(js.pronto(floats, jnp.zeros((201, 1)), max_steps=3, throw=False))
+        sols.append(js.pronto(floats, guess, max_steps=3, tol=tol, throw=False))
         added.append(len(traces) - before)
-    assert added[1] < added[0] / 4, added
+    assert max(added[1:]) < added[0] / 4, added
     assert not np.allclose(sols[0].cost, sols[1].cost)  # each solved with its own value
     constant = js.with_sensitivity(problem.with_constant_params(), 1.0, wrt=lambda p: p["c"])
     assert all(type(v) is float for v in constant.params.values())
