@@ -36,33 +36,72 @@ def _check_wrt(wrt):
                         f"`params`, e.g. `lambda p: p['b']`; got {type(wrt).__name__} {wrt!r}.")
 
 
-def _parameter_split(params, wrt):
-    """The flat vector of the chosen parameters, and the map back to a full parameter pytree."""
+WHOLE_LEAVES = ("`wrt` must select whole leaves of `params` (e.g. `lambda p: p.mu`, `lambda p: (p['a'], "
+                "p['b'])` or a dict of them), each once, not compute new values from them nor index into an "
+                "array (`p['drag'][1]`): to differentiate by one component of an array, make it a leaf of its own.")
+
+
+def _selected(params, wrt) -> tuple[int, ...]:
+    """The positions, among `jax.tree.leaves(params)`, of the leaves that `wrt` selects, in the
+    order of `wrt(params)`'s leaves (found by calling `wrt` on markers in their places)."""
     _check_wrt(wrt)
+    leaves, treedef = jax.tree.flatten(params)
+    if wrt is None:
+        return tuple(range(len(leaves)))
     try:
-        chosen = params if wrt is None else wrt(params)
+        wrt(params)
     except Exception as e:
         keys = f" with keys {list(params)}" if isinstance(params, dict) else ""
         e.add_note(f"(jaxsens called `wrt(params)` with the problem's params, a {type(params).__name__}{keys}.)")
         raise
-    if not jax.tree.leaves(chosen):
+    markers = [object() for _ in leaves]
+    try:
+        picked = jax.tree.leaves(wrt(jax.tree.unflatten(treedef, markers)))
+    except Exception as e:  # it computed with a leaf
+        raise ValueError(WHOLE_LEAVES) from e
+    position = {id(marker): i for i, marker in enumerate(markers)}
+    if not all(id(leaf) in position for leaf in picked) or len({id(leaf) for leaf in picked}) < len(picked):
+        raise ValueError(WHOLE_LEAVES)
+    return tuple(position[id(leaf)] for leaf in picked)
+
+
+class SelectedLeaves(eqx.Module):
+    """A `wrt` as the positions of the leaves it selects (`_selected`), which `with_sensitivity`
+    stores instead of the function: equal for equal selections, so that a solve compiled for
+    one `wrt` serves another that selects the same parameters (a lambda written in a function
+    that builds the problem is a new object, and would compile anew, at each call)."""
+
+    positions: tuple[int, ...] = eqx.field(static=True)
+    structure: jax.tree_util.PyTreeDef = eqx.field(static=True)
+
+    def __call__(self, params):
+        leaves, structure = jax.tree.flatten(params)
+        if structure != self.structure:
+            raise ValueError(f"these parameters are not of the structure that the sensitivity's `wrt` selected "
+                             f"from: got {structure}, expected {self.structure}.")
+        return tuple(leaves[i] for i in self.positions)
+
+
+def _parameter_split(params, wrt):
+    """The flat vector of the chosen parameters, and the map back to a full parameter pytree."""
+    positions = _selected(params, wrt)
+    leaves, treedef = jax.tree.flatten(params)
+    chosen = [leaves[i] for i in positions]
+    if not chosen:
         raise ValueError("the sensitivity has no parameters to differentiate by: `params` (or what `wrt` "
                          "selects) has no leaves; give the problem `params`, or a `wrt` that selects some.")
-    if wrt is not None:
-        try:
-            eqx.tree_at(wrt, params, chosen)
-        except (TypeError, ValueError) as e:
-            raise ValueError("`wrt` must select whole leaves of `params` (like `eqx.tree_at`'s `where`, e.g. "
-                             "`lambda p: p.mu` or `lambda p: (p['a'], p['b'])`), not compute new values from "
-                             "them nor index into an array (`p['drag'][1]`): to differentiate by one "
-                             "component of an array, make it a leaf of its own.") from e
-    if not all(jnp.issubdtype(jnp.result_type(leaf), jnp.inexact) for leaf in jax.tree.leaves(chosen)):
+    if not all(jnp.issubdtype(jnp.result_type(leaf), jnp.inexact) for leaf in chosen):
         raise ValueError("the parameters of the sensitivity (all of `params`, or those `wrt` selects) must "
                          "be floating point, e.g. `2.0` rather than `2`; select the others out with `wrt`.")
     flat, unravel = ravel_pytree(chosen)
-    if wrt is None:
-        return flat, unravel
-    return flat, lambda v: eqx.tree_at(wrt, params, unravel(v))
+
+    def full(v):
+        new = list(leaves)
+        for i, leaf in zip(positions, unravel(v)):
+            new[i] = leaf
+        return jax.tree.unflatten(treedef, new)
+
+    return flat, full
 
 
 def sensitivity_size(params, wrt=None) -> int:
@@ -104,8 +143,7 @@ def warn_unused_parameters(problem: Problem, m: int):
     if not isinstance(augmented, AugmentedDynamics):
         return
     leaves, treedef = jax.tree.flatten(problem.params)
-    positions = jax.tree.unflatten(treedef, range(len(leaves)))
-    chosen = jax.tree.leaves(positions if augmented.wrt is None else augmented.wrt(positions))
+    chosen = _selected(problem.params, augmented.wrt)
     traced = sorted(set(chosen) | {i for i, leaf in enumerate(leaves) if eqx.is_array(leaf)})
 
     def dynamics(t, x, u, *values):
@@ -133,9 +171,12 @@ def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
     **Arguments:**
     - `dynamics`: `f(t, x, u, params) -> x'`.
     - `wrt`: which parameters: `None` for all leaves of `params`, or a function selecting part
-      of the pytree (as `eqx.tree_at`'s `where`, e.g. `lambda p: p.mu`): whole leaves, so one
-      component of an array parameter needs a leaf of its own. `pronto` warns of a leaf that
-      the dynamics never use (its sensitivity is zero).
+      of the pytree (e.g. `lambda p: p.mu`, or a tuple or dict of parts): whole leaves, so one
+      component of an array parameter needs a leaf of its own; p is their flattening, in
+      `jax.tree.leaves(wrt(params))` order. `pronto` warns of a leaf that the dynamics never
+      use (its sensitivity is zero). The function is part of the compiled program: a new one
+      (a lambda written in a function called again) compiles the solve anew, unless it comes
+      through `with_sensitivity`, which keeps only the leaves it selects.
 
     The dynamics must be smooth (twice continuously differentiable in x, u and p): fbar holds
     f_x, so a kink in f (as |v| in a drag v |v|) is a jump in fbar, and PRONTO's steps on it can
@@ -150,7 +191,9 @@ def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
 
 class AugmentedDynamics(eqx.Module):
     """fbar = [f; f_x S + f_p] (see `augment_sensitivity`). Two augmentations of the same
-    `dynamics` by the same `wrt` are equal, so a compiled solve built with one serves the other."""
+    `dynamics` by the same `wrt` are equal, so a compiled solve built with one serves the other
+    (`with_sensitivity` stores `wrt` as `SelectedLeaves`: then any two that select the same
+    parameters)."""
 
     dynamics: Callable
     wrt: Callable | None
@@ -226,7 +269,9 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
       entry i k + j weighs dx_i / dp_j) or an (n k, n k) matrix. It may be traced (a value
       of your `jax.grad`, to tune it through `pronto`).
     - `terminal_weight`: W_S,T likewise (default 0).
-    - `wrt`: which parameters (see `augment_sensitivity`).
+    - `wrt`: which parameters (see `augment_sensitivity`), kept as the positions of the leaves
+      it selects (`SelectedLeaves`): another function selecting the same ones, as the same
+      lambda written in a function called again, reuses the compiled solve.
 
     **Returns:** a `Problem` on xbar = [x, vec(S)] with x0 padded by S(T0) = 0, the dynamics
     `augment_sensitivity(problem.dynamics, wrt)` and a `SensitivityCost`.
@@ -236,6 +281,7 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
     is not a function selecting leaves of the parameters.
     """
     k = sensitivity_size(problem.params, wrt)
+    wrt = SelectedLeaves(_selected(problem.params, wrt), jax.tree.structure(problem.params))
     n = problem.n
     dtype = problem.x0.dtype
     terminal_weight = 0.0 if terminal_weight is None else terminal_weight

@@ -20,12 +20,13 @@ def _open_loop(dynamics, x0, us, params):
 
 def _fd_sensitivity(dynamics, x0, us, params, wrt, eps=1e-6):
     """Central differences of plain rollouts in each chosen parameter: S[t, i, j]."""
-    flat, unravel = ravel_pytree(wrt(params))
+    where = lambda p: tuple(jax.tree.leaves(wrt(p)))  # a dict too, for `eqx.tree_at`
+    flat, unravel = ravel_pytree(where(params))
     cols = []
     for j in range(flat.shape[0]):
         e = jnp.zeros_like(flat).at[j].set(eps)
-        plus = eqx.tree_at(wrt, params, unravel(flat + e))
-        minus = eqx.tree_at(wrt, params, unravel(flat - e))
+        plus = eqx.tree_at(where, params, unravel(flat + e))
+        minus = eqx.tree_at(where, params, unravel(flat - e))
         cols.append((_open_loop(dynamics, x0, us, plus) - _open_loop(dynamics, x0, us, minus)) / (2 * eps))
     return jnp.stack(cols, axis=-1)
 
@@ -36,6 +37,9 @@ CASES = {
     "unicycle, a nested pytree part": (
         unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
         jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: p["drag"], 2),
+    "unicycle, a dict of leaves (in its keys' order)": (
+        unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
+        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: {"z": p["k"], "a": p["drag"]["quad"]}, 2),
     "unicycle, one scalar": (
         unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
         jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: p["k"], 2),
@@ -177,3 +181,26 @@ def test_pronto_warns_of_parameters_the_dynamics_do_not_use():
     # all of params by default; a constant one (compiled in) is checked too
     with pytest.warns(UserWarning, match=r"params\['c'\], params\['lengths'\], which"):
         js.pronto(js.with_sensitivity(problem.with_constant_params(), 1.0), guess, max_steps=0, throw=False)
+
+
+def test_a_new_wrt_function_selecting_the_same_parameters_reuses_the_compiled_solve():
+    """`with_sensitivity` keeps the leaves `wrt` selects, not the function: the same lambda
+    written in a function called twice (a new object each time) compiles one solve."""
+    from systems import pendulum_problem
+
+    nominal, traces = pendulum_problem(N=51), []
+
+    def counted(t, x, u, p):
+        traces.append(None)
+        return pendulum(t, x, u, p)
+
+    counting = eqx.tree_at(lambda p: p.dynamics, nominal, jax.tree_util.Partial(counted))
+
+    def solve(wrt):
+        before = len(traces)
+        js.pronto(js.with_sensitivity(counting, 1.0, wrt=wrt), jnp.zeros((51, 1)), max_steps=2, throw=False)
+        return len(traces) - before
+
+    first = solve(lambda p: (p["c"], p["g"]))
+    assert solve(lambda p: (p["c"], p["g"])) < first / 4, first
+    assert solve(lambda p: (p["g"], p["c"])) == first  # another order of p: another program
