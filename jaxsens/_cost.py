@@ -135,7 +135,10 @@ class QuadraticCost(AbstractCost):
     def __check_init__(self):
         check_square("Q", self.Q)
         check_square("R", self.R)
-        check_square("P", self.P, self.Q.shape[0])
+        check_square("P", self.P)
+        if self.P.shape != self.Q.shape:
+            raise ValueError(f"the cost's Q is {self.Q.shape} and P {self.P.shape}: both weigh the state, so they "
+                             f"must agree (and with `x0`): pass a Q or a P of the other's shape, whichever is wrong.")
         check_positive_semidefinite("Q", self.Q)
         check_positive_definite("R", self.R)
         check_positive_semidefinite("P", self.P)
@@ -150,9 +153,11 @@ class QuadraticCost(AbstractCost):
         for name, ref, dim in (("x_ref", self.desired_state, n), ("u_ref", self.desired_control, m)):
             try:
                 shape = jax.eval_shape(ref, t).shape
-            except jax.errors.ConcretizationTypeError as e:  # its TracerBoolConversionError too
-                e.add_note(f"(the cost's `{name}` is called with a traced t, inside jaxsens's jit: branch "
-                           f"with `jnp.where(t < t_switch, a, b)`, not Python's `if`.)")
+            except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError) as e:
+                fix = ("compute it with `jax.numpy` (`jnp.clip`, `jnp.array`), not numpy"
+                       if isinstance(e, jax.errors.TracerArrayConversionError)
+                       else "branch with `jnp.where(t < t_switch, a, b)`, not Python's `if`")  # a bool conversion
+                e.add_note(f"(the cost's `{name}` is called with a traced t, inside jaxsens's jit: {fix}.)")
                 raise
             if shape not in ((), (dim,)):
                 raise ValueError(f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},) "

@@ -70,8 +70,14 @@ def check_positive_semidefinite(name: str, M):
     # eigenvalues of a semidefinite matrix computed in M's precision: zero to a few eps |M|
     eps = np.finfo(floating(M.dtype)).eps
     tol = max(1e-12, 100 * M.shape[0] * eps) * max(1.0, np.abs(M).max())
-    if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -tol:
-        raise ValueError(f"`{name}` must be symmetric positive semidefinite.")
+    if not np.allclose(M, M.T):
+        raise ValueError(f"`{name}` must be symmetric positive semidefinite; it is not symmetric (largest "
+                         f"|M - M.T| {np.abs(M - M.T).max():.3g}): pass (M + M.T) / 2 if that is what you mean.")
+    eigenvalues = np.linalg.eigvalsh(M)
+    if eigenvalues.min() < -tol:
+        raise ValueError(f"`{name}` must be symmetric positive semidefinite; its smallest eigenvalue is "
+                         f"{eigenvalues.min():.6g} ({np.sum(eigenvalues < -tol)} of {len(eigenvalues)} negative): "
+                         f"weights are >= 0 (a diagonal of non-negative entries is one).")
 
 
 def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruct:
@@ -95,6 +101,8 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
         if isinstance(e, jax.errors.ConcretizationTypeError):  # its TracerBoolConversionError too
             hint += (" x, u and params are traced: branch with `jnp.where`, not Python's `if`, or hold "
                      "scalar params as constants with `Problem.with_constant_params()`.")
+        if isinstance(e, jax.errors.TracerArrayConversionError):
+            hint += " x, u and params are traced: compute with `jax.numpy`, not numpy."
         e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
                    f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.{hint})")
         raise

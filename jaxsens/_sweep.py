@@ -55,8 +55,12 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     """
     leaves = jax.tree.leaves(batch)
     if not leaves or any(jnp.ndim(x) == 0 for x in leaves):
-        if isinstance(batch, (list, tuple)) and leaves and all(jnp.ndim(x) == 0 for x in leaves):
+        sequence = isinstance(batch, (list, tuple)) and leaves and all(jnp.ndim(x) == 0 for x in leaves)
+        if sequence and len(batch) == len(leaves):
             got = f"a {type(batch).__name__} of {len(leaves)} scalars: `jnp.asarray(batch)` makes it one array"
+        elif sequence:  # of pytrees, as dicts of parameters
+            got = (f"a {type(batch).__name__} of {len(batch)} {type(batch[0]).__name__}s of scalars: "
+                   f"`jax.tree.map(lambda *v: jnp.stack(v), *batch)` stacks them into one, of arrays")
         else:
             got = repr(batch)[:80]
         raise ValueError(f"`batch` must be a pytree of arrays with a common leading (batch) axis; got {got}.")

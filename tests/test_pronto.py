@@ -236,6 +236,9 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), u_ref=lambda t: jnp.zeros(2)),
                                       problem.x0, problem.ts, problem.params), guess), "u_ref"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref="up"), "x_ref"),
+        (lambda: js.QuadraticCost(np.eye(2), np.eye(1), P=np.eye(3)), r"Q is \(2, 2\) and P \(3, 3\)"),
+        (lambda: js.QuadraticCost(-np.eye(2), np.eye(1)), r"`Q` .* smallest eigenvalue is -1 \(2 of 2 negative\)"),
+        (lambda: js.QuadraticCost(np.eye(2), np.eye(1), P=np.triu(np.ones((2, 2)))), r"`P` .* not symmetric"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros((201, 2))),  # not its 402 numbers
          r"^`x_ref` .* got an array of shape \(201, 2\): .* pass a `jaxsens.Trajectory\(ts, xs, us\)`, whose states"),
         (lambda: jax.jit(lambda: js.pronto(problem, guess, max_steps=1, throw=False).status)(), "concrete result"),
@@ -334,6 +337,13 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
                                                                  if t < 1.0 else jnp.ones(2)),
                                       problem.x0, problem.ts, problem.params), guess),
          jax.errors.TracerBoolConversionError, "`jnp.where(t < t_switch, a, b)`, not Python's `if`"),
+        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: np.array(
+            [np.clip(t, 0.0, 1.0), 0.0])), problem.x0, problem.ts, problem.params), guess),
+         jax.errors.TracerArrayConversionError, "called with a traced t, inside jaxsens's jit: compute it with "
+         "`jax.numpy` (`jnp.clip`, `jnp.array`), not numpy."),
+        (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -np.sin(x[0]) + u[0]]), problem.cost,
+                                      problem.x0, problem.ts, problem.params), guess),
+         jax.errors.TracerArrayConversionError, "are traced: compute with `jax.numpy`, not numpy."),
         (lambda: js.pronto(branching, guess), jax.errors.TracerBoolConversionError,
          "params are traced: branch with `jnp.where`, not Python's `if`, or hold scalar params as constants "
          "with `Problem.with_constant_params()`."),

@@ -3,6 +3,7 @@
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -36,6 +37,12 @@ def test_sweep_equals_vmap_and_rejects_bad_batches():
         js.sweep(lambda b: b["a"], {"a": c, "b": c[:3]})
     with pytest.raises(ValueError, match=r"got a list of 3 scalars: `jnp.asarray\(batch\)`"):
         js.sweep(lambda b: b, [0.4, 0.5, 0.6])
+    dicts = [{"m": 0.4, "c": 0.1}, {"m": 0.5, "c": 0.2}]
+    advice = "jax.tree.map(lambda *v: jnp.stack(v), *batch)"
+    with pytest.raises(ValueError, match=r"got a list of 2 dicts of scalars: `" + re.escape(advice)):
+        js.sweep(lambda b: b["m"] * b["c"], dicts)
+    stacked = eval(advice, {"jax": jax, "jnp": jnp, "batch": dicts})  # the advice, as printed, works
+    np.testing.assert_allclose(js.sweep(lambda b: b["m"] * b["c"], stacked), [0.04, 0.1])
     with pytest.raises(TypeError, match="args"):
         js.sweep(sweep_worker.error, c, nominal[0])
     with pytest.raises(ValueError, match="chunk_size"):
