@@ -32,7 +32,7 @@ from ._continuous_descent import continuous_descent
 from ._jit import jit
 from ._linearize import (Linearization, costate, lagrangian_gradients, lagrangian_weights, linearize,
                          metric_weights, stacked)
-from ._misc import check_positive_definite, check_positive_semidefinite, check_square, is_concrete
+from ._misc import check_positive_definite, check_positive_semidefinite, check_square, is_concrete, warn
 from ._problem import Problem
 from ._projection import projection
 from ._quasi_newton import damped_bfgs
@@ -594,7 +594,8 @@ def pronto(
     `throw=True` does.
 
     **Warns:** `UserWarning` (when it compiles) if the dynamics are `augment_sensitivity`'s and
-    do not depend on a parameter that they differentiate by.
+    do not depend on a parameter that they differentiate by, or if it solves in float32 with
+    JAX's float64 disabled (its default).
     """
     if not isinstance(max_steps, numbers.Integral) or max_steps < 0:
         raise ValueError(f"`max_steps` must be a non-negative Python int (0 projects the guess), got {max_steps!r}.")
@@ -623,6 +624,10 @@ def pronto(
     guess = _as_guess(problem, guess)
     problem.check_functions(guess.m)
     warn_unused_parameters(problem, guess.m)
+    if problem.x0.dtype == jnp.float32 and not jax.config.jax_enable_x64:
+        warn("pronto is solving in float32, JAX's default: its Riccati equations and line search lose "
+             "digits (a sensitivity solve can end in `line_search_failed`); enable float64 at startup, "
+             "`jax.config.update('jax_enable_x64', True)`, or filter this warning if float32 is meant.")
     regulator.check_shapes(problem.n, guess.m)
     problem = with_closed_over_tracers_as_leaves(problem, guess.m)
 

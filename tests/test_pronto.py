@@ -850,3 +850,13 @@ def test_a_held_control_reference_is_the_intervals_own_at_its_end():
     sol = js.pronto(held, jnp.zeros((201, 1)), order=2)
     np.testing.assert_allclose(sol.trajectory.us[:-1], u_ref[:-1], atol=1e-9)
     assert float(sol.cost) < 1e-15
+
+
+def test_pronto_warns_when_float64_is_not_enabled():
+    with jax.enable_x64(False):
+        ts = jnp.linspace(0.0, 1.0, 11)
+        problem = js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1)), jnp.zeros(2), ts, {"g": 9.81, "c": 0.1})
+        assert problem.x0.dtype == jnp.float32
+        with pytest.warns(UserWarning, match=r"solving in float32.*jax_enable_x64") as record:
+            js.pronto(problem, jnp.zeros((11, 1)), max_steps=0, throw=False)
+    assert record[0].filename == __file__
