@@ -90,7 +90,27 @@ class _Jit:
     def lower(self, *args, **kwargs):
         __tracebackhide__ = True
         args, kwargs = self._prepared(args, kwargs)
-        return self._jitted().lower(*args, **kwargs)
+        return _Lowered(self._jitted().lower(*args, **kwargs), self._prepared)
+
+
+class _Lowered:
+    """equinox's lowered program, whose `compile()` gives a function that prepares its
+    arguments as the entry point does (so it takes the arguments the entry point takes)."""
+
+    def __init__(self, lowered, prepared):
+        self._lowered, self._prepared = lowered, prepared
+
+    def __getattr__(self, name):
+        return getattr(self._lowered, name)
+
+    def compile(self):
+        compiled = self._lowered.compile()
+
+        def call(*args, **kwargs):
+            args, kwargs = self._prepared(args, kwargs)
+            return compiled(*args, **kwargs)
+
+        return call
 
 
 def jit(fn=None, *, prepare=None):

@@ -94,14 +94,15 @@ def _parameter_split(params, wrt):
         raise ValueError("the parameters of the sensitivity (all of `params`, or those `wrt` selects) must "
                          "be floating point, e.g. `2.0` rather than `2`; select the others out with `wrt`.")
     flat, unravel = ravel_pytree(chosen)
+    return flat, lambda v: _with_leaves(treedef, leaves, positions, unravel(v))
 
-    def full(v):
-        new = list(leaves)
-        for i, leaf in zip(positions, unravel(v)):
-            new[i] = leaf
-        return jax.tree.unflatten(treedef, new)
 
-    return flat, full
+def _with_leaves(treedef, leaves, positions, values):
+    """The pytree of `leaves` with those at `positions` replaced by `values`."""
+    new = list(leaves)
+    for i, value in zip(positions, values):
+        new[i] = value
+    return jax.tree.unflatten(treedef, new)
 
 
 def sensitivity_size(params, wrt=None) -> int:
@@ -109,12 +110,19 @@ def sensitivity_size(params, wrt=None) -> int:
     return _parameter_split(params, wrt)[0].shape[0]
 
 
-def augmented_parameter_count(dynamics, params) -> int | None:
-    """k, if `dynamics` is `augment_sensitivity`'s (or a `scalarize` of it, which computes the
-    same values): the linearization then knows its blocks (`_linearize`). None otherwise."""
+def _augmented(dynamics) -> "AugmentedDynamics | None":
+    """`dynamics` if it is `augment_sensitivity`'s, or what a `scalarize` of it (which computes
+    the same values) wraps; None otherwise."""
     while isinstance(dynamics, Scalarized):
         dynamics = dynamics.fn
-    return sensitivity_size(params, dynamics.wrt) if isinstance(dynamics, AugmentedDynamics) else None
+    return dynamics if isinstance(dynamics, AugmentedDynamics) else None
+
+
+def augmented_parameter_count(dynamics, params) -> int | None:
+    """k, if `dynamics` is `augment_sensitivity`'s (`_augmented`): the linearization then knows
+    its blocks (`_linearize`). None otherwise."""
+    augmented = _augmented(dynamics)
+    return None if augmented is None else sensitivity_size(params, augmented.wrt)
 
 
 def _depends_on(fn, *args) -> list[bool]:
@@ -137,20 +145,15 @@ def warn_unused_parameters(problem: Problem, m: int):
     """Warn if `problem`'s dynamics are `augment_sensitivity`'s and the nominal dynamics do not
     depend on a parameter they are differentiated by: its columns of S are zero on every
     trajectory, so they only enlarge the state (`pronto` calls this with m controls)."""
-    augmented = problem.dynamics
-    while isinstance(augmented, Scalarized):
-        augmented = augmented.fn
-    if not isinstance(augmented, AugmentedDynamics):
+    augmented = _augmented(problem.dynamics)
+    if augmented is None:
         return
     leaves, treedef = jax.tree.flatten(problem.params)
     chosen = _selected(problem.params, augmented.wrt)
     traced = sorted(set(chosen) | {i for i, leaf in enumerate(leaves) if eqx.is_array(leaf)})
 
     def dynamics(t, x, u, *values):
-        full = list(leaves)
-        for i, value in zip(traced, values):
-            full[i] = value
-        return augmented.dynamics(t, x, u, jax.tree.unflatten(treedef, full))
+        return augmented.dynamics(t, x, u, _with_leaves(treedef, leaves, traced, values))
 
     n = problem.n // (sensitivity_size(problem.params, augmented.wrt) + 1)
     spec = lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))
