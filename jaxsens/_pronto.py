@@ -137,10 +137,6 @@ class _BFGSBlocks(eqx.Module):
     lin: Linearization
 
 
-OFF_GRID = ("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that grid "
-            "(e.g. `problem.simulate(us)`), or the controls alone.")
-
-
 def _as_guess(problem: Problem, guess) -> Trajectory:
     """A guess as a (possibly infeasible) curve on the problem's grid, in its dtype: a
     Trajectory, or controls (N, m) from x0."""
@@ -148,7 +144,6 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
     if isinstance(guess, Trajectory):
         if guess.xs.shape != (N, problem.n):
             raise ValueError(f"`guess.xs` must have shape ({N}, {problem.n}), got {guess.xs.shape}.")
-        guess = eqx.error_if(guess, off_grid(guess.ts, problem.ts, jnp), OFF_GRID)  # if traced, checked here
         return jax.tree.map(lambda a: a.astype(dtype), guess)
     us = jnp.asarray(guess, dtype)
     if us.ndim != 2 or us.shape[0] != N:
@@ -465,16 +460,21 @@ def _regulator_and_search(regulator, search):
     return regulator, search
 
 
+OFF_GRID = ("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that grid "
+            "(e.g. `problem.simulate(us)`), or the controls alone.")
+
+
 # `pronto`'s default tolerance (named, since `_prepare` sees only the arguments passed).
 TOL = 1e-8
 
 
 def _prepare(problem, guess, *, tol=TOL, **options):
     """`pronto`'s arguments as it compiles them (see `_jit.jit`), checked: a `Trajectory` guess,
-    where it is concrete, on the problem's grid (to rounding; a traced one is checked at run
-    time, `_as_guess`), and a concrete guess finite; the guess's states and controls arrays in
-    the problem's dtype (a weakly typed guess, as `jnp.full` makes, or a list would compile a
-    program of its own) and a number `tol` an array (one program serves every tolerance)."""
+    where it is concrete, on the problem's grid (to rounding; a traced one is compared at run
+    time, `RESULTS.guess_off_grid`), and a concrete guess finite; the guess's states and
+    controls arrays in the problem's dtype (a weakly typed guess, as `jnp.full` makes, or a
+    list would compile a program of its own) and a number `tol` an array (one program serves
+    every tolerance)."""
     if isinstance(guess, Trajectory) and not same_grid(guess.ts, problem.ts):
         raise ValueError(OFF_GRID)
     arrays = (guess.xs, guess.us) if isinstance(guess, Trajectory) else (guess,)
@@ -590,8 +590,8 @@ def pronto(
     `metric`, `hessian` (or one other than "exact" without `order=2`), `hessian_every`,
     `descent`, `max_steps`, `first_order_steps` or `tol`; `TypeError` for a `regulator`,
     `search`, `adjoint` or `tol` of the wrong type; with `throw=True`, an error naming the
-    `RESULTS` code. A traced guess off the grid (under your jit) raises at run time, as
-    `throw=True` does.
+    `RESULTS` code. A traced guess off the grid (under your jit) is found at run time: the
+    result is then `guess_off_grid`.
 
     **Warns:** `UserWarning` (when it compiles) if the dynamics are `augment_sensitivity`'s and
     do not depend on a parameter that they differentiate by, or if it solves in float32 with
@@ -621,6 +621,9 @@ def pronto(
     if hessian_every > 1 and hessian == "bfgs":
         raise ValueError("`hessian_every` sets how often Newton's Hessian is computed, and `hessian='bfgs'` "
                          "never computes it: leave `hessian_every` at 1.")
+    # traced grids are compared here, in the solve (`RESULTS.guess_off_grid`: no host callback,
+    # which would keep the solve out of JAX's persistent cache)
+    off = isinstance(guess, Trajectory) and off_grid(guess.ts, problem.ts, jnp)
     guess = _as_guess(problem, guess)
     problem.check_functions(guess.m)
     warn_unused_parameters(problem, guess.m)
@@ -637,6 +640,7 @@ def pronto(
                         first_order_steps=first_order_steps, tol=tol, verbose=verbose)
     final = adjoint.apply(solve, problem, guess)
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
+    result = RESULTS.where(off, RESULTS.guess_off_grid, result)
     # The loop's last gains, differentiated as the gains along the final trajectory: their
     # value is that (unless the solve stopped at max_steps), without tracing it again.
     along = jtu.Partial(_gains_along, regulator=regulator)

@@ -36,6 +36,11 @@ class RESULTS(diffrax.RESULTS):
         "PRONTO reached `max_steps` before -Dh.zeta fell below `tol`. The returned trajectory "
         "is feasible; raise `max_steps` to continue, or warm-start from it."
     )
+    guess_off_grid = (
+        "The guess's grid `guess.ts` is not the problem's `problem.ts` (compared at run time, "
+        "where they were traced), so the solve started from a misread guess: pass a Trajectory "
+        "on the problem's grid (e.g. `problem.simulate(us)`), or the controls alone."
+    )
     not_differentiable = (
         "The solve converged, but its implicit derivative does not exist there: the discrete "
         "Lagrangian's Hessian is not positive definite along the solution (a saddle, where a "
