@@ -64,3 +64,14 @@ def test_no_options_without_the_option_or_the_trace_state(monkeypatch, without):
         monkeypatch.undo()
         _jit._accepted.cache_clear()
     assert js.compiler_options() == FAST
+
+
+@pytest.mark.parametrize("guess_kind", ["controls", "trajectory"])
+def test_a_solve_holds_no_host_callback_so_the_persistent_cache_keeps_it(guess_kind):
+    """JAX's persistent cache skips programs with host callbacks (as `eqx.error_if`'s): a
+    solve with `throw=False` must have none, whatever its guess (a callback for a traced
+    guess's grid check kept the reproduction's sensitivity solve out of the cache)."""
+    problem = pendulum_problem(N=21)
+    guess = jnp.zeros((21, 1)) if guess_kind == "controls" else problem.simulate(jnp.zeros((21, 1)))
+    assert "callback" not in js.pronto.lower(problem, guess, max_steps=3, throw=False).as_text()
+    assert "callback" in js.pronto.lower(problem, guess, max_steps=3, throw=True).as_text()  # the check sees them
