@@ -94,8 +94,8 @@ class _Jit:
 
 
 class _Lowered:
-    """equinox's lowered program, whose `compile()` gives a function that prepares its
-    arguments as the entry point does (so it takes the arguments the entry point takes)."""
+    """equinox's lowered program, whose `compile()` takes the entry point's arguments too (it
+    prepares them, `_Compiled`)."""
 
     def __init__(self, lowered, prepared):
         self._lowered, self._prepared = lowered, prepared
@@ -103,14 +103,23 @@ class _Lowered:
     def __getattr__(self, name):
         return getattr(self._lowered, name)
 
-    def compile(self):
-        compiled = self._lowered.compile()
+    def compile(self, *args, **kwargs):
+        return _Compiled(self._lowered.compile(*args, **kwargs), self._prepared)
 
-        def call(*args, **kwargs):
-            args, kwargs = self._prepared(args, kwargs)
-            return compiled(*args, **kwargs)
 
-        return call
+class _Compiled:
+    """equinox's compiled program, called with the arguments prepared as the entry point does."""
+
+    def __init__(self, compiled, prepared):
+        self._compiled, self._prepared = compiled, prepared
+
+    def __getattr__(self, name):
+        return getattr(self._compiled, name)
+
+    def __call__(self, *args, **kwargs):
+        __tracebackhide__ = True
+        args, kwargs = self._prepared(args, kwargs)
+        return self._compiled(*args, **kwargs)
 
 
 def jit(fn=None, *, prepare=None):

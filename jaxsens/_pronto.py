@@ -475,21 +475,22 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     controls arrays in the problem's dtype (a weakly typed guess, as `jnp.full` makes, or a
     list would compile a program of its own) and a number `tol` an array (one program serves
     every tolerance)."""
-    if isinstance(guess, Trajectory) and not same_grid(guess.ts, problem.ts):
+    if isinstance(guess, Trajectory) and (jnp.shape(guess.ts) != problem.ts.shape
+                                          or not same_grid(guess.ts, problem.ts)):
         raise ValueError(OFF_GRID)
     arrays = (guess.xs, guess.us) if isinstance(guess, Trajectory) else (guess,)
     if is_concrete(*arrays) and not all(np.all(np.isfinite(np.asarray(a))) for a in arrays):
         raise ValueError("`guess` holds nan or inf values: pass finite controls (or a finite Trajectory).")
     if not isinstance(tol, (numbers.Real, jax.Array, np.ndarray)):
         raise TypeError(f"`tol` must be a number, got {type(tol).__name__}.")
-    if isinstance(tol, numbers.Real) and not tol >= 0:
+    if is_concrete(tol) and not np.all(np.asarray(tol) >= 0):
         raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
     as_array = lambda a: jnp.asarray(a, problem.x0.dtype)
     if isinstance(guess, Trajectory):
         guess = eqx.tree_at(lambda g: (g.xs, g.us), guess, (as_array(guess.xs), as_array(guess.us)))
     else:
         guess = as_array(guess)
-    return (problem, guess), dict(options, tol=jnp.asarray(tol))
+    return (problem, guess), dict(options, tol=as_array(tol))
 
 
 @jit(prepare=_prepare)
@@ -571,8 +572,8 @@ def pronto(
       Sensitivity problems and swing-ups from far can need more than the default 100.
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
-    - `tol`: stop when -Dh(xi).zeta < tol (a number or a JAX scalar: one compiled solve serves
-      every value).
+    - `tol`: stop when -Dh(xi).zeta < tol (a number or a scalar array, taken in the problem's
+      dtype: one compiled solve serves every value).
     - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`). The
       error is equinox's `EquinoxRuntimeError` with the `RESULTS` message, also inside your
       own `equinox.filter_jit`; inside a plain `jax.jit` JAX reports it as a `JaxRuntimeError`

@@ -49,7 +49,7 @@ def _selected(params, wrt) -> tuple[int, ...]:
     if wrt is None:
         return tuple(range(len(leaves)))
     try:
-        wrt(params)
+        chosen = jax.tree.leaves(wrt(params))
     except Exception as e:
         keys = f" with keys {list(params)}" if isinstance(params, dict) else ""
         e.add_note(f"(jaxsens called `wrt(params)` with the problem's params, a {type(params).__name__}{keys}.)")
@@ -62,7 +62,12 @@ def _selected(params, wrt) -> tuple[int, ...]:
     position = {id(marker): i for i, marker in enumerate(markers)}
     if not all(id(leaf) in position for leaf in picked) or len({id(leaf) for leaf in picked}) < len(picked):
         raise ValueError(WHOLE_LEAVES)
-    return tuple(position[id(leaf)] for leaf in picked)
+    positions = tuple(position[id(leaf)] for leaf in picked)
+    if len(chosen) != len(positions) or any(leaf is not leaves[i] for leaf, i in zip(chosen, positions)):
+        raise ValueError("`wrt` must select parameters by where they are, not by their values (as a filter "
+                         "like `eqx.filter(p, eqx.is_inexact_array)` does): name them, e.g. "
+                         "`lambda p: (p['a'], p['b'])`.")
+    return positions
 
 
 class SelectedLeaves(eqx.Module):
@@ -78,7 +83,8 @@ class SelectedLeaves(eqx.Module):
         leaves, structure = jax.tree.flatten(params)
         if structure != self.structure:
             raise ValueError(f"these parameters are not of the structure that the sensitivity's `wrt` selected "
-                             f"from: got {structure}, expected {self.structure}.")
+                             f"from: got {structure}, expected {self.structure}; call `with_sensitivity` "
+                             f"again on the problem with these parameters.")
         return tuple(leaves[i] for i in self.positions)
 
 
@@ -127,18 +133,30 @@ def augmented_parameter_count(dynamics, params) -> int | None:
 
 def _depends_on(fn, *args) -> list[bool]:
     """For each argument (an array) of `fn`, whether `fn`'s outputs depend on it: a path of
-    operations from it to an output in `fn`'s jaxpr. An operation that holds programs of its
-    own (a jit, a loop) counts every input for every output, so `False` means never used."""
+    operations from it to an output in `fn`'s jaxpr (`_sources`)."""
     jaxpr = jax.make_jaxpr(fn)(*args).jaxpr
-    reach = {v: {i} for i, v in enumerate(jaxpr.invars)}
+    used = set().union(*_sources(jaxpr, [{i} for i in range(len(jaxpr.invars))]))
+    return [i in used for i in range(len(jaxpr.invars))]
 
-    def sources(variables):
-        return set().union(*(reach.get(v, ()) for v in variables if not isinstance(v, jex.core.Literal)))
+
+def _sources(jaxpr, inputs: list[set]) -> list[set]:
+    """The inputs each output of `jaxpr` depends on, given those of each of its inputs. An
+    operation that calls a program on its own inputs (a jit, as `scalarize` makes, a
+    `custom_jvp` function) is followed inside; one that holds programs of another signature
+    (a loop, a `cond`) counts every input for every output, so an input found unused is."""
+    reach = dict(zip(jaxpr.invars, inputs))
+
+    def of(v):
+        return set() if isinstance(v, jex.core.Literal) else reach.get(v, set())
 
     for eqn in jaxpr.eqns:
-        reach.update(dict.fromkeys(eqn.outvars, sources(eqn.invars)))
-    used = sources(jaxpr.outvars)
-    return [i in used for i in range(len(jaxpr.invars))]
+        given = [of(v) for v in eqn.invars]
+        called = [p.jaxpr if isinstance(p, jex.core.ClosedJaxpr) else p for p in eqn.params.values()
+                  if isinstance(p, (jex.core.ClosedJaxpr, jex.core.Jaxpr))]
+        called = [c for c in called if len(c.invars) == len(given) and len(c.outvars) == len(eqn.outvars)]
+        outputs = _sources(called[0], given) if called else [set().union(*given)] * len(eqn.outvars)
+        reach.update(zip(eqn.outvars, outputs))
+    return [of(v) for v in jaxpr.outvars]
 
 
 def warn_unused_parameters(problem: Problem, m: int):
@@ -160,12 +178,14 @@ def warn_unused_parameters(problem: Problem, m: int):
     t, x = spec(problem.ts[0]), spec(problem.x0[:n])
     u = jax.ShapeDtypeStruct((m,), x.dtype)
     used = dict(zip(traced, _depends_on(dynamics, t, x, u, *(spec(leaves[i]) for i in traced))[3:]))
-    paths = [path for path, _ in jax.tree_util.tree_flatten_with_path(problem.params)[0]]
-    names = [f"params{jax.tree_util.keystr(paths[i])}" for i in chosen if not used[i]]
-    if names:
-        warn(f"the dynamics do not depend on {', '.join(names)}, which the sensitivity differentiates "
+    paths = [jax.tree_util.keystr(path) for path, _ in jax.tree_util.tree_flatten_with_path(problem.params)[0]]
+    unused = [f"params{paths[i]}" for i in chosen if not used[i]]
+    if unused:
+        kept = ", ".join(f"p{paths[i]}" for i in chosen if used[i])
+        fix = f", e.g. `wrt=lambda p: ({kept},)`" if kept else ""
+        warn(f"the dynamics do not depend on {', '.join(unused)}, which the sensitivity differentiates "
              f"by (`wrt`): the sensitivity to each is zero on every trajectory, so its weight has no "
-             f"effect and its part of S only enlarges the state; leave it out of `wrt`.")
+             f"effect and its part of S only enlarges the state; pass a `wrt` without it{fix}.")
 
 
 def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":

@@ -55,10 +55,11 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     """
     leaves = jax.tree.leaves(batch)
     if not leaves or any(jnp.ndim(x) == 0 for x in leaves):
-        sequence = isinstance(batch, (list, tuple)) and leaves and all(jnp.ndim(x) == 0 for x in leaves)
-        if sequence and len(batch) == len(leaves):
+        alike = (isinstance(batch, (list, tuple)) and leaves and all(jnp.ndim(x) == 0 for x in leaves)
+                 and all(jax.tree.structure(b) == jax.tree.structure(batch[0]) for b in batch))
+        if alike and len(batch) == len(leaves):
             got = f"a {type(batch).__name__} of {len(leaves)} scalars: `jnp.asarray(batch)` makes it one array"
-        elif sequence:  # of pytrees, as dicts of parameters
+        elif alike:  # of pytrees, as dicts of parameters
             got = (f"a {type(batch).__name__} of {len(batch)} {type(batch[0]).__name__}s of scalars: "
                    f"`jax.tree.map(lambda *v: jnp.stack(v), *batch)` stacks them into one, of arrays")
         else:

@@ -83,7 +83,8 @@ def test_jit_does_not_retrace_and_vmap_equals_loop(problem):
 def test_python_numbers_are_traced_so_other_values_do_not_compile_again(problem):
     """A `Problem` stores the Python floats of its params as arrays, `pronto` takes a number
     `tol` as an array and a guess in the problem's dtype, strongly typed: another value of g,
-    another `tol` and a weakly typed guess (`jnp.full`'s) each trace only the up-front checks
+    another `tol` (a float, a numpy float32, an int) and a weakly typed guess (`jnp.full`'s)
+    each trace only the up-front checks
     (as static floats, or a weak type, each compiled the whole solve again); `with_sensitivity`
     keeps constant params constant."""
     traces = []
@@ -93,8 +94,9 @@ def test_python_numbers_are_traced_so_other_values_do_not_compile_again(problem)
         return pendulum(t, x, u, p)
 
     added, sols = [], []
-    for g, tol, guess in ((9.81, 1e-8, jnp.zeros((201, 1))), (4.0, 1e-8, jnp.zeros((201, 1))),
-                          (4.0, 1e-6, jnp.zeros((201, 1))), (4.0, 1e-6, jnp.full((201, 1), 0.0))):
+    zeros = jnp.zeros((201, 1))
+    for g, tol, guess in ((9.81, 1e-8, zeros), (4.0, 1e-8, zeros), (4.0, 1e-6, zeros), (4.0, np.float32(1e-6), zeros),
+                          (4.0, 0, zeros), (4.0, 1e-6, jnp.full((201, 1), 0.0))):
         floats = js.Problem(counted, problem.cost, problem.x0, problem.ts, {"g": g, "c": 0.1})
         assert all(eqx.is_array(v) for v in floats.params.values())
         before = len(traces)
@@ -255,6 +257,11 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.with_sensitivity(eqx.tree_at(lambda p: p.params, problem, {}), weight=1.0), "no parameters"),
         (lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: 2 * p["c"]), "wrt"),
         (lambda: js.with_sensitivity(problem, weight=1.0, wrt="c"), "wrt"),
+        (lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: eqx.filter(p, eqx.is_inexact_array)),
+         "not by their values"),
+        (lambda: jax.jit(lambda g: js.pronto(problem, g, max_steps=0, throw=False).cost)(
+            js.Trajectory(jnp.linspace(0.0, 4.0, 203), jnp.zeros((203, 2)), jnp.zeros((203, 1)))), "guess.ts"),
+        (lambda: js.pronto(problem, guess, tol=jnp.asarray(-1.0)), "tol"),
         (lambda: js.augment_sensitivity(pendulum, wrt="c"), "wrt"),
         (lambda: js.with_sensitivity(problem, weight=jnp.ones(3), wrt=lambda p: p["c"]), "n k = 2 entries"),
         (lambda: js.tvlqr(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), np.eye(2), np.eye(1),

@@ -175,9 +175,15 @@ def test_pronto_warns_of_parameters_the_dynamics_do_not_use():
     problem = js.Problem(drag_free, cost, jnp.zeros(2), ts, params)
     guess = jnp.zeros((11, 1))
     robust = js.with_sensitivity(problem, 1.0, wrt=lambda p: (p["g"], p["c"]))
-    with pytest.warns(UserWarning, match=r"do not depend on params\['c'\], which") as record:
+    with pytest.warns(UserWarning, match=r"do not depend on params\['c'\], which.*`wrt=lambda p: \(p\['g'\],\)`"
+                      ) as record:
         js.pronto(robust, guess, max_steps=0, throw=False)
     assert record[0].filename == __file__  # the warning names the caller's line, not jaxsens's
+    for wrapped in (js.scalarize(drag_free), jax.jit(drag_free)):  # found inside the jit they make
+        with pytest.warns(UserWarning, match=r"do not depend on params\['c'\]"):
+            robust = js.with_sensitivity(eqx.tree_at(lambda p: p.dynamics, problem, wrapped), 1.0,
+                                         wrt=lambda p: (p["g"], p["c"]))
+            js.pronto(robust, guess, max_steps=0, throw=False)
     # all of params by default; a constant one (compiled in) is checked too
     with pytest.warns(UserWarning, match=r"params\['c'\], params\['lengths'\], which"):
         js.pronto(js.with_sensitivity(problem.with_constant_params(), 1.0), guess, max_steps=0, throw=False)

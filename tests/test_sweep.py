@@ -41,6 +41,8 @@ def test_sweep_equals_vmap_and_rejects_bad_batches():
     advice = "jax.tree.map(lambda *v: jnp.stack(v), *batch)"
     with pytest.raises(ValueError, match=r"got a list of 2 dicts of scalars: `" + re.escape(advice)):
         js.sweep(lambda b: b["m"] * b["c"], dicts)
+    with pytest.raises(ValueError, match=r"got \[\{'m': 0.4\}, 0.5\]"):  # mixed: no advice to stack
+        js.sweep(lambda b: b, [{"m": 0.4}, 0.5])
     stacked = eval(advice, {"jax": jax, "jnp": jnp, "batch": dicts})  # the advice, as printed, works
     np.testing.assert_allclose(js.sweep(lambda b: b["m"] * b["c"], stacked), [0.04, 0.1])
     with pytest.raises(TypeError, match="args"):
