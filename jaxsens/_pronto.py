@@ -473,8 +473,8 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     where it is concrete, on the problem's grid (to rounding; a traced one is compared at run
     time, `RESULTS.guess_off_grid`), and a concrete guess finite; the guess's states and
     controls arrays in the problem's dtype (a weakly typed guess, as `jnp.full` makes, or a
-    list would compile a program of its own) and a number `tol` an array (one program serves
-    every tolerance)."""
+    list would compile a program of its own), and `tol` an array of that dtype too (one program
+    serves every tolerance)."""
     if isinstance(guess, Trajectory) and (jnp.shape(guess.ts) != problem.ts.shape
                                           or not same_grid(guess.ts, problem.ts)):
         raise ValueError(OFF_GRID)
