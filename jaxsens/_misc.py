@@ -72,8 +72,8 @@ def check_positive_semidefinite(name: str, M):
     tol = max(1e-12, 100 * M.shape[0] * eps) * max(1.0, np.abs(M).max())
     if not np.allclose(M, M.T):
         raise ValueError(f"`{name}` must be symmetric positive semidefinite; it is not symmetric (largest "
-                         f"|{name} - {name}.T| {np.abs(M - M.T).max():.3g}): pass ({name} + {name}.T) / 2 if that is what "
-                         f"you mean.")
+                         f"|{name} - {name}.T| {np.abs(M - M.T).max():.3g}): pass ({name} + {name}.T) / 2 "
+                         f"if that is what you mean.")
     eigenvalues = np.linalg.eigvalsh(M)
     if eigenvalues.min() < -tol:
         raise ValueError(f"`{name}` must be symmetric positive semidefinite; its smallest eigenvalue is "

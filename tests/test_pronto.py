@@ -84,9 +84,8 @@ def test_python_numbers_are_traced_so_other_values_do_not_compile_again(problem)
     """A `Problem` stores the Python floats of its params as arrays, `pronto` takes a number
     `tol` as an array and a guess in the problem's dtype, strongly typed: another value of g,
     another `tol` (a float, a numpy float32, an int) and a weakly typed guess (`jnp.full`'s)
-    each trace only the up-front checks
-    (as static floats, or a weak type, each compiled the whole solve again); `with_sensitivity`
-    keeps constant params constant."""
+    each trace only the up-front checks (as static floats, or a weak type, each compiled the
+    whole solve again); `with_sensitivity` keeps constant params constant."""
     traces = []
 
     def counted(t, x, u, p):
