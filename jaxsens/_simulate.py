@@ -38,7 +38,8 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
     - `params`: the parameters to simulate with.
     - `x0`: the initial state (default x*(t_0)), in the trajectory's floating-point dtype.
     - `state_mask`: a boolean or 0/1 vector (n,) of the states that are fed back (partial-state
-      feedback: the gain's other columns are zeroed).
+      feedback: the gain's other columns are zeroed); a traced one feeds back its nonzero
+      entries (a concrete one must hold 0s and 1s only: to scale gains, scale `gains`).
     - `solver`, `substeps`: the integration of each interval (default one step of RK4 with
       its stages unrolled, the faster form for simulation).
 
@@ -53,7 +54,7 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
     if state_mask is not None:
         if jnp.shape(state_mask) != (n,):
             raise ValueError(f"`state_mask` must have shape ({n},), got {jnp.shape(state_mask)}.")
-        gains = gains * jnp.asarray(state_mask, gains.dtype)
+        gains = gains * (jnp.asarray(state_mask) != 0).astype(gains.dtype)
     x0 = jnp.asarray(trajectory.xs[0] if x0 is None else x0, floating(trajectory.xs.dtype))
     if x0.shape != (n,):
         raise ValueError(f"`x0` must have shape ({n},) like the trajectory's states, got {x0.shape}.")

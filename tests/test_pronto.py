@@ -310,6 +310,14 @@ def test_bad_values_raise_named_errors(problem):
     js.Problem(pendulum, _DuckCost(), problem.x0, problem.ts, problem.params, substeps=2.0)  # not an AbstractCost
     js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5(scan_kind="bounded"))
     js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([True, False]))
+    # a mask zeroes the gain's other columns; a traced one is a mask too (nonzero: fed back), not a scale
+    curve, gains = problem.simulate(jnp.full((201, 1), 0.5)), jnp.ones((201, 1, 2))
+    masked = js.rollout(pendulum, curve, gains, problem.params, x0=jnp.array([0.1, 0.0]), state_mask=jnp.array([1, 0]))
+    zeroed = js.rollout(pendulum, curve, gains.at[..., 1].set(0.0), problem.params, x0=jnp.array([0.1, 0.0]))
+    np.testing.assert_array_equal(masked.xs, zeroed.xs)
+    traced = jax.jit(lambda mask: js.rollout(pendulum, curve, gains, problem.params, x0=jnp.array([0.1, 0.0]),
+                                             state_mask=mask))(jnp.array([0.5, 0.0]))
+    np.testing.assert_allclose(traced.xs, masked.xs, rtol=1e-12, atol=1e-15)  # (compiled apart: to rounding)
     f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
     loose_refs = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: [0.0])
     js.pronto(js.Problem(pendulum, loose_refs, problem.x0, problem.ts, problem.params), f32_grid,
