@@ -137,8 +137,8 @@ class Solution(eqx.Module):
     @property
     def status(self):
         """The name of `result` ("successful", "line_search_failed", "riccati_failed",
-        "regulator_failed", "pronto_max_steps_reached", "not_differentiable", "nonfinite", else
-        "other"), for a solution outside jit: a `str`, or for a batch of solutions
+        "regulator_failed", "pronto_max_steps_reached", "guess_off_grid", "not_differentiable",
+        "nonfinite", else "other"), for a solution outside jit: a `str`, or for a batch of solutions
         (`jax.vmap(pronto)`) a numpy array of them. Inside jit it raises `TypeError`: compare
         `result` with `RESULTS` members there (or use `converged`)."""
         if not is_concrete(self.result):
@@ -147,6 +147,6 @@ class Solution(eqx.Module):
                             "(or use `solution.converged`).")
         names = np.full(np.shape(np.asarray(self.converged)), "other", dtype=object)
         for name in ("successful", "line_search_failed", "riccati_failed", "regulator_failed",
-                     "pronto_max_steps_reached", "not_differentiable", "nonfinite"):
+                     "pronto_max_steps_reached", "guess_off_grid", "not_differentiable", "nonfinite"):
             names[np.asarray(self.result == getattr(RESULTS, name))] = name
         return str(names[()]) if names.ndim == 0 else names

@@ -301,8 +301,8 @@ def test_bad_values_raise_named_errors(problem):
             make()
     # a guess off the grid and traced (inside your jit) is found at run time, a result code
     off_grid = js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)
-    result = jax.jit(lambda g: js.pronto(problem, g, max_steps=0, throw=False).result)(off_grid)
-    assert result == js.RESULTS.guess_off_grid
+    found = jax.jit(lambda g: js.pronto(problem, g, max_steps=0, throw=False))(off_grid)
+    assert found.result == js.RESULTS.guess_off_grid and found.status == "guess_off_grid"
     # and what they must still accept: numpy integers, a float32 copy of the grid, references
     # that broadcast or return a list, `l2_error` under jit with its states traced
     js.Armijo(max_backtracks=np.int64(10))
