@@ -474,7 +474,7 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     time, `RESULTS.guess_off_grid`), and a concrete guess finite; the guess's states and
     controls arrays in the problem's dtype (a weakly typed guess, as `jnp.full` makes, or a
     list would compile a program of its own), and `tol` an array of that dtype too (one program
-    serves every tolerance)."""
+    serves every tolerance, and none differentiated)."""
     if isinstance(guess, Trajectory) and (jnp.shape(guess.ts) != problem.ts.shape
                                           or not same_grid(guess.ts, problem.ts)):
         raise ValueError(OFF_GRID)
@@ -490,7 +490,9 @@ def _prepare(problem, guess, *, tol=TOL, **options):
         guess = eqx.tree_at(lambda g: (g.xs, g.us), guess, (as_array(guess.xs), as_array(guess.us)))
     else:
         guess = as_array(guess)
-    return (problem, guess), dict(options, tol=as_array(tol))
+    # the solution does not depend on `tol` but through where it stops: no tangent (the
+    # implicit adjoint's custom derivative takes none)
+    return (problem, guess), dict(options, tol=jax.lax.stop_gradient(as_array(tol)))
 
 
 @jit(prepare=_prepare)
@@ -573,7 +575,8 @@ def pronto(
     - `first_order_steps`: with `order=2`, take this many first-order iterations before the
       Newton ones (a hybrid schedule: cheap steps far from the minimum).
     - `tol`: stop when -Dh(xi).zeta < tol (a number or a scalar array, taken in the problem's
-      dtype: one compiled solve serves every value).
+      dtype: one compiled solve serves every value). It is not differentiated: derivatives of
+      the solution with respect to `tol` are zero.
     - `throw`: raise at the end unless the solve succeeded (else read `Solution.result`). The
       error is equinox's `EquinoxRuntimeError` with the `RESULTS` message, also inside your
       own `equinox.filter_jit`; inside a plain `jax.jit` JAX reports it as a `JaxRuntimeError`

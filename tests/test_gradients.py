@@ -15,16 +15,19 @@ import jaxsens as js
     (js.ImplicitAdjoint(), jax.grad), (js.ImplicitAdjoint(), jax.jacfwd), (js.UnrolledAdjoint(), jax.grad),
 ])
 def test_gradient_of_lq_optimal_cost_equals_riccati(adjoint, mode):
-    """d J*/d x0 = P(0) x0 + s(0), the exact Riccati and affine solutions at t = 0."""
+    """d J*/d x0 = P(0) x0 + s(0), the exact Riccati and affine solutions at t = 0; and the
+    derivative in `tol` is zero (not an error)."""
     _, ref = exact_optimum()
     P0, s0 = ref.sol(0.0)[:4].reshape(2, 2), ref.sol(0.0)[4:6]
     prob = problem(2001)
 
-    def optimal_cost(x0):
+    def optimal_cost(x0, tol):
         p = eqx.tree_at(lambda p: p.x0, prob, x0)
-        return js.pronto(p, jnp.zeros((2001, 1)), order=2, hessian="exact", adjoint=adjoint).cost
+        return js.pronto(p, jnp.zeros((2001, 1)), order=2, hessian="exact", adjoint=adjoint, tol=tol).cost
 
-    np.testing.assert_allclose(mode(optimal_cost)(jnp.asarray(X0)), P0 @ X0 + s0, rtol=2e-6)
+    d_x0, d_tol = mode(optimal_cost, argnums=(0, 1))(jnp.asarray(X0), 1e-8)
+    np.testing.assert_allclose(d_x0, P0 @ X0 + s0, rtol=2e-6)
+    assert d_tol == 0.0
 
 
 def _swing_up(theta, guess):

@@ -53,6 +53,26 @@ def test_results_json_has_no_nan():
     json.dumps(paper._jsonable(record), allow_nan=False)
 
 
+def test_claims_compare_the_methods_where_both_stay_bounded():
+    """`claims` gives each method's mean E over its own bounded runs, and the ratio and the
+    count of lower errors over the frictions where neither diverged. Here the means over each
+    method's own runs read 0.35 (1.05 against 3.0), but at the one friction where both stay
+    bounded the sensitivity trajectory's error is twice the standard one's."""
+    E = {"standard": [5.0, 9.0, 1.0, np.nan], "sensitivity": [np.nan, 9.0, 2.0, 0.1]}
+    results = {"ratios": np.array([0.5, 1.0, 1.5, 2.0]),
+               "sweeps": {"shared": {"high": {m: {"E_position": np.array(e)} for m, e in E.items()}}}}
+    c = paper.claims(results)["shared/high"]
+    assert c["of"] == 3 and c["both_bounded"] == 1 and c["sensitivity_lower_at"] == 0
+    assert c["mean_E_standard"] == 3.0 and c["mean_E_sensitivity"] == 1.05  # r = 1 excluded
+    assert c["ratio_where_both"] == 2.0
+    assert c["diverged_standard"] == 1 and c["diverged_sensitivity"] == 1
+    results["sweeps"]["shared"]["high"]["sensitivity"]["E_position"][0] = 1.0
+    c = paper.claims(results)["shared/high"]
+    assert c["both_bounded"] == 2 and c["sensitivity_lower_at"] == 1 and c["ratio_where_both"] == 0.5
+    assert "| shared | high | 3.0000 | 1.0333 | 0.500 | 1/2 | 1 / 0 |" in paper.summary_table(
+        paper.claims(results))
+
+
 def test_cli_cache_keeps_small_compilations(tmp_path):
     """The CLI's persistent cache keeps every compilation, also one that takes milliseconds
     (JAX's default keeps only those of a second or more): a warm reproduction's dozens of small

@@ -326,7 +326,10 @@ def _solve_record(problems, name, entry) -> dict:
 
 
 def claims(results: dict) -> dict:
-    """The paper's claims, checked on the sweeps (r = 1 excluded), as they come out."""
+    """The paper's claims, checked on the sweeps (r = 1 excluded), as they come out: per case
+    each method's mean E over its bounded runs, and `ratio_where_both`, the sensitivity
+    trajectory's mean E over the standard one's on the `both_bounded` frictions where neither
+    diverged (the means over each method's own bounded runs compare different sets)."""
     r = results["ratios"]
     off = np.abs(r - 1.0) > 1e-9
     out = {}
@@ -339,6 +342,8 @@ def claims(results: dict) -> dict:
                 "sensitivity_lower_at": int(np.sum(Ex[both] < Es[both])), "of": int(off.sum()),
                 "mean_E_standard": float(np.nanmean(Es)) if np.isfinite(Es).any() else None,
                 "mean_E_sensitivity": float(np.nanmean(Ex)) if np.isfinite(Ex).any() else None,
+                "both_bounded": int(both.sum()),
+                "ratio_where_both": float(np.mean(Ex[both]) / np.mean(Es[both])) if both.any() else None,
                 "diverged_standard": int(np.sum(~np.isfinite(Es))),
                 "diverged_sensitivity": int(np.sum(~np.isfinite(Ex))),
             }
@@ -346,15 +351,15 @@ def claims(results: dict) -> dict:
 
 
 def summary_table(checked: dict) -> str:
-    lines = ["| gains | feedback | mean E standard | mean E sensitivity | ratio | sensitivity lower | diverged (std / sens) |",
+    lines = ["| gains | feedback | mean E standard | mean E sensitivity | ratio where both bounded | sensitivity lower where both bounded | diverged (std / sens) |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for key, c in checked.items():
         protocol, fb = key.split("/")
         s, x = c["mean_E_standard"], c["mean_E_sensitivity"]
-        ratio = f"{x / s:.3f}" if s and x else "-"
+        ratio = f"{c['ratio_where_both']:.3f}" if c["ratio_where_both"] is not None else "-"
         fmt = lambda v: f"{v:.4f}" if v is not None else "all diverged"
         lines.append(f"| {protocol} | {fb} | {fmt(s)} | {fmt(x)} | {ratio} | "
-                     f"{c['sensitivity_lower_at']}/{c['of']} | {c['diverged_standard']} / {c['diverged_sensitivity']} |")
+                     f"{c['sensitivity_lower_at']}/{c['both_bounded']} | {c['diverged_standard']} / {c['diverged_sensitivity']} |")
     return "\n".join(lines)
 
 
