@@ -69,7 +69,10 @@ class ImplicitAdjoint(AbstractAdjoint):
     The equations are in the module docstring of `jaxsens._adjoint`."""
 
     def apply(self, solve, problem, guess):
-        return _implicit(problem, guess, solve=solve)
+        # traced once, here: the primal and the JVP rule evaluate the same program (each
+        # calling `solve` traced the iterations, a differentiated solve's longest trace, twice)
+        traced = eqx.filter_closure_convert(lambda problem, guess: solve(problem, guess, "lax"), problem, guess)
+        return _implicit(problem, guess, solve=traced)
 
 
 class UnrolledAdjoint(AbstractAdjoint):
@@ -134,14 +137,14 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
 
 @eqx.filter_custom_jvp
 def _implicit(problem, guess, *, solve):
-    return solve(problem, guess, "lax")
+    return solve(problem, guess)
 
 
 @_implicit.def_jvp
 def _implicit_jvp(primals, tangents, *, solve):
     problem, guess = primals
     t_problem, _ = tangents
-    final = solve(problem, guess, "lax")
+    final = solve(problem, guess)
     xs, us, cost, ok = optimum_tangent(problem, final.trajectory, t_problem)
     # Where the tangent LQ problem has no solution, say so in the result (so that `throw`
     # raises) instead of returning nan derivatives of a "successful" solve.

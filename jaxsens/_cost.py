@@ -112,8 +112,8 @@ class QuadraticCost(AbstractCost):
     **Raises:** `ValueError` if the weights are not square of matching sizes, R is not
     positive definite, Q or P not positive semidefinite, or a constant reference neither a
     scalar nor of the size of its weight (a vector of length 1 for n > 1 is refused, not
-    broadcast); `TypeError` for a weight that is not an array, or a reference that is
-    neither a callable, a `Trajectory` nor a vector.
+    broadcast); `TypeError` for a weight that is not array-like (a matrix: an array or
+    nested lists), or a reference that is neither a callable, a `Trajectory` nor a vector.
     """
 
     convex: ClassVar[bool] = True  # Q and P semidefinite, R definite (checked where concrete)

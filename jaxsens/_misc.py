@@ -2,6 +2,7 @@
 
 import sys
 import warnings
+from collections.abc import Mapping
 
 import equinox as eqx
 import jax
@@ -47,7 +48,9 @@ def check_square(name: str, M, dim: int | None = None):
     shape = jnp.shape(M)
     if len(shape) != 2 or shape[0] != shape[1] or (dim is not None and shape[0] != dim):
         want = f"({dim}, {dim})" if dim is not None else "square"
-        raise ValueError(f"`{name}` must be a {want} matrix, got shape {shape}.")
+        hint = (" (for a scalar weight w write `[[w]]` or `w * jnp.eye(k)`, for a diagonal v `jnp.diag(v)`)"
+                if len(shape) < 2 else "")
+        raise ValueError(f"`{name}` must be a {want} matrix, got shape {shape}{hint}.")
 
 
 def check_positive_definite(name: str, M):
@@ -104,6 +107,8 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
                      "scalar params as constants with `Problem.with_constant_params()`.")
         if isinstance(e, jax.errors.TracerArrayConversionError):
             hint += " x, u and params are traced: compute with `jax.numpy`, not numpy."
+        if isinstance(e, KeyError) and isinstance(params, Mapping):
+            hint += f" The params dict has the keys {sorted(map(str, params))}."
         e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
                    f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.{hint})")
         raise

@@ -98,6 +98,25 @@ def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_fi
     np.testing.assert_allclose(jax.grad(lambda g: cost(g)[0])(g), fd, rtol=1e-6)
 
 
+def test_a_differentiated_solve_traces_its_iterations_once(monkeypatch):
+    """Under `jax.grad` (implicit adjoint) the solve's iterations, its longest trace, are
+    traced once: the primal and the JVP rule evaluate the one traced program."""
+    from jaxsens import _pronto
+
+    traced = []
+
+    def iterate(*args, **kwargs):
+        traced.append(1)
+        return _iterate(*args, **kwargs)
+
+    _iterate = _pronto._iterate
+    monkeypatch.setattr(_pronto, "_iterate", iterate)
+    prob = pendulum_problem(51)
+    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1))).cost
+    jax.jit(jax.grad(solve)).trace(9.81)
+    assert len(traced) == 1
+
+
 def test_vmap_over_problems_equals_loop_with_one_trace():
     """`jax.vmap(pronto)` over 8 problems (x0, parameters and reference weights differ) equals
     solving them one by one, and traces once."""

@@ -1,6 +1,7 @@
 """PRONTO on nonlinear problems: feasibility, Armijo decrease, jit/vmap, bad input."""
 
 import functools
+import os
 
 import diffrax
 import equinox as eqx
@@ -238,6 +239,8 @@ def test_bad_values_raise_named_errors(problem):
                                       problem.x0, problem.ts, problem.params), guess), "u_ref"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref="up"), "x_ref"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), P=np.eye(3)), r"Q is \(2, 2\) and P \(3, 3\)"),
+        (lambda: js.QuadraticCost(np.eye(2), 0.05), r"`R` must be a square matrix, got shape \(\)"
+         r" \(for a scalar weight w write `\[\[w\]\]`"),
         (lambda: js.QuadraticCost(-np.eye(2), np.eye(1)), r"`Q` .* smallest eigenvalue is -1 \(2 of 2 negative\)"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), P=np.triu(np.ones((2, 2)))), r"`P` .* not symmetric"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros((201, 2))),  # not its 402 numbers
@@ -364,6 +367,8 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -p.g * x[0] + u[0]]), problem.cost,
                                       problem.x0, problem.ts, np.array([9.81, 0.1])), guess),
          AttributeError, "params an array of shape (2,) (a Module or a dict names its fields)"),
+        (lambda: js.pronto(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,
+                                      problem.params), guess), KeyError, "The params dict has the keys ['c', 'g']."),
         (lambda: js.with_sensitivity(problem, 1.0, wrt=lambda p: p["drag"]), KeyError, "`wrt(params)` with the "
          "problem's params, a dict with keys"),
         (lambda: js.with_sensitivity(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,
@@ -482,8 +487,14 @@ def test_max_steps_is_reported(problem):
     sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False)
     assert sol.result == js.RESULTS.pronto_max_steps_reached
     assert sol.status == "pronto_max_steps_reached" and not bool(sol.converged)
-    with pytest.raises(Exception, match="max_steps"):
-        js.pronto(problem, jnp.zeros((201, 1)), max_steps=3)
+    # the error's "stack inside of JIT" (equinox's, recorded when the solve was traced) starts
+    # at jaxsens's frames: not at the call that compiled the solve, which succeeded
+    optimal = js.pronto(problem, jnp.zeros((201, 1)), throw=False).trajectory
+    assert js.pronto(problem, optimal, max_steps=3).status == "successful"
+    with pytest.raises(Exception, match="max_steps") as info:
+        js.pronto(problem, problem.simulate(jnp.zeros((201, 1))), max_steps=3)
+    assert "stack inside of JIT:\n  File \"" + os.path.dirname(js.__file__) in str(info.value)
+    assert __file__ not in str(info.value)
 
 
 @pytest.mark.parametrize("options", [{"order": 1}, {"order": 2, "hessian_every": 2}, {"order": 2, "hessian": "bfgs"}])
