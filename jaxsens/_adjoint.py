@@ -72,7 +72,10 @@ class ImplicitAdjoint(AbstractAdjoint):
         # traced once, here: the primal and the JVP rule evaluate the same program (each
         # calling `solve` traced the iterations, a differentiated solve's longest trace, twice)
         traced = eqx.filter_closure_convert(lambda problem, guess: solve(problem, guess, "lax"), problem, guess)
-        return _implicit(problem, guess, solve=traced)
+        # its own arrays (the regulator's and the line search's, `tol`) do not move the
+        # optimum: no tangent (the custom JVP's keyword arguments take none)
+        arrays, rest = eqx.partition(traced, eqx.is_inexact_array)
+        return _implicit(problem, guess, solve=eqx.combine(jax.lax.stop_gradient(arrays), rest))
 
 
 class UnrolledAdjoint(AbstractAdjoint):

@@ -19,7 +19,6 @@ or any other transformation), they compile without them, as part of your program
 """
 
 import functools
-import os
 import re
 import threading
 
@@ -90,7 +89,7 @@ class _Jit:
         try:
             return self._jitted()(*args, **kwargs)
         except eqx.EquinoxRuntimeError as e:
-            raise _without_callers(e) from None
+            raise _without_callers(e, self._fn) from None
 
     def lower(self, *args, **kwargs):
         __tracebackhide__ = True
@@ -98,25 +97,24 @@ class _Jit:
         return _Lowered(self._jitted().lower(*args, **kwargs), self._prepared)
 
 
-_THIS = os.path.abspath(__file__)
-_PACKAGE = os.path.dirname(_THIS) + os.sep
 _INSIDE = "Below is the stack inside of JIT:\n"
 _END = "\nequinox.EquinoxRuntimeError: "
 
 
-def _without_callers(error: eqx.EquinoxRuntimeError) -> eqx.EquinoxRuntimeError:
-    """`error` with the "stack inside of JIT" that equinox prints starting at jaxsens's own
-    frames. Equinox records that stack when the program is traced and cuts it at the call that
-    traced it, so a later call of the compiled program printed the first caller's frames as
-    where it failed."""
+def _without_callers(error: eqx.EquinoxRuntimeError, fn) -> eqx.EquinoxRuntimeError:
+    """`error` with the "stack inside of JIT" that equinox prints starting at the jitted `fn`.
+    Equinox records that stack when the program is traced and cuts it at the call that traced
+    it, so a later call of the compiled program printed the first caller's frames as where it
+    failed. (Inside your own `equinox.filter_jit` the error is that jit's, as equinox writes
+    it.)"""
     head, inside, rest = str(error).partition(_INSIDE)
     stack, end, tail = rest.partition(_END)
     frames = re.split(r'(?m)^(?=  File ")', stack)
-    ours = [i for i, f in enumerate(frames) if f.startswith(f'  File "{_PACKAGE}') and
-            not f.startswith(f'  File "{_THIS}')]
-    if not (inside and end and ours):  # not the message equinox writes: as it is
+    own = re.compile(rf'  File "{re.escape(fn.__code__.co_filename)}", line \d+, in {re.escape(fn.__name__)}\n')
+    first = next((i for i, frame in enumerate(frames) if own.match(frame)), None)
+    if not (inside and end) or first is None:  # not the message equinox writes: as it is
         return error
-    return type(error)(head + inside + "".join(frames[ours[0]:]) + end + tail)
+    return type(error)(head + inside + "".join(frames[first:]) + end + tail)
 
 
 class _Lowered:

@@ -48,7 +48,8 @@ def check_square(name: str, M, dim: int | None = None):
     shape = jnp.shape(M)
     if len(shape) != 2 or shape[0] != shape[1] or (dim is not None and shape[0] != dim):
         want = f"({dim}, {dim})" if dim is not None else "square"
-        hint = (" (for a scalar weight w write `[[w]]` or `w * jnp.eye(k)`, for a diagonal v `jnp.diag(v)`)"
+        eye = f"jnp.eye({dim})" if dim is not None else "jnp.eye(k)"
+        hint = (f" (for a scalar weight w write `[[w]]` or `w * {eye}`, for a diagonal v `jnp.diag(v)`)"
                 if len(shape) < 2 else "")
         raise ValueError(f"`{name}` must be a {want} matrix, got shape {shape}{hint}.")
 
@@ -84,6 +85,11 @@ def check_positive_semidefinite(name: str, M):
                          f"weights are >= 0 (a diagonal of non-negative entries is one).")
 
 
+def keys_of(params) -> str:
+    """" with keys [...]" for parameters in a dict (or another mapping), else ""."""
+    return f" with keys {sorted(map(str, params))}" if isinstance(params, Mapping) else ""
+
+
 def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruct:
     """The shape and dtype of `dynamics(t, x, u, params)`; `ValueError` unless it is one array of
     x's shape (`state` names where x comes from). A call that fails raises its own error, with
@@ -99,7 +105,7 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
         elif hasattr(params, "shape") and hasattr(params, "dtype"):  # an array, traced or not
             given = f"an array of shape {jnp.shape(params)} (a Module or a dict names its fields)"
         else:
-            given = f"a {type(params).__name__}"
+            given = f"a {type(params).__name__}{keys_of(params)}"
         hint = (f" If the trajectory is a sensitivity-augmented one, [x, vec(S)], {NOMINAL_PART}."
                 if state == TRAJECTORY_STATES else "")
         if isinstance(e, jax.errors.ConcretizationTypeError):  # its TracerBoolConversionError too
@@ -107,8 +113,6 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
                      "scalar params as constants with `Problem.with_constant_params()`.")
         if isinstance(e, jax.errors.TracerArrayConversionError):
             hint += " x, u and params are traced: compute with `jax.numpy`, not numpy."
-        if isinstance(e, KeyError) and isinstance(params, Mapping):
-            hint += f" The params dict has the keys {sorted(map(str, params))}."
         e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
                    f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.{hint})")
         raise

@@ -245,7 +245,7 @@ def _regulator_gains(problem, trajectory, lin, regulator):
     return -jnp.concatenate([K, K[-1:]])
 
 
-def _gains_along(problem, xs, us, *, regulator):
+def _gains_along(problem, xs, us, regulator):
     trajectory = Trajectory(problem.ts, xs, us)
     return _regulator_gains(problem, trajectory, linearize(problem, trajectory), regulator)
 
@@ -474,7 +474,7 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     time, `RESULTS.guess_off_grid`), and a concrete guess finite; the guess's states and
     controls arrays in the problem's dtype (a weakly typed guess, as `jnp.full` makes, or a
     list would compile a program of its own), and `tol` an array of that dtype too (one program
-    serves every tolerance, and none differentiated)."""
+    serves every tolerance)."""
     if isinstance(guess, Trajectory) and (jnp.shape(guess.ts) != problem.ts.shape
                                           or not same_grid(guess.ts, problem.ts)):
         raise ValueError(OFF_GRID)
@@ -490,9 +490,7 @@ def _prepare(problem, guess, *, tol=TOL, **options):
         guess = eqx.tree_at(lambda g: (g.xs, g.us), guess, (as_array(guess.xs), as_array(guess.us)))
     else:
         guess = as_array(guess)
-    # the solution does not depend on `tol` but through where it stops: no tangent (the
-    # implicit adjoint's custom derivative takes none)
-    return (problem, guess), dict(options, tol=jax.lax.stop_gradient(as_array(tol)))
+    return (problem, guess), dict(options, tol=as_array(tol))
 
 
 @jit(prepare=_prepare)
@@ -647,8 +645,7 @@ def pronto(
     result = RESULTS.where(off, RESULTS.guess_off_grid, result)
     # The loop's last gains, differentiated as the gains along the final trajectory: their
     # value is that (unless the solve stopped at max_steps), without tracing it again.
-    along = jtu.Partial(_gains_along, regulator=regulator)
-    gains = carried(final.gains, problem, final.trajectory.xs, final.trajectory.us, fn=along)
+    gains = carried(final.gains, problem, final.trajectory.xs, final.trajectory.us, regulator, fn=_gains_along)
     sol = Solution(final.trajectory, gains, final.cost, result, final.stats)
     if throw:
         sol = result.error_if(sol, result != RESULTS.successful)

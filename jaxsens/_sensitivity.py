@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from ._cost import AbstractCost
-from ._misc import check_positive_semidefinite, check_square, is_concrete, warn
+from ._misc import check_positive_semidefinite, check_square, is_concrete, keys_of, warn
 from ._problem import Problem
 from ._scalarize import Scalarized
 from ._trajectory import Trajectory
@@ -51,8 +51,8 @@ def _selected(params, wrt) -> tuple[int, ...]:
     try:
         chosen = jax.tree.leaves(wrt(params))
     except Exception as e:
-        keys = f" with keys {list(params)}" if isinstance(params, dict) else ""
-        e.add_note(f"(jaxsens called `wrt(params)` with the problem's params, a {type(params).__name__}{keys}.)")
+        e.add_note(f"(jaxsens called `wrt(params)` with the problem's params, a {type(params).__name__}"
+                   f"{keys_of(params)}.)")
         raise
     markers = [object() for _ in leaves]
     try:

@@ -98,6 +98,26 @@ def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_fi
     np.testing.assert_allclose(jax.grad(lambda g: cost(g)[0])(g), fd, rtol=1e-6)
 
 
+def test_the_regulator_weights_move_the_gains_not_the_optimum():
+    """Derivatives in the projection regulator's R (implicit adjoint): zero for the optimal
+    controls and cost, which do not depend on it, and those of the gains along the optimum
+    equal central differences of re-solved problems."""
+    prob = pendulum_problem(201)
+    guess = js.pronto(prob, jnp.zeros((201, 1)), order=2).trajectory
+    weights = jnp.linspace(0.0, 1.0, 201)
+
+    def solve(r):
+        regulator = js.Regulator(jnp.diag(jnp.array([1.0, 0.1])), r * jnp.eye(1))
+        sol = js.pronto(prob, guess, order=2, regulator=regulator, tol=1e-22, max_steps=30, throw=False)
+        return jnp.stack([weights @ sol.trajectory.us[:, 0], weights @ sol.gains[:, 0, 0], sol.cost])
+
+    d_us, d_gains, d_cost = jax.jacfwd(solve)(0.5)
+    assert d_us == 0.0 and d_cost == 0.0 and d_gains != 0.0
+    h = 1e-3
+    fd = (jax.jit(solve)(0.5 + h) - jax.jit(solve)(0.5 - h)) / (2 * h)
+    np.testing.assert_allclose(d_gains, fd[1], rtol=1e-5)
+
+
 def test_a_differentiated_solve_traces_its_iterations_once(monkeypatch):
     """Under `jax.grad` (implicit adjoint) the solve's iterations, its longest trace, are
     traced once: the primal and the JVP rule evaluate the one traced program."""

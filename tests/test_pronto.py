@@ -347,7 +347,8 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         (lambda: js.pronto(js.Problem(lambda x, u, p: x, problem.cost, problem.x0, problem.ts, problem.params), guess),
          TypeError, "x of shape (2,) (`x0`), u of shape (1,)"),
         (lambda: js.rollout(unpack, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
-         ValueError, "x of shape (4,) (the trajectory's states), u of shape (1,) and params a dict, in this order. "
+         ValueError, "x of shape (4,) (the trajectory's states), u of shape (1,) and params a dict with keys "
+         "['c', 'g'], in this order. "
          "If the trajectory is a sensitivity-augmented one, [x, vec(S)], pass its nominal part, `jaxsens.nominal("),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1)), TypeError, "params None"),
         (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(2)
@@ -368,7 +369,7 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
                                       problem.x0, problem.ts, np.array([9.81, 0.1])), guess),
          AttributeError, "params an array of shape (2,) (a Module or a dict names its fields)"),
         (lambda: js.pronto(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,
-                                      problem.params), guess), KeyError, "The params dict has the keys ['c', 'g']."),
+                                      problem.params), guess), KeyError, "and params a dict with keys ['c', 'g'], in this order."),
         (lambda: js.with_sensitivity(problem, 1.0, wrt=lambda p: p["drag"]), KeyError, "`wrt(params)` with the "
          "problem's params, a dict with keys"),
         (lambda: js.with_sensitivity(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,

@@ -24,3 +24,14 @@ def test_readme_example_runs_and_its_gradient_equals_finite_differences():
     optimal_cost, h = namespace["optimal_cost"], 1e-2
     fd = (optimal_cost(9.81 + h) - optimal_cost(9.81 - h)) / (2 * h)
     np.testing.assert_allclose(namespace["dJ_dg"], fd, rtol=1e-6)
+
+
+def test_readme_claims_table_is_that_of_docs_results():
+    """The README's table of the reproduction's claims is `summary_table` of the claims in
+    `docs/results.json`, as `jaxsens reproduce` prints it."""
+    import json
+
+    from jaxsens.experiments import paper
+
+    claims = json.loads((README.parent / "docs" / "results.json").read_text())["claims"]
+    assert paper.summary_table(claims) in README.read_text()
