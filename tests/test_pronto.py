@@ -489,12 +489,13 @@ def test_max_steps_is_reported(problem):
     assert sol.result == js.RESULTS.pronto_max_steps_reached
     assert sol.status == "pronto_max_steps_reached" and not bool(sol.converged)
     # the error's "stack inside of JIT" (equinox's, recorded when the solve was traced) starts
-    # at jaxsens's frames: not at the call that compiled the solve, which succeeded
+    # at `pronto`: not at the call that compiled the solve, which succeeded
     optimal = js.pronto(problem, jnp.zeros((201, 1)), throw=False).trajectory
     assert js.pronto(problem, optimal, max_steps=3).status == "successful"
     with pytest.raises(Exception, match="max_steps") as info:
         js.pronto(problem, problem.simulate(jnp.zeros((201, 1))), max_steps=3)
-    assert "stack inside of JIT:\n  File \"" + os.path.dirname(js.__file__) in str(info.value)
+    pronto_file = os.path.join(os.path.dirname(js.__file__), "_pronto.py")
+    assert f'stack inside of JIT:\n  File "{pronto_file}"' in str(info.value)
     assert __file__ not in str(info.value)
 
 
