@@ -1,5 +1,6 @@
 """Small helpers shared by the modules."""
 
+import dataclasses
 import sys
 import warnings
 from collections.abc import Mapping
@@ -86,8 +87,13 @@ def check_positive_semidefinite(name: str, M):
 
 
 def keys_of(params) -> str:
-    """" with keys [...]" for parameters in a dict (or another mapping), else ""."""
-    return f" with keys {sorted(map(str, params))}" if isinstance(params, Mapping) else ""
+    """" with keys [...]" for parameters in a dict (or another mapping), " with fields [...]"
+    for an `equinox.Module`'s, else ""."""
+    if isinstance(params, Mapping):
+        return f" with keys {sorted(map(str, params))}"
+    if isinstance(params, eqx.Module):
+        return f" with fields {[f.name for f in dataclasses.fields(params)]}"
+    return ""
 
 
 def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruct:

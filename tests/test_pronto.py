@@ -270,6 +270,8 @@ def test_bad_values_raise_named_errors(problem):
                           None, problem.params), "sensitivity-augmented"),
         (lambda: js.rollout(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
          r"shape \(4,\) like the trajectory's states"),
+        (lambda: js.rollout(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), jnp.ones((201, 1, 2)),
+                            problem.params), r"\(4 = 2 x 2\), pass its nominal part, `jaxsens.nominal"),
         (lambda: js.tvlqr(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), np.eye(4), np.eye(1),
                           None, problem.params), r"shape \(4,\)"),
         (lambda: js.pronto(problem, guess, tol=float("nan")), "tol"),
@@ -330,6 +332,11 @@ def test_bad_values_raise_named_errors(problem):
                                js.l2_error(sim, problem.simulate(guess), states=0), rtol=1e-14)
 
 
+class _PendulumParams(eqx.Module):
+    g: jax.Array
+    c: jax.Array
+
+
 def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
     """Where the user's dynamics fail when called (wrong signature, a state of another size,
     missing params), the error is theirs, with a note of the shapes jaxsens passed; so for a
@@ -372,6 +379,10 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
                                       problem.params), guess), KeyError, "and params a dict with keys ['c', 'g'], in this order."),
         (lambda: js.with_sensitivity(problem, 1.0, wrt=lambda p: p["drag"]), KeyError, "`wrt(params)` with the "
          "problem's params, a dict with keys"),
+        (lambda: js.with_sensitivity(js.Problem(lambda t, x, u, p: pendulum(t, x, u, {"g": p.g, "c": p.c}), problem.cost,
+                                                problem.x0, problem.ts, _PendulumParams(9.81, 0.1)), 1.0,
+                                     wrt=lambda p: p["g"]),
+         TypeError, "`wrt(params)` with the problem's params, a _PendulumParams with fields ['g', 'c']."),
         (lambda: js.with_sensitivity(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,
                                                 problem.params), 1.0, wrt=lambda p: p["c"]).simulate(guess),
          KeyError, "inside `augment_sensitivity`, which called `dynamics` with the nominal state, x of shape (2,)"),

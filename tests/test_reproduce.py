@@ -6,10 +6,13 @@ import pathlib
 import subprocess
 import sys
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxsens as js
 from jaxsens.experiments import paper
+from jaxsens.models import viv
 
 
 @pytest.mark.slow
@@ -71,6 +74,24 @@ def test_claims_compare_the_methods_where_both_stay_bounded():
     assert c["both_bounded"] == 2 and c["sensitivity_lower_at"] == 1 and c["ratio_where_both"] == 0.5
     assert "| shared | high | 3.0000 | 1.0333 | 0.500 | 1/2 | 1 / 0 |" in paper.summary_table(
         paper.claims(results))
+
+
+def test_paper_tools_name_their_misuse(tmp_path):
+    """`paper.gains` refuses an unknown feedback (listing the known ones) and a sensitivity
+    trajectory (naming `paper.nominal`); `paper.load_solutions` of a file of the other grid
+    names the `quick` to pass."""
+    N = 351
+    zeros = lambda n: js.Trajectory(viv.grid(N - 1), jnp.zeros((N, n)), jnp.zeros((N, 3)))
+    with pytest.raises(ValueError, match=r"`feedback` must be one of \['none', 'medium', 'high', 'partial'\]"):
+        paper.gains(zeros(8), "low")
+    with pytest.raises(ValueError, match=r"has 16 states, the vehicle 8: .* `paper.nominal\(solution\)`"):
+        paper.gains(zeros(16), "medium")
+    quick = paper._problems(paper.config(True))
+    paper.save_solutions(tmp_path / "s.eqx", {m: (js.Solution.like(quick[m].ts, quick[m].n, 3, 200), None, None)
+                                               for m in paper.METHODS})
+    with pytest.raises(ValueError, match=r"pass `quick=True` for a `jaxsens reproduce --quick` run's file"):
+        paper.load_solutions(tmp_path / "s.eqx")
+    assert paper.load_solutions(tmp_path / "s.eqx", quick=True)["standard"][0].trajectory.xs.shape == (N, 8)
 
 
 def test_cli_cache_keeps_small_compilations(tmp_path):

@@ -1,5 +1,6 @@
 """The variable-inertia vehicle and the Lagrangian helper."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -181,6 +182,16 @@ def test_dynamics_vmap_over_mu_and_grad_every_field():
     grads = jit(jax.grad(lambda p: jnp.sum(viv.dynamics(0.0, x, u, p) ** 2)))(viv.Params())
     for name in FIELDS:
         assert np.isfinite(getattr(grads, name)) and getattr(grads, name) != 0, name
+
+
+def test_params_of_any_number_type_share_one_compiled_function():
+    """`viv.Params` stores every field in JAX's default float dtype, strongly typed: a Python
+    float, a numpy float, a JAX float64 or float32 scalar and an int for mu trace a jitted
+    function of the parameters once (a weakly typed 0.7 and a strong float64 compiled twice)."""
+    x, u = jnp.full(8, 0.1), jnp.array([5.0, 0.1, 0.3])
+    dynamics = jax.jit(eqx.debug.assert_max_traces(lambda p: viv.dynamics(0.0, x, u, p), max_traces=1))
+    for mu in (0.7, np.float64(0.8), jnp.float64(0.9), jnp.float32(0.5), 1):
+        dynamics(viv.Params(mu=mu))
 
 
 def test_vehicle_sensitivity_to_mu_matches_finite_differences():

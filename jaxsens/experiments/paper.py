@@ -235,22 +235,37 @@ def save_solutions(path, solutions: dict):
 
 def load_solutions(path, quick: bool = False) -> dict:
     """The `Solution`s that `save_solutions` wrote (e.g. `jaxsens reproduce`'s
-    `solutions.eqx`), as `solve` returns them (without timings or the multistart's record)."""
+    `solutions.eqx`), as `solve` returns them (without timings or the multistart's record);
+    `quick=True` for a `jaxsens reproduce --quick` run's."""
     cfg = config(quick)
     problems = _problems(cfg)
     like = tuple(Solution.like(problems[m].ts, problems[m].n, 3, cfg["max_steps"]) for m in METHODS)
-    loaded = eqx.tree_deserialise_leaves(path, like)
+    try:
+        loaded = eqx.tree_deserialise_leaves(path, like)
+    except RuntimeError as e:
+        if "changed shape" not in str(e):  # equinox's words for a leaf of another shape on disk
+            raise
+        raise ValueError(f"{path} holds solutions of another grid than `quick={quick}`'s "
+                         f"({cfg['n_intervals'] + 1} points): pass `quick={not quick}` for a "
+                         f"`jaxsens reproduce{'' if quick else ' --quick'}` run's file.") from e
     return {"problems": problems, **{m: (sol, None, None) for m, sol in zip(METHODS, loaded)}}
 
 
 def nominal(solution) -> Trajectory:
-    """The optimal trajectory on the vehicle's own 8 states (drops dX/dmu)."""
+    """The optimal trajectory of `solution` on the vehicle's own 8 states (drops dX/dmu; for
+    any problem and trajectory, `jaxsens.nominal(problem, trajectory)` does the same)."""
     tr = solution.trajectory
     return Trajectory(tr.ts, tr.xs[:, :8], tr.us)
 
 
 def gains(trajectory: Trajectory, feedback: str):
-    """The evaluation feedback of MODEL.md along `trajectory`: K(t_k), shape (N, 3, 8)."""
+    """The evaluation feedback of MODEL.md along the vehicle's trajectory `trajectory` (its 8
+    states: `nominal(solution)`): K(t_k), shape (N, 3, 8), for `feedback` one of `FEEDBACK`."""
+    if feedback not in FEEDBACK:
+        raise ValueError(f"`feedback` must be one of {list(FEEDBACK)}, got {feedback!r}.")
+    if trajectory.n != 8:
+        raise ValueError(f"`trajectory` has {trajectory.n} states, the vehicle 8: for a sensitivity "
+                         f"solution pass `paper.nominal(solution)` (or `jaxsens.nominal(problem, trajectory)`).")
     scale = FEEDBACK[feedback]
     if scale is None:
         return jnp.zeros((trajectory.ts.shape[0], 3, 8), trajectory.xs.dtype)
@@ -266,7 +281,11 @@ def _tvlqr(trajectory, scale):
 
 @jit
 def sweep(trajectory: Trajectory, K, ratios):
-    """Rollouts at mu = r mu0 for every r (one vmapped call): E(r), E_full(r), diverged(r)."""
+    """Rollouts at mu = r mu0 for every r (one vmapped call) under the gains `K`: the arrays
+    E(r) (position error, m s^(1/2)), E_full(r) (over the full state), diverged(r), and the
+    paths (x, y), shape (len(ratios), N, 2). A diverged rollout's E can still be a number
+    (a path that left by more than `DIVERGED_M` and came back finite): mask it with
+    `diverged`, as `evaluate` does."""
     base = viv.Params()
 
     def one(r):

@@ -26,7 +26,9 @@ from .._sensitivity import with_sensitivity
 
 
 class Params(eqx.Module):
-    """The VIV's physical parameters (MODEL.md's names and defaults); every field is a leaf."""
+    """The VIV's physical parameters (MODEL.md's names and defaults); every field is a leaf,
+    an array of JAX's default float dtype whatever number it is given (a Python float, a numpy
+    or a JAX scalar), so that compiled functions of the parameters serve them all."""
 
     mu: jnp.ndarray
     m_b: jnp.ndarray
@@ -40,9 +42,10 @@ class Params(eqx.Module):
 
     def __init__(self, mu=0.7, m_b=2 * np.sqrt(10), J_b=0.04 * np.sqrt(10), m_m=np.sqrt(10),
                  a=0.15, b=0.10, g=9.81, c_lat=1.0, c_lon=0.1):
-        self.mu, self.m_b, self.J_b, self.m_m = map(jnp.asarray, (mu, m_b, J_b, m_m))
-        self.a, self.b, self.g = map(jnp.asarray, (a, b, g))
-        self.c_lat, self.c_lon = map(jnp.asarray, (c_lat, c_lon))
+        real = lambda v: jnp.asarray(v, jnp.result_type(float))
+        self.mu, self.m_b, self.J_b, self.m_m = map(real, (mu, m_b, J_b, m_m))
+        self.a, self.b, self.g = map(real, (a, b, g))
+        self.c_lat, self.c_lon = map(real, (c_lat, c_lon))
 
 
 def lagrangian(q, qdot, p: Params):
