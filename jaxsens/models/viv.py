@@ -157,7 +157,10 @@ def problem(*, sensitivity: bool = False, params: Params | None = None, n_interv
 
     **Arguments:**
     - `sensitivity`: False for the standard problem; True for the state [X, dX/dmu] with
-      Q_bar = blkdiag(Q, W_S I8), P_bar = blkdiag(P, 0).
+      Q_bar = blkdiag(Q, W_S I8), P_bar = blkdiag(P, 0). For the sensitivity to another
+      parameter, augment the standard problem yourself:
+      `jaxsens.with_sensitivity(viv.problem(), W_S, wrt=lambda p: p.m_m)` (a field of `Params`,
+      selected by attribute).
     - `params`: the nominal `Params` (default MODEL.md's, mu0 = 0.7).
     - `n_intervals`: grid intervals on [0, 10] s (default 700: dt = 1/70 s).
     - `substeps`: RK4 steps per interval.
