@@ -87,8 +87,8 @@ def check_positive_semidefinite(name: str, M):
 
 
 def keys_of(params) -> str:
-    """" with keys [...]" for parameters in a dict (or another mapping), " with fields [...]"
-    for an `equinox.Module`'s, else ""."""
+    """The words ` with keys [...]` for parameters in a dict (or another mapping), ` with fields
+    [...]` for an `equinox.Module`'s, else none: a note's description of the params."""
     if isinstance(params, Mapping):
         return f" with keys {sorted(map(str, params))}"
     if isinstance(params, eqx.Module):
