@@ -126,11 +126,7 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
         raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
                          f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one).")
     if out.shape != jnp.shape(x):
-        n, n_x = out.size, jnp.size(x)
-        hint = ""
-        if out.ndim == jnp.ndim(x) == 1 and n_x > n > 0 and n_x % n == 0:  # plausibly [x, vec(S)]
-            hint = (f" If {state} are a sensitivity-augmented trajectory's [x, vec(S)] "
-                    f"({n_x} = {n} x {n_x // n}), {NOMINAL_PART}.")
+        hint = augmented_hint(state, jnp.size(x), out.size) if out.ndim == jnp.ndim(x) == 1 else ""
         raise ValueError(f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
                          f"derivative, shape {jnp.shape(x)} like {state}.{hint}")
     return out
@@ -138,5 +134,14 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
 
 # What to pass where a sensitivity-augmented trajectory met a nominal function.
 NOMINAL_PART = "pass its nominal part, `jaxsens.nominal(problem, trajectory)`"
+
+
+def augmented_hint(states: str, n_full: int, n: int) -> str:
+    """Where `states` (their description) hold `n_full` numbers and `n` were expected, a
+    multiple of them: the hint that they may be a sensitivity-augmented trajectory's, else ""."""
+    if not (n_full > n > 0 and n_full % n == 0):
+        return ""
+    return (f" If {states} are a sensitivity-augmented trajectory's [x, vec(S)] "
+            f"({n_full} = {n} x {n_full // n}), {NOMINAL_PART}.")
 # `check_dynamics`'s `state` where x comes from a trajectory (`rollout`, `tvlqr`).
 TRAJECTORY_STATES = "the trajectory's states"

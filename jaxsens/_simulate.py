@@ -14,7 +14,7 @@ import numpy as np
 
 from ._integrate import RK4, check_solver
 from ._jit import jit
-from ._misc import NOMINAL_PART, TRAJECTORY_STATES, check_dynamics, floating, is_concrete
+from ._misc import TRAJECTORY_STATES, augmented_hint, check_dynamics, floating, is_concrete
 from ._projection import closed_loop
 from ._trajectory import Trajectory, same_grid
 
@@ -50,9 +50,7 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
     if gains is None:
         gains = jnp.zeros((N, m, n), trajectory.xs.dtype)
     if jnp.shape(gains) != (N, m, n):
-        k = jnp.shape(gains)[-1] if jnp.ndim(gains) == 3 else 0
-        hint = (f" If the trajectory is a sensitivity-augmented one, [x, vec(S)] ({n} = {k} x {n // k}), "
-                f"{NOMINAL_PART}." if 0 < k < n and n % k == 0 else "")
+        hint = augmented_hint(TRAJECTORY_STATES, n, jnp.shape(gains)[-1]) if jnp.ndim(gains) == 3 else ""
         raise ValueError(f"`gains` must have shape (N, m, n) = {(N, m, n)}, got {jnp.shape(gains)}.{hint}")
     if state_mask is not None:
         if jnp.shape(state_mask) != (n,):
