@@ -76,6 +76,10 @@ def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
 
     **Raises:** `ValueError` for an index out of range, states of different sizes, or (where
     the grids are concrete) different grids.
+
+    Where E = 0 (the trajectory is the reference), its derivatives are taken as 0, the
+    subgradient of the norm there: those of E^2, which is smooth, are then right, instead of
+    the nan of sqrt's infinite slope times 0.
     """
     n = reference.n
     if trajectory.n != n:
@@ -90,5 +94,6 @@ def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
                     or np.any((index < -n) | (index >= n))):
                 raise ValueError(f"`states` must be indices of the {n} states, got {states!r}.")
         err = err[..., jnp.atleast_1d(jnp.asarray(states))]
-    sq = jnp.sum(err**2, axis=-1)
-    return jnp.sqrt(jnp.trapezoid(sq, trajectory.ts, axis=-1))
+    squared = jnp.trapezoid(jnp.sum(err**2, axis=-1), trajectory.ts, axis=-1)
+    positive = squared > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)

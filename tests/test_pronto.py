@@ -332,6 +332,17 @@ def test_bad_values_raise_named_errors(problem):
                                js.l2_error(sim, problem.simulate(guess), states=0), rtol=1e-14)
 
 
+def test_l2_error_squared_has_the_trapezoid_gradient_even_at_zero(problem):
+    """E^2 is smooth: its gradient is 0 where E = 0 (not sqrt's infinite slope times 0, nan)."""
+    sim, other = problem.simulate(jnp.ones((201, 1))), problem.simulate(jnp.zeros((201, 1)))
+    squared = lambda xs, ref: js.l2_error(js.Trajectory(ref.ts, xs, ref.us), ref) ** 2
+    np.testing.assert_array_equal(jax.grad(squared)(sim.xs, sim), np.zeros_like(sim.xs))
+    dt = np.diff(problem.ts)
+    weights = (np.append(dt, 0.0) + np.insert(dt, 0, 0.0)) / 2  # the trapezoidal rule's
+    np.testing.assert_allclose(jax.grad(squared)(sim.xs, other), 2 * weights[:, None] * (sim.xs - other.xs),
+                               rtol=1e-12, atol=1e-15)
+
+
 class _PendulumParams(eqx.Module):
     g: jax.Array
     c: jax.Array
