@@ -29,12 +29,14 @@ raises) and its derivatives nan.
 """
 
 import abc
+import warnings
 from typing import Callable
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
+import numpy as np
 
 from ._cost import AbstractCost
 from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, stacked
@@ -61,6 +63,8 @@ class ImplicitAdjoint(AbstractAdjoint):
     dxi*/dtheta dtheta is the solution of an LQ problem weighted by the Lagrangian's Hessian
     (Newton's `hessian="exact"` model), so `jax.grad`, `jax.jacfwd` and `jax.vjp` cost one LQ
     solve per direction, whatever the number of iterations; the guess gets no derivative.
+    Second derivatives (`jax.hessian`, `jax.jacrev(jax.grad(f))`) differentiate that tangent
+    again, with the optimum moving by the same rule.
 
     It is the derivative of the minimum where the solve stopped: accurate to the solve's
     tolerance if it converged (tighten `tol` where derivatives must be accurate), meaningless
@@ -82,10 +86,30 @@ class UnrolledAdjoint(AbstractAdjoint):
     """Differentiate through every iteration of the solver, forward or reverse mode (the loops
     become `equinox.internal.while_loop(kind="bounded")`, so reverse mode stores every
     iteration: memory and compile time grow with `max_steps`). The derivative of what the
-    iterations computed, converged or not: useful to study the solver itself."""
+    iterations computed, converged or not: useful to study the solver itself.
+
+    It is the optimum's derivative only where the iterations converge to it from away. A solve
+    warm-started at an optimum takes no step, and its derivatives are then those of the
+    guess's projection, the guess's controls held: the cost's is still the optimal cost's (the
+    cost is stationary there), but the trajectory's and the controls' are not the optimum's.
+    Such a solve warns at run time. `ImplicitAdjoint` (the default) gives the optimum's
+    derivatives from any start."""
 
     def apply(self, solve, problem, guess):
-        return solve(problem, guess, "bounded")
+        final = solve(problem, guess, "bounded")
+        converged_at_guess = final.done & (final.result == RESULTS.successful) & (final.stats.iterations == 0)
+        jax.debug.callback(_warn_if_no_step, converged_at_guess)
+        return final
+
+
+def _warn_if_no_step(converged_at_guess):
+    if np.any(converged_at_guess):
+        # (at run time, from JAX's callback thread: no user frame to attribute it to)
+        warnings.warn("`pronto(adjoint=UnrolledAdjoint())` converged at its guess without a step, so its "
+                      "derivatives are those of the guess's projection, its controls held: the cost's is the "
+                      "optimal cost's (the cost is stationary there), but the trajectory's and the controls' "
+                      "are not the optimum's. Use `adjoint=ImplicitAdjoint()` (the default), or start the "
+                      "unrolled solve away from the optimum.", stacklevel=1)
 
 
 class _ConvertedCost(AbstractCost):
@@ -147,7 +171,9 @@ def _implicit(problem, guess, *, solve):
 def _implicit_jvp(primals, tangents, *, solve):
     problem, guess = primals
     t_problem, _ = tangents
-    final = solve(problem, guess)
+    # the primal through `_implicit` again, not `solve`: differentiated once more (a second
+    # derivative), the optimum moves by this rule, not through the iterations' while loop
+    final = _implicit(problem, guess, solve=solve)
     xs, us, cost, ok = optimum_tangent(problem, final.trajectory, t_problem)
     # Where the tangent LQ problem has no solution, say so in the result (so that `throw`
     # raises) instead of returning nan derivatives of a "successful" solve.

@@ -1,5 +1,7 @@
 """pronto as a differentiable module: implicit and unrolled derivatives, batched solves."""
 
+import warnings
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -96,6 +98,46 @@ def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_fi
     assert np.sum(np.asarray(cost(g)[1]) > 1) >= 2
     fd = (cost(g + h)[0] - cost(g - h)[0]) / (2 * h)
     np.testing.assert_allclose(jax.grad(lambda g: cost(g)[0])(g), fd, rtol=1e-6)
+
+
+def test_second_derivatives_of_the_optimal_cost_equal_differences_of_its_gradient():
+    """d^2 J*/d theta^2 in (g, c), reverse over reverse (`jacrev(grad)`: the rule's primal is
+    the custom JVP again, so the optimum moves by it, not through the while loop) and forward
+    over reverse (`jax.hessian`), equal central differences of `jax.grad` of re-solves."""
+    base = pendulum_problem(101)
+    guess = js.pronto(base, jnp.zeros((101, 1)), order=2, tol=1e-20, max_steps=40, throw=False).trajectory
+
+    def optimal_cost(theta):
+        prob = eqx.tree_at(lambda p: (p.params["g"], p.params["c"]), base, (theta[0], theta[1]))
+        return js.pronto(prob, guess, order=2, tol=1e-20, max_steps=40, throw=False).cost
+
+    theta, h = jnp.array([9.81, 0.1]), 1e-4
+    gradient = jax.jit(jax.grad(optimal_cost))
+    fd = np.stack([(gradient(theta + h * e) - gradient(theta - h * e)) / (2 * h) for e in np.eye(2)])
+    for second in (jax.jacrev(jax.grad(optimal_cost)), jax.hessian(optimal_cost)):
+        np.testing.assert_allclose(jax.jit(second)(theta), fd, rtol=1e-8)
+
+
+def test_unrolled_adjoint_warns_where_it_starts_at_the_optimum():
+    """Warm-started at the optimum, the unrolled solve takes no step: its derivatives are the
+    projection's, the controls held. The cost's is the optimal cost's (the cost is stationary
+    there); the controls' is not, and the solve warns. From away it converges, silently."""
+    base = pendulum_problem(101)
+    weights = jnp.linspace(0.0, 1.0, 101)
+
+    def outputs(g, guess):
+        prob = eqx.tree_at(lambda p: p.params["g"], base, g)
+        sol = js.pronto(prob, guess, order=2, adjoint=js.UnrolledAdjoint(), throw=False)
+        return jnp.stack([sol.cost, weights @ sol.trajectory.us[:, 0]]), sol.trajectory
+
+    derivatives = jax.jit(jax.jacrev(outputs, has_aux=True))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        from_away, optimum = derivatives(9.81, base.simulate(jnp.zeros((101, 1))))
+    with pytest.warns(UserWarning, match="converged at its guess without a step"):
+        at_optimum = jax.block_until_ready(derivatives(9.81, optimum)[0])
+    np.testing.assert_allclose(at_optimum[0], from_away[0], rtol=1e-5)
+    assert abs(at_optimum[1] - from_away[1]) > 0.5 * abs(from_away[1])
 
 
 def test_the_regulator_weights_move_the_gains_not_the_optimum():
