@@ -40,6 +40,9 @@
    weights, one LQ (Riccati) solve, the nine damped candidates in one vmapped solve (run where
    Newton's model is indefinite), and one projection (once per line-search trial); with XLA's
    flops per grid interval of the Hessian weights.
+8. Building a gradient through a solve: `jax.jit(jax.grad(...))` of the standard problem's
+   optimal cost in mu (exact Newton from zero controls, implicit adjoint, 351 points):
+   tracing and lowering, lines of StableHLO, XLA's compile, the median of 3 runs.
 """
 
 import statistics
@@ -304,8 +307,30 @@ def iteration_pieces(n_intervals=700, repeats=7):
               f"(XLA's count)", flush=True)
 
 
+def gradient_build(n_intervals=350, repeats=3):
+    """d J*/d mu through the standard problem's Newton solve (implicit adjoint, from zero
+    controls): tracing and lowering, program size, XLA compile, median run."""
+    problem = viv.problem(n_intervals=n_intervals)
+    guess = jnp.zeros((problem.ts.shape[0], 3))
+
+    def optimal_cost(mu):
+        return jaxsens.pronto(eqx.tree_at(lambda p: p.params.mu, problem, mu), guess, order=2, throw=False).cost
+
+    t0 = time.perf_counter()
+    lowered = jax.jit(jax.grad(optimal_cost), compiler_options=jaxsens.compiler_options()).lower(0.7)
+    lower_s = time.perf_counter() - t0
+    lines = len(lowered.as_text().splitlines())
+    t0 = time.perf_counter()
+    compiled = lowered.compile()
+    compile_s = time.perf_counter() - t0
+    run_s, gradient = _median_time(compiled, 0.7, repeats=repeats), compiled(0.7)
+    print(f"gradient of the Newton solve's optimal cost in mu, {n_intervals + 1} points: trace and lower "
+          f"{lower_s:.1f} s, {lines} lines of StableHLO, XLA compile {compile_s:.1f} s, run {run_s:.2f} s "
+          f"(dJ*/dmu = {float(gradient):.10g})", flush=True)
+
+
 STEPS = {"1": dynamics_cost, "2": hessian_compile, "3": trace_and_compile, "4": graph_sizes,
-         "5": sweep_options, "6": scalarized_solves, "7": iteration_pieces}
+         "5": sweep_options, "6": scalarized_solves, "7": iteration_pieces, "8": gradient_build}
 
 if __name__ == "__main__":
     chosen = sys.argv[1:] or list(STEPS)

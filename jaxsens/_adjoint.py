@@ -174,7 +174,7 @@ def _implicit_jvp(primals, tangents, *, solve):
     # the primal through `_implicit` again, not `solve`: differentiated once more (a second
     # derivative), the optimum moves by this rule, not through the iterations' while loop
     final = _implicit(problem, guess, solve=solve)
-    xs, us, cost, ok = optimum_tangent(problem, final.trajectory, t_problem)
+    xs, us, cost, ok = optimum_tangent(problem, final.trajectory, t_problem, final.newton, final.gains)
     # Where the tangent LQ problem has no solution, say so in the result (so that `throw`
     # raises) instead of returning nan derivatives of a "successful" solve.
     failed = (final.result == RESULTS.successful) & ~ok
@@ -207,15 +207,26 @@ def _zeros_for_none(primals, tangents):
     return jtu.tree_map(lambda x, t: jnp.zeros_like(x) if t is None else t, primals, tangents)
 
 
-def optimum_tangent(problem, trajectory: Trajectory, t_problem):
+def optimum_tangent(problem, trajectory: Trajectory, t_problem, newton=None, gains=None):
     """The tangent (dxs, dus, dcost) of the optimal `trajectory` along the tangent `t_problem`
     of the problem's floating-point arrays (None for a zero tangent), by the LQ problem of the
     module docstring, and whether that problem's Riccati recursion succeeded (where it did
-    not, the tangent is nan)."""
+    not, the tangent is nan).
+
+    `newton`: the solver's last linearization and Newton weights along `trajectory` with its
+    regulator `gains` (`_pronto._Newton`), where it carries them; else they are computed here,
+    with the costate of the open loop. At the optimum the two costates agree (the closed loop's
+    differs by K' (r_k + B_k' lambda_{k+1}), zero there)."""
     dyn, static = eqx.partition(problem, eqx.is_inexact_array)
     t_dyn = _zeros_for_none(dyn, t_problem)
     n = trajectory.n
-    lin = linearize(problem, trajectory)
+    if newton is None:
+        lin = linearize(problem, trajectory)
+        W, WP = lagrangian_weights(problem, trajectory, costate(lin)[1:], "exact")
+    else:  # differentiated again (a second derivative) as if computed here
+        args = (problem, trajectory.xs, trajectory.us)
+        lin = carried(newton.lin, *args, fn=_linearization_along)
+        W, WP = carried((newton.W, newton.WP), *args, gains, fn=_newton_weights_along)
     lam = costate(lin)[1:]
     k = jnp.arange(trajectory.ts.shape[0] - 1)
     xu = stacked(trajectory)
@@ -228,7 +239,6 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem):
         return grad, jax.grad(pb.cost.terminal)(trajectory.xs[-1]), x_next, pb.x0
 
     _, (w, w_P, e, z0) = jax.jvp(conditions, (dyn,), (t_dyn,))
-    W, WP = lagrangian_weights(problem, trajectory, lam, "exact")
     tangent = lq_solve(lin.A, lin.B, W, WP, w[:, :n], w[:, n:], w_P, e, z0)
     z, v = tangent.z, jnp.concatenate([tangent.v, tangent.v[-1:]])
 
@@ -237,3 +247,14 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem):
 
     _, dcost = jax.jvp(cost, (dyn, trajectory.xs, trajectory.us), (t_dyn, z, v))
     return z, v, dcost, tangent.ok
+
+
+def _linearization_along(problem, xs, us):
+    return linearize(problem, Trajectory(problem.ts, xs, us))
+
+
+def _newton_weights_along(problem, xs, us, gains):
+    """Newton's weights as the solver computes them (`_pronto._lagrangian_model`)."""
+    trajectory = Trajectory(problem.ts, xs, us)
+    lin = linearize(problem, trajectory)
+    return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], "exact")

@@ -118,6 +118,20 @@ class _State(eqx.Module):
     fallback: jax.Array
     # the second-order weights carried between iterations, if any
     model: "_ReusedHessian | _BFGSBlocks | None"
+    # for the implicit derivative, where the loop computes them at every pass (`_Newton`)
+    newton: "_Newton | None"
+
+
+class _Newton(eqx.Module):
+    """The last pass's linearization and Newton weights (the Lagrangian's Hessian with the
+    projection's costate, undamped), along the state's trajectory unless that pass took a
+    step (at `max_steps`): carried out of the loop for the implicit derivative
+    (`_adjoint.optimum_tangent`), which would otherwise compute them again, the largest part
+    of a differentiated Newton solve's program."""
+
+    lin: Linearization
+    W: jax.Array
+    WP: jax.Array
 
 
 class _ReusedHessian(eqx.Module):
@@ -289,8 +303,17 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         model = _ReusedHessian(empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
     else:
         model = None
+    # exact Newton's weights at every pass (none reused, no first-order passes), differentiated
+    # implicitly: the loop carries them out with its linearization
+    carry_newton = (loop_kind == "lax" and order == 2 and hessian == "exact" and hessian_every == 1
+                    and first_order_steps == 0)
+    no_weights = (empty(N - 1, n + m, n + m), empty(n, n)) if carry_newton else None
+    newton = None
+    if carry_newton:
+        newton = _Newton(Linearization(A=empty(N - 1, n, n), B=empty(N - 1, n, m), q=empty(N - 1, n),
+                                       r=empty(N - 1, m), p=empty(n)), *no_weights)
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
-                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, jnp.array(False), model)
+                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, jnp.array(False), model, newton)
 
     def projected(s: _State):
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
@@ -379,9 +402,17 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
             weights, model = reused_weights(s, lin, gains, first_pass)
         else:
             weights, model = None, s.model
-        desc, tau, first = jax.lax.cond(
-            first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype), jnp.array(False)),
-            lambda: direction(s, lin, gains, weights))
+
+        def step_direction():
+            if carry_newton:
+                newton_weights = _lagrangian_model(problem, s.trajectory, lin, gains, hessian)
+                return (*direction(s, lin, gains, newton_weights), newton_weights)
+            return (*direction(s, lin, gains, weights), None)
+
+        desc, tau, first, newton_weights = jax.lax.cond(
+            first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype), jnp.array(False), no_weights),
+            step_direction)
+        newton = _Newton(lin, *newton_weights) if carry_newton else None
         if bfgs:  # the blocks restart where the first-order step replaced theirs
             model = eqx.tree_at(lambda b: b.W, model, jnp.where(first, W1, model.W))
         dh = _dh_zeta(lin, desc)
@@ -426,7 +457,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                      "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                      i=i, c=cost, d=dh, g=stats.step[i], o=tau)],
             )
-        return _State(trajectory, gains, cost, step, result, ~take & ~retry, stats, fallback, model)
+        return _State(trajectory, gains, cost, step, result, ~take & ~retry, stats, fallback, model, newton)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))

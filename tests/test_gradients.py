@@ -160,23 +160,28 @@ def test_the_regulator_weights_move_the_gains_not_the_optimum():
     np.testing.assert_allclose(d_gains, fd[1], rtol=1e-5)
 
 
-def test_a_differentiated_solve_traces_its_iterations_once(monkeypatch):
+def test_a_differentiated_solve_traces_its_iterations_and_its_hessian_once(monkeypatch):
     """Under `jax.grad` (implicit adjoint) the solve's iterations, its longest trace, are
-    traced once: the primal and the JVP rule evaluate the one traced program."""
-    from jaxsens import _pronto
+    traced once: the primal and the JVP rule evaluate the one traced program. And exact
+    Newton's Hessian once, in the iterations: the JVP rule takes the last pass's (at order 1
+    the rule computes it)."""
+    from jaxsens import _adjoint, _pronto
 
     traced = []
 
-    def iterate(*args, **kwargs):
-        traced.append(1)
-        return _iterate(*args, **kwargs)
+    def counted(name, fn):
+        def counting(*args, **kwargs):
+            traced.append(name)
+            return fn(*args, **kwargs)
+        return counting
 
-    _iterate = _pronto._iterate
-    monkeypatch.setattr(_pronto, "_iterate", iterate)
+    monkeypatch.setattr(_pronto, "_iterate", counted("iterations", _pronto._iterate))
+    for module in (_pronto, _adjoint):
+        monkeypatch.setattr(module, "lagrangian_weights", counted("hessian", module.lagrangian_weights))
     prob = pendulum_problem(51)
-    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1))).cost
+    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1)), order=2).cost
     jax.jit(jax.grad(solve)).trace(9.81)
-    assert len(traced) == 1
+    assert traced.count("iterations") == 1 and traced.count("hessian") == 1
 
 
 def test_vmap_over_problems_equals_loop_with_one_trace():
