@@ -124,10 +124,11 @@ class _State(eqx.Module):
 
 class _Newton(eqx.Module):
     """The last pass's linearization and Newton weights (the Lagrangian's Hessian with the
-    projection's costate, undamped), along the state's trajectory unless that pass took a
-    step (at `max_steps`): carried out of the loop for the implicit derivative
+    projection's costate, undamped), carried out of the loop for the implicit derivative
     (`_adjoint.optimum_tangent`), which would otherwise compute them again, the largest part
-    of a differentiated Newton solve's program."""
+    of a differentiated Newton solve's program. They are along the final trajectory unless
+    the solve stopped at `max_steps`, where they are the iterate's before (and with
+    `max_steps=0` zeros, so that the derivative is nan): a derivative meaningless anyway."""
 
     lin: Linearization
     W: jax.Array
