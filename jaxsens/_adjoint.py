@@ -39,7 +39,7 @@ import jax.tree_util as jtu
 import numpy as np
 
 from ._cost import AbstractCost
-from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, stacked
+from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, newton_model, stacked
 from ._riccati import lq_solve
 from ._solution import RESULTS
 from ._trajectory import Trajectory
@@ -254,7 +254,5 @@ def _linearization_along(problem, xs, us):
 
 
 def _newton_weights_along(problem, xs, us, gains):
-    """Newton's weights as the solver computes them (`_pronto._lagrangian_model`)."""
     trajectory = Trajectory(problem.ts, xs, us)
-    lin = linearize(problem, trajectory)
-    return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], "exact")
+    return newton_model(problem, trajectory, linearize(problem, trajectory), gains, "exact")

@@ -30,8 +30,8 @@ import numpy as np
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._continuous_descent import continuous_descent
 from ._jit import jit
-from ._linearize import (Linearization, costate, lagrangian_gradients, lagrangian_weights, linearize,
-                         metric_weights, stacked)
+from ._linearize import (Linearization, costate, lagrangian_gradients, linearize, metric_weights, newton_model,
+                         stacked)
 from ._misc import check_positive_definite, check_positive_semidefinite, check_square, is_concrete, warn
 from ._problem import Problem
 from ._projection import projection
@@ -180,9 +180,9 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
              descent="discrete", newton_weights=None, first_order=False):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
     model's weights (W_k, W_P) at that tau. `newton_weights`: the second-order weights to use
-    at `order=2` where the loop carries them (reused Newton weights, or BFGS's); default: the
-    Lagrangian's Hessian along `trajectory` (`lagrangian_weights`). `first_order`: at
-    `order=2`, where it holds (a boolean array), tau = 0.
+    at `order=2` where the loop computes or carries them (exact Newton's, to carry them out;
+    reused ones; BFGS's); default: the Lagrangian's Hessian along `trajectory`
+    (`newton_model`). `first_order`: at `order=2`, where it holds (a boolean array), tau = 0.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
     tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
@@ -203,7 +203,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
         else:
             desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
         return desc, jnp.zeros((), W1.dtype), (W1, WP1)
-    W2, WP2 = _lagrangian_model(problem, trajectory, lin, gains, hessian) if newton_weights is None else newton_weights
+    W2, WP2 = newton_model(problem, trajectory, lin, gains, hessian) if newton_weights is None else newton_weights
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
     def model(tau):
@@ -232,11 +232,6 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
 
     desc, i = jax.lax.cond(eqxi.unvmap_all(newton_good), lambda: (newton, jnp.array(0)), damped)
     return desc, taus[i], model(taus[i])
-
-
-def _lagrangian_model(problem, trajectory, lin, gains, hessian):
-    """Newton's weights (W_k, W_P): the Lagrangian's Hessian with the projection's costate."""
-    return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
 
 
 def _dh_zeta(lin, desc):
@@ -372,7 +367,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         newton_step = ~first_pass & (s.step >= first_order_steps)
         fresh = newton_step & (age >= hessian_every)
         new = jax.lax.cond(eqxi.unvmap_any(fresh),
-                           lambda: _lagrangian_model(problem, s.trajectory, lin, gains, hessian),
+                           lambda: newton_model(problem, s.trajectory, lin, gains, hessian),
                            lambda: (W, WP))
         W, WP = (jnp.where(fresh, a, b) for a, b in zip(new, (W, WP)))
         age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
@@ -406,7 +401,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
 
         def step_direction():
             if carry_newton:
-                newton_weights = _lagrangian_model(problem, s.trajectory, lin, gains, hessian)
+                newton_weights = newton_model(problem, s.trajectory, lin, gains, hessian)
                 return (*direction(s, lin, gains, newton_weights), newton_weights)
             return (*direction(s, lin, gains, weights), None)
 

@@ -165,7 +165,7 @@ def test_a_differentiated_solve_traces_its_iterations_and_its_hessian_once(monke
     traced once: the primal and the JVP rule evaluate the one traced program. And exact
     Newton's Hessian once, in the iterations: the JVP rule takes the last pass's (at order 1
     the rule computes it)."""
-    from jaxsens import _adjoint, _pronto
+    from jaxsens import _adjoint, _linearize, _pronto
 
     traced = []
 
@@ -176,7 +176,7 @@ def test_a_differentiated_solve_traces_its_iterations_and_its_hessian_once(monke
         return counting
 
     monkeypatch.setattr(_pronto, "_iterate", counted("iterations", _pronto._iterate))
-    for module in (_pronto, _adjoint):
+    for module in (_linearize, _adjoint):  # the solver's (by `newton_model`), the rule's own
         monkeypatch.setattr(module, "lagrangian_weights", counted("hessian", module.lagrangian_weights))
     prob = pendulum_problem(51)
     solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1)), order=2).cost
