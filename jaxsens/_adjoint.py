@@ -29,17 +29,15 @@ raises) and its derivatives nan.
 """
 
 import abc
-import warnings
 from typing import Callable
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
-import numpy as np
 
 from ._cost import AbstractCost
-from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, newton_model, stacked
+from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, stacked
 from ._riccati import lq_solve
 from ._solution import RESULTS
 from ._trajectory import Trajectory
@@ -92,24 +90,11 @@ class UnrolledAdjoint(AbstractAdjoint):
     warm-started at an optimum takes no step, and its derivatives are then those of the
     guess's projection, the guess's controls held: the cost's is still the optimal cost's (the
     cost is stationary there), but the trajectory's and the controls' are not the optimum's.
-    Such a solve warns at run time. `ImplicitAdjoint` (the default) gives the optimum's
-    derivatives from any start."""
+    (It does not warn: a host callback would keep the solve out of JAX's persistent cache.)
+    `ImplicitAdjoint` (the default) gives the optimum's derivatives from any start."""
 
     def apply(self, solve, problem, guess):
-        final = solve(problem, guess, "bounded")
-        converged_at_guess = final.done & (final.result == RESULTS.successful) & (final.stats.iterations == 0)
-        jax.debug.callback(_warn_if_no_step, converged_at_guess)
-        return final
-
-
-def _warn_if_no_step(converged_at_guess):
-    if np.any(converged_at_guess):
-        # (at run time, from JAX's callback thread: no user frame to attribute it to)
-        warnings.warn("`pronto(adjoint=UnrolledAdjoint())` converged at its guess without a step, so its "
-                      "derivatives are those of the guess's projection, its controls held: the cost's is the "
-                      "optimal cost's (the cost is stationary there), but the trajectory's and the controls' "
-                      "are not the optimum's. Use `adjoint=ImplicitAdjoint()` (the default), or start the "
-                      "unrolled solve away from the optimum.", stacklevel=1)
+        return solve(problem, guess, "bounded")
 
 
 class _ConvertedCost(AbstractCost):
@@ -174,7 +159,7 @@ def _implicit_jvp(primals, tangents, *, solve):
     # the primal through `_implicit` again, not `solve`: differentiated once more (a second
     # derivative), the optimum moves by this rule, not through the iterations' while loop
     final = _implicit(problem, guess, solve=solve)
-    xs, us, cost, ok = optimum_tangent(problem, final.trajectory, t_problem, final.newton, final.gains)
+    xs, us, cost, ok = optimum_tangent(problem, final.trajectory, t_problem)
     # Where the tangent LQ problem has no solution, say so in the result (so that `throw`
     # raises) instead of returning nan derivatives of a "successful" solve.
     failed = (final.result == RESULTS.successful) & ~ok
@@ -207,26 +192,15 @@ def _zeros_for_none(primals, tangents):
     return jtu.tree_map(lambda x, t: jnp.zeros_like(x) if t is None else t, primals, tangents)
 
 
-def optimum_tangent(problem, trajectory: Trajectory, t_problem, newton=None, gains=None):
+def optimum_tangent(problem, trajectory: Trajectory, t_problem):
     """The tangent (dxs, dus, dcost) of the optimal `trajectory` along the tangent `t_problem`
     of the problem's floating-point arrays (None for a zero tangent), by the LQ problem of the
     module docstring, and whether that problem's Riccati recursion succeeded (where it did
-    not, the tangent is nan).
-
-    `newton`: the solver's last linearization and Newton weights along `trajectory` with its
-    regulator `gains` (`_pronto._Newton`), where it carries them; else they are computed here,
-    with the costate of the open loop. At the optimum the two costates agree (the closed loop's
-    differs by K' (r_k + B_k' lambda_{k+1}), zero there)."""
+    not, the tangent is nan)."""
     dyn, static = eqx.partition(problem, eqx.is_inexact_array)
     t_dyn = _zeros_for_none(dyn, t_problem)
     n = trajectory.n
-    if newton is None:
-        lin = linearize(problem, trajectory)
-        W, WP = lagrangian_weights(problem, trajectory, costate(lin)[1:], "exact")
-    else:  # differentiated again (a second derivative) as if computed here
-        args = (problem, trajectory.xs, trajectory.us)
-        lin = carried(newton.lin, *args, fn=_linearization_along)
-        W, WP = carried((newton.W, newton.WP), *args, gains, fn=_newton_weights_along)
+    lin = linearize(problem, trajectory)
     lam = costate(lin)[1:]
     k = jnp.arange(trajectory.ts.shape[0] - 1)
     xu = stacked(trajectory)
@@ -234,11 +208,13 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem, newton=None, gai
     def conditions(dyn):
         pb = eqx.combine(dyn, static)
         lagrangian = discrete_lagrangian(pb, n)
-        grad, x_next = jax.vmap(jax.grad(lagrangian, argnums=1, has_aux=True))(
-            k, xu, jax.lax.stop_gradient(lam))
+        # (lam, the optimum's costate, moves with the problem too: differentiated again, a
+        # second derivative in a dynamics parameter holds lam's tangent times d2 Phi/dxu dtheta)
+        grad, x_next = jax.vmap(jax.grad(lagrangian, argnums=1, has_aux=True))(k, xu, lam)
         return grad, jax.grad(pb.cost.terminal)(trajectory.xs[-1]), x_next, pb.x0
 
     _, (w, w_P, e, z0) = jax.jvp(conditions, (dyn,), (t_dyn,))
+    W, WP = lagrangian_weights(problem, trajectory, lam, "exact")
     tangent = lq_solve(lin.A, lin.B, W, WP, w[:, :n], w[:, n:], w_P, e, z0)
     z, v = tangent.z, jnp.concatenate([tangent.v, tangent.v[-1:]])
 
@@ -247,12 +223,3 @@ def optimum_tangent(problem, trajectory: Trajectory, t_problem, newton=None, gai
 
     _, dcost = jax.jvp(cost, (dyn, trajectory.xs, trajectory.us), (t_dyn, z, v))
     return z, v, dcost, tangent.ok
-
-
-def _linearization_along(problem, xs, us):
-    return linearize(problem, Trajectory(problem.ts, xs, us))
-
-
-def _newton_weights_along(problem, xs, us, gains):
-    trajectory = Trajectory(problem.ts, xs, us)
-    return newton_model(problem, trajectory, linearize(problem, trajectory), gains, "exact")

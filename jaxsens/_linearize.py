@@ -232,13 +232,6 @@ def lagrangian_weights(problem: Problem, trajectory: Trajectory, lam, hessian: s
     raise ValueError(f"`hessian` must be 'sampled' or 'exact', got {hessian!r}.")
 
 
-def newton_model(problem: Problem, trajectory: Trajectory, lin: Linearization, gains, hessian: str):
-    """Newton's weights (W_k, W_P) along `trajectory` (linearized as `lin`): the Lagrangian's
-    Hessian (`lagrangian_weights`) with the costate of the projection's closed loop under the
-    regulator `gains`."""
-    return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
-
-
 def lagrangian_gradients(lin: Linearization, lam) -> Float[Array, "K n+m"]:
     """d/d(x_k, u_k) [c_k + lambda_{k+1}' Phi_k] = (q_k + A_k' lambda_{k+1}, r_k + B_k' lambda_{k+1})
     from the linearization `lin` and the costate lambda_1 .. lambda_{N-1} `lam`: the gradients

@@ -30,8 +30,8 @@ import numpy as np
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._continuous_descent import continuous_descent
 from ._jit import jit
-from ._linearize import (Linearization, costate, lagrangian_gradients, linearize, metric_weights, newton_model,
-                         stacked)
+from ._linearize import (Linearization, costate, lagrangian_gradients, lagrangian_weights, linearize,
+                         metric_weights, stacked)
 from ._misc import check_positive_definite, check_positive_semidefinite, check_square, is_concrete, warn
 from ._problem import Problem
 from ._projection import projection
@@ -118,21 +118,6 @@ class _State(eqx.Module):
     fallback: jax.Array
     # the second-order weights carried between iterations, if any
     model: "_ReusedHessian | _BFGSBlocks | None"
-    # for the implicit derivative, where the loop computes them at every pass (`_Newton`)
-    newton: "_Newton | None"
-
-
-class _Newton(eqx.Module):
-    """The last pass's linearization and Newton weights (the Lagrangian's Hessian with the
-    projection's costate, undamped), carried out of the loop for the implicit derivative
-    (`_adjoint.optimum_tangent`), which would otherwise compute them again, the largest part
-    of a differentiated Newton solve's program. They are along the final trajectory unless
-    the solve stopped at `max_steps`, where they are the iterate's before (and with
-    `max_steps=0` zeros, so that the derivative is nan): a derivative meaningless anyway."""
-
-    lin: Linearization
-    W: jax.Array
-    WP: jax.Array
 
 
 class _ReusedHessian(eqx.Module):
@@ -180,9 +165,9 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
              descent="discrete", newton_weights=None, first_order=False):
     """The descent direction (an LQSolution), the curvature fraction tau it used, and the
     model's weights (W_k, W_P) at that tau. `newton_weights`: the second-order weights to use
-    at `order=2` where the loop computes or carries them (exact Newton's, to carry them out;
-    reused ones; BFGS's); default: the Lagrangian's Hessian along `trajectory`
-    (`newton_model`). `first_order`: at `order=2`, where it holds (a boolean array), tau = 0.
+    at `order=2` where the loop carries them (reused Newton weights, or BFGS's); default: the
+    Lagrangian's Hessian along `trajectory` (`lagrangian_weights`). `first_order`: at
+    `order=2`, where it holds (a boolean array), tau = 0.
 
     At `order=2` the model's weights are W_first + tau (W_Newton - W_first), with the largest
     tau of `NEWTON_DAMPING` whose Riccati recursion is positive definite and gives a descent
@@ -203,7 +188,7 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
         else:
             desc = lq_solve(lin.A, lin.B, W1, WP1, lin.q, lin.r, lin.p)
         return desc, jnp.zeros((), W1.dtype), (W1, WP1)
-    W2, WP2 = newton_model(problem, trajectory, lin, gains, hessian) if newton_weights is None else newton_weights
+    W2, WP2 = _lagrangian_model(problem, trajectory, lin, gains, hessian) if newton_weights is None else newton_weights
     taus = jnp.asarray(NEWTON_DAMPING, W1.dtype)
 
     def model(tau):
@@ -232,6 +217,11 @@ def _descent(problem, trajectory, lin, order, metric, hessian, gains, loop_kind=
 
     desc, i = jax.lax.cond(eqxi.unvmap_all(newton_good), lambda: (newton, jnp.array(0)), damped)
     return desc, taus[i], model(taus[i])
+
+
+def _lagrangian_model(problem, trajectory, lin, gains, hessian):
+    """Newton's weights (W_k, W_P): the Lagrangian's Hessian with the projection's costate."""
+    return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], hessian)
 
 
 def _dh_zeta(lin, desc):
@@ -299,17 +289,8 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         model = _ReusedHessian(empty(N - 1, n + m, n + m), empty(n, n), jnp.array(hessian_every))
     else:
         model = None
-    # exact Newton's weights at every pass (none reused, no first-order passes), differentiated
-    # implicitly: the loop carries them out with its linearization
-    carry_newton = (loop_kind == "lax" and order == 2 and hessian == "exact" and hessian_every == 1
-                    and first_order_steps == 0)
-    no_weights = (empty(N - 1, n + m, n + m), empty(n, n)) if carry_newton else None
-    newton = None
-    if carry_newton:
-        newton = _Newton(Linearization(A=empty(N - 1, n, n), B=empty(N - 1, n, m), q=empty(N - 1, n),
-                                       r=empty(N - 1, m), p=empty(n)), *no_weights)
     init = _State(guess, jnp.zeros((N, m, n), guess.xs.dtype), jnp.array(jnp.inf, guess.xs.dtype),
-                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, jnp.array(False), model, newton)
+                  jnp.array(0), RESULTS.successful, jnp.array(False), stats, jnp.array(False), model)
 
     def projected(s: _State):
         # Only the first pass starts from an infinite cost; every accepted cost is finite.
@@ -367,7 +348,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
         newton_step = ~first_pass & (s.step >= first_order_steps)
         fresh = newton_step & (age >= hessian_every)
         new = jax.lax.cond(eqxi.unvmap_any(fresh),
-                           lambda: newton_model(problem, s.trajectory, lin, gains, hessian),
+                           lambda: _lagrangian_model(problem, s.trajectory, lin, gains, hessian),
                            lambda: (W, WP))
         W, WP = (jnp.where(fresh, a, b) for a, b in zip(new, (W, WP)))
         age = jnp.where(fresh, 1, age + newton_step.astype(age.dtype))
@@ -398,17 +379,9 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
             weights, model = reused_weights(s, lin, gains, first_pass)
         else:
             weights, model = None, s.model
-
-        def step_direction():
-            if carry_newton:
-                newton_weights = newton_model(problem, s.trajectory, lin, gains, hessian)
-                return (*direction(s, lin, gains, newton_weights), newton_weights)
-            return (*direction(s, lin, gains, weights), None)
-
-        desc, tau, first, newton_weights = jax.lax.cond(
-            first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype), jnp.array(False), no_weights),
-            step_direction)
-        newton = _Newton(lin, *newton_weights) if carry_newton else None
+        desc, tau, first = jax.lax.cond(
+            first_pass, lambda: (_zero_descent(lin), jnp.zeros((), lin.A.dtype), jnp.array(False)),
+            lambda: direction(s, lin, gains, weights))
         if bfgs:  # the blocks restart where the first-order step replaced theirs
             model = eqx.tree_at(lambda b: b.W, model, jnp.where(first, W1, model.W))
         dh = _dh_zeta(lin, desc)
@@ -453,7 +426,7 @@ def _iterate(problem, guess, loop_kind, *, order, metric, hessian, hessian_every
                      "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
                      i=i, c=cost, d=dh, g=stats.step[i], o=tau)],
             )
-        return _State(trajectory, gains, cost, step, result, ~take & ~retry, stats, fallback, model, newton)
+        return _State(trajectory, gains, cost, step, result, ~take & ~retry, stats, fallback, model)
 
     def cond(s: _State):
         return ~s.done & ((s.step < max_steps) | ~projected(s))

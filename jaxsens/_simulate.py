@@ -77,9 +77,10 @@ def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
     **Raises:** `ValueError` for an index out of range, states of different sizes, or (where
     the grids are concrete) different grids.
 
-    Where E = 0 (the trajectory is the reference), its derivatives are taken as 0, the
-    subgradient of the norm there: those of E^2, which is smooth, are then right, instead of
-    the nan of sqrt's infinite slope times 0.
+    Where E = 0 (the trajectory is the reference), its derivative is taken as 0, the
+    subgradient of the norm there, so that the gradient of E^2 is right there (0) instead of
+    the nan of sqrt's infinite slope times 0; its second derivative there is not (0): for a
+    Hessian of E^2, square the integral yourself.
     """
     n = reference.n
     if trajectory.n != n:

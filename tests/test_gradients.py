@@ -1,7 +1,5 @@
 """pronto as a differentiable module: implicit and unrolled derivatives, batched solves."""
 
-import warnings
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -100,28 +98,34 @@ def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_fi
     np.testing.assert_allclose(jax.grad(lambda g: cost(g)[0])(g), fd, rtol=1e-6)
 
 
-def test_second_derivatives_of_the_optimal_cost_equal_differences_of_its_gradient():
-    """d^2 J*/d theta^2 in (g, c), reverse over reverse (`jacrev(grad)`: the rule's primal is
-    the custom JVP again, so the optimum moves by it, not through the while loop) and forward
-    over reverse (`jax.hessian`), equal central differences of `jax.grad` of re-solves."""
+def test_second_derivatives_equal_differences_of_first_derivatives():
+    """d^2/d theta^2 of the optimal cost and of a functional of the optimal controls in
+    theta = (g, c, theta'(0)) (dynamics parameters and x0), reverse over reverse (the rule's
+    primal is the custom JVP again, so the optimum moves by it, not through the while loop)
+    and forward over reverse, equal central differences of `jax.jacrev` of re-solves."""
     base = pendulum_problem(101)
     guess = js.pronto(base, jnp.zeros((101, 1)), order=2, tol=1e-20, max_steps=40, throw=False).trajectory
+    weights = jnp.linspace(0.0, 1.0, 101)
 
-    def optimal_cost(theta):
-        prob = eqx.tree_at(lambda p: (p.params["g"], p.params["c"]), base, (theta[0], theta[1]))
-        return js.pronto(prob, guess, order=2, tol=1e-20, max_steps=40, throw=False).cost
+    def outputs(theta):
+        prob = eqx.tree_at(lambda p: (p.params["g"], p.params["c"], p.x0), base,
+                           (theta[0], theta[1], base.x0.at[1].set(theta[2])))
+        sol = js.pronto(prob, guess, order=2, tol=1e-20, max_steps=40, throw=False)
+        return jnp.stack([sol.cost, weights @ sol.trajectory.us[:, 0]])
 
-    theta, h = jnp.array([9.81, 0.1]), 1e-4
-    gradient = jax.jit(jax.grad(optimal_cost))
-    fd = np.stack([(gradient(theta + h * e) - gradient(theta - h * e)) / (2 * h) for e in np.eye(2)])
-    for second in (jax.jacrev(jax.grad(optimal_cost)), jax.hessian(optimal_cost)):
-        np.testing.assert_allclose(jax.jit(second)(theta), fd, rtol=1e-8)
+    theta, h = jnp.array([9.81, 0.1, 0.0]), 1e-4
+    first = jax.jit(jax.jacrev(outputs))
+    fd = np.stack([(first(theta + h * e) - first(theta - h * e)) / (2 * h) for e in np.eye(3)], axis=-1)
+    for second in (jax.jacrev(jax.jacrev(outputs)), jax.jacfwd(jax.jacrev(outputs))):
+        hessians = jax.jit(second)(theta)
+        np.testing.assert_allclose(hessians, fd, rtol=1e-4, atol=1e-7)  # the differences' own error
+        np.testing.assert_allclose(hessians, np.swapaxes(hessians, 1, 2), rtol=1e-9, atol=1e-12)
 
 
-def test_unrolled_adjoint_warns_where_it_starts_at_the_optimum():
+def test_unrolled_adjoint_started_at_the_optimum_differentiates_its_projection():
     """Warm-started at the optimum, the unrolled solve takes no step: its derivatives are the
-    projection's, the controls held. The cost's is the optimal cost's (the cost is stationary
-    there); the controls' is not, and the solve warns. From away it converges, silently."""
+    projection's, the controls held (`UnrolledAdjoint`'s docstring). The cost's is the optimal
+    cost's (the cost is stationary there); the controls' is not. From away it converges."""
     base = pendulum_problem(101)
     weights = jnp.linspace(0.0, 1.0, 101)
 
@@ -131,11 +135,8 @@ def test_unrolled_adjoint_warns_where_it_starts_at_the_optimum():
         return jnp.stack([sol.cost, weights @ sol.trajectory.us[:, 0]]), sol.trajectory
 
     derivatives = jax.jit(jax.jacrev(outputs, has_aux=True))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        from_away, optimum = derivatives(9.81, base.simulate(jnp.zeros((101, 1))))
-    with pytest.warns(UserWarning, match="converged at its guess without a step"):
-        at_optimum = jax.block_until_ready(derivatives(9.81, optimum)[0])
+    from_away, optimum = derivatives(9.81, base.simulate(jnp.zeros((101, 1))))
+    at_optimum = derivatives(9.81, optimum)[0]
     np.testing.assert_allclose(at_optimum[0], from_away[0], rtol=1e-5)
     assert abs(at_optimum[1] - from_away[1]) > 0.5 * abs(from_away[1])
 
@@ -160,28 +161,23 @@ def test_the_regulator_weights_move_the_gains_not_the_optimum():
     np.testing.assert_allclose(d_gains, fd[1], rtol=1e-5)
 
 
-def test_a_differentiated_solve_traces_its_iterations_and_its_hessian_once(monkeypatch):
+def test_a_differentiated_solve_traces_its_iterations_once(monkeypatch):
     """Under `jax.grad` (implicit adjoint) the solve's iterations, its longest trace, are
-    traced once: the primal and the JVP rule evaluate the one traced program. And exact
-    Newton's Hessian once, in the iterations: the JVP rule takes the last pass's (at order 1
-    the rule computes it)."""
-    from jaxsens import _adjoint, _linearize, _pronto
+    traced once: the primal and the JVP rule evaluate the one traced program."""
+    from jaxsens import _pronto
 
     traced = []
 
-    def counted(name, fn):
-        def counting(*args, **kwargs):
-            traced.append(name)
-            return fn(*args, **kwargs)
-        return counting
+    def iterate(*args, **kwargs):
+        traced.append(1)
+        return _iterate(*args, **kwargs)
 
-    monkeypatch.setattr(_pronto, "_iterate", counted("iterations", _pronto._iterate))
-    for module in (_linearize, _adjoint):  # the solver's (by `newton_model`), the rule's own
-        monkeypatch.setattr(module, "lagrangian_weights", counted("hessian", module.lagrangian_weights))
+    _iterate = _pronto._iterate
+    monkeypatch.setattr(_pronto, "_iterate", iterate)
     prob = pendulum_problem(51)
-    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1)), order=2).cost
+    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1))).cost
     jax.jit(jax.grad(solve)).trace(9.81)
-    assert traced.count("iterations") == 1 and traced.count("hessian") == 1
+    assert len(traced) == 1
 
 
 def test_vmap_over_problems_equals_loop_with_one_trace():
