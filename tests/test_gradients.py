@@ -103,9 +103,9 @@ def test_second_derivatives_equal_differences_of_first_derivatives():
     theta = (g, c, theta'(0)) (dynamics parameters and x0), reverse over reverse (the rule's
     primal is the custom JVP again, so the optimum moves by it, not through the while loop)
     and forward over reverse, equal central differences of `jax.jacrev` of re-solves."""
-    base = pendulum_problem(101)
-    guess = js.pronto(base, jnp.zeros((101, 1)), order=2, tol=1e-20, max_steps=40, throw=False).trajectory
-    weights = jnp.linspace(0.0, 1.0, 101)
+    base = pendulum_problem(51)
+    guess = js.pronto(base, jnp.zeros((51, 1)), order=2, tol=1e-20, max_steps=40, throw=False).trajectory
+    weights = jnp.linspace(0.0, 1.0, 51)
 
     def outputs(theta):
         prob = eqx.tree_at(lambda p: (p.params["g"], p.params["c"], p.x0), base,
@@ -116,8 +116,8 @@ def test_second_derivatives_equal_differences_of_first_derivatives():
     theta, h = jnp.array([9.81, 0.1, 0.0]), 1e-4
     first = jax.jit(jax.jacrev(outputs))
     fd = np.stack([(first(theta + h * e) - first(theta - h * e)) / (2 * h) for e in np.eye(3)], axis=-1)
-    for second in (jax.jacrev(jax.jacrev(outputs)), jax.jacfwd(jax.jacrev(outputs))):
-        hessians = jax.jit(second)(theta)
+    both = jax.jit(lambda theta: (jax.jacrev(jax.jacrev(outputs))(theta), jax.jacfwd(jax.jacrev(outputs))(theta)))
+    for hessians in both(theta):
         np.testing.assert_allclose(hessians, fd, rtol=1e-4, atol=1e-7)  # the differences' own error
         np.testing.assert_allclose(hessians, np.swapaxes(hessians, 1, 2), rtol=1e-9, atol=1e-12)
 
