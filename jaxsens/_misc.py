@@ -134,6 +134,8 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
 
 # What to pass where a sensitivity-augmented trajectory met a nominal function.
 NOMINAL_PART = "pass its nominal part, `jaxsens.nominal(problem, trajectory)`"
+# `check_dynamics`'s `state` where x comes from a trajectory (`rollout`, `tvlqr`).
+TRAJECTORY_STATES = "the trajectory's states"
 
 
 def augmented_hint(states: str, n_full: int, n: int) -> str:
@@ -143,5 +145,3 @@ def augmented_hint(states: str, n_full: int, n: int) -> str:
         return ""
     return (f" If {states} are a sensitivity-augmented trajectory's [x, vec(S)] "
             f"({n_full} = {n} x {n_full // n}), {NOMINAL_PART}.")
-# `check_dynamics`'s `state` where x comes from a trajectory (`rollout`, `tvlqr`).
-TRAJECTORY_STATES = "the trajectory's states"
