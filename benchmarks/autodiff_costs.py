@@ -60,6 +60,7 @@ import jaxsens  # noqa: E402
 import viv_equations  # noqa: E402
 import worker  # noqa: E402
 from jaxsens import _pronto  # noqa: E402
+from jaxsens._newton import NEWTON_DAMPING  # noqa: E402
 from jaxsens._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, metric_weights  # noqa: E402
 from jaxsens._projection import projection  # noqa: E402
 from jaxsens._riccati import lq_solve  # noqa: E402
@@ -270,7 +271,7 @@ def iteration_pieces(n_intervals=700, repeats=7):
     sensitive = viv.problem(sensitivity=True, n_intervals=n_intervals)
     curves = {"standard": (standard, _pronto._as_guess(standard, zeros)),
               "sensitivity": (sensitive, sensitive.simulate(optimum.trajectory.us))}
-    taus = jnp.asarray(_pronto.NEWTON_DAMPING)
+    taus = jnp.asarray(NEWTON_DAMPING)
 
     def weights(problem, trajectory, lin, gains):
         return lagrangian_weights(problem, trajectory, costate(lin, gains)[1:], "exact")
@@ -279,9 +280,9 @@ def iteration_pieces(n_intervals=700, repeats=7):
         W1, WP1 = metric_weights(problem, trajectory, "cost")
         return lq_solve(lin.A, lin.B, W1 + tau * (W2[0] - W1), WP1 + tau * (W2[1] - WP1), lin.q, lin.r, lin.p)
 
-    regulator = lambda problem, trajectory, lin: _pronto._regulator_gains(problem, trajectory, lin, _pronto.Regulator())
+    regulator = lambda problem, trajectory, lin: jaxsens.Regulator().gains(problem, trajectory, lin)
     for name, (problem, curve) in curves.items():
-        gains = jit(_pronto._gains_along)(problem, curve.xs, curve.us, regulator=_pronto.Regulator())
+        gains = jit(jaxsens.Regulator().gains_along)(problem, curve.xs, curve.us)
         trajectory = jit(lambda *a: projection(*a)[0])(problem, curve.xs, curve.us, gains)  # the first iterate
         lin = jit(linearize)(problem, trajectory)
         gains = jit(regulator)(problem, trajectory, lin)  # the regulator along it, as the loop's

@@ -9,11 +9,11 @@ simulated with dX/dmu, `Problem.simulate`, as `jaxsens reproduce` starts it)
 stopped at the loose tolerance -Dh.zeta < `START_TOL` (exact Newton steps). From there, to
 -Dh.zeta < `TOL`, each variant of `VARIANTS`:
 
-- `order 2, exact Hessian`: `pronto(order=2, hessian="exact")`, Newton's step of the discrete
+- `order 2, exact Hessian`: `pronto(descent=Newton(hessian="exact"))`, Newton's step of the discrete
   problem; the same compiled solve made the start (the tolerance is an argument of it);
-- `order 2, sampled Hessian`: `pronto(order=2, hessian="sampled")`, continuous PRONTO's
+- `order 2, sampled Hessian`: `pronto(descent=Newton(hessian="sampled"))`, continuous PRONTO's
   Hessian sampled at the nodes (cheaper per step, not the discrete problem's own);
-- `order 2, BFGS`: `pronto(order=2, hessian="bfgs")`, the Hessian's blocks estimated by damped
+- `order 2, BFGS`: `pronto(descent=BFGS())`, the Hessian's blocks estimated by damped
   BFGS updates from the first-order metric (no second derivatives; a convex model);
 - `order 1`: `pronto(order=1)`, the paper's step.
 
@@ -44,10 +44,10 @@ from jaxsens.models import viv  # noqa: E402
 
 START_TOL = 1.0
 TOL = 1e-10
-VARIANTS = {"order 2, exact Hessian": dict(order=2, hessian="exact", max_steps=300),
-            "order 2, sampled Hessian": dict(order=2, hessian="sampled", max_steps=300),
-            "order 2, BFGS": dict(order=2, hessian="bfgs", max_steps=1000),
-            "order 1": dict(order=1, max_steps=3000)}
+VARIANTS = {"order 2, exact Hessian": dict(descent=jaxsens.Newton(hessian="exact"), max_steps=300),
+            "order 2, sampled Hessian": dict(descent=jaxsens.Newton(hessian="sampled"), max_steps=300),
+            "order 2, BFGS": dict(descent=jaxsens.BFGS(), max_steps=1000),
+            "order 1": dict(descent=jaxsens.FirstOrder(), max_steps=3000)}
 MAKES_START = "order 2, exact Hessian"
 PROBLEMS = ("standard", "sensitivity")
 

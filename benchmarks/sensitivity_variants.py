@@ -4,7 +4,7 @@
 
 Runs `jaxsens reproduce`'s solves and sweeps (`paper.solve`, `paper.evaluate`, `paper.claims`)
 with the sensitivity problem's four warm starts solved three ways: BFGS blocks with the
-extrapolating line search (the reproduction's choice, `paper.SENSITIVITY_HESSIAN` and
+extrapolating line search (the reproduction's choice, `paper.SENSITIVITY_DESCENT` and
 `paper.SENSITIVITY_SEARCH`), BFGS blocks with backtracking only, and exact Newton steps with
 backtracking only. It prints each way's four minima and the claims that sit near a stability
 boundary (the high-gain sweeps), so that the README's statements about the neighbouring minima
@@ -19,19 +19,19 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from jaxsens import Armijo  # noqa: E402
+from jaxsens import BFGS, Armijo, Newton  # noqa: E402
 from jaxsens.experiments import paper  # noqa: E402
 
 VARIANTS = {
-    "BFGS, extrapolating search (reproduce)": (paper.SENSITIVITY_HESSIAN, paper.SENSITIVITY_SEARCH),
-    "BFGS, backtracking only": ("bfgs", Armijo()),
-    "exact Newton, backtracking only": ("exact", Armijo()),
+    "BFGS, extrapolating search (reproduce)": (paper.SENSITIVITY_DESCENT, paper.SENSITIVITY_SEARCH),
+    "BFGS, backtracking only": (BFGS(), Armijo()),
+    "exact Newton, backtracking only": (Newton(), Armijo()),
 }
 
 
 def main(quick):
-    for name, (hessian, search) in VARIANTS.items():
-        solutions = paper.solve(quick, progress=lambda *_: None, hessian=hessian, search=search)
+    for name, (descent, search) in VARIANTS.items():
+        solutions = paper.solve(quick, progress=lambda *_: None, descent=descent, search=search)
         checked = paper.claims(paper.evaluate(solutions, quick, progress=lambda *_: None))
         warm = solutions["multistart"]["sensitivity"]
         sol = solutions["sensitivity"][0]

@@ -13,9 +13,9 @@ Implementations (each in its own process, see `common.isolated`):
 - `jaxsens order 2` / `jaxsens order 1`: `jaxsens.pronto(order=2 | 1, throw=False)` under
   `equinox.filter_jit`; `compile_s` is the time to trace and compile it, `run_s` the median
   of `repeats` calls of the compiled solve;
-- `jaxsens order 2, Hessian every 2` (sensitivity problem): `pronto(order=2, hessian_every=2)`,
+- `jaxsens order 2, Hessian every 2` (sensitivity problem): `pronto(descent=Newton(hessian_every=2))`,
   Newton's Lagrangian Hessian computed at every second iteration and reused at the next;
-- `jaxsens order 2, BFGS`: `pronto(order=2, hessian="bfgs")`, each interval's block of the
+- `jaxsens order 2, BFGS`: `pronto(descent=BFGS())`, each interval's block of the
   Lagrangian Hessian estimated by damped BFGS updates (no second derivatives);
 - `jaxsens order 2, BFGS, extrapolating search`: the same with `search=Armijo(max_step=4)`
   (after a full step, one trial at the quadratic fit's minimizer along the step);
@@ -75,7 +75,7 @@ def standard_optimum(workdir, n_intervals):
 
 def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess_file=None, save_file=None,
                   max_steps=MAX_STEPS, tol=1e-8, cache_dir=None, hessian_every=1,
-                  hessian="exact", max_step=1.0):
+                  bfgs=False, max_step=1.0):
     """Worker: compile the PRONTO solve, then time `repeats` runs of it (fewer once they took
     `budget_s` seconds). With `cache_dir`, JAX's persistent compilation cache in that folder
     (with `jaxsens reproduce`'s settings) is read and written."""
@@ -86,9 +86,13 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
         guess = jnp.zeros((n_intervals + 1, 3))
     else:
         guess = problem.simulate(jnp.asarray(np.load(guess_file)["us"]))
+    if order == 1:
+        descent = jaxsens.FirstOrder()
+    else:
+        descent = jaxsens.BFGS() if bfgs else jaxsens.Newton(hessian_every=hessian_every)
     solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
-        problem, guess, order=order, max_steps=max_steps, tol=tol, throw=False, hessian=hessian,
-        hessian_every=hessian_every, search=jaxsens.Armijo(max_step=max_step)),
+        problem, guess, descent=descent, max_steps=max_steps, tol=tol, throw=False,
+        search=jaxsens.Armijo(max_step=max_step)),
         compiler_options=jaxsens.compiler_options())
     compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)
     times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats, budget_s)
@@ -110,17 +114,17 @@ def plan(workdir, n, repeats, budget_s, ipopt_repeats=1):
     return [
         ("solve/standard", "jaxsens order 2", "solve", "jaxsens_solve", dict(std2, save_file=standard)),
         ("solve/standard", CACHED, "solve", "jaxsens_solve", cached(std2, "standard")),
-        ("solve/standard", BFGS, "solve", "jaxsens_solve", dict(std2, hessian="bfgs")),
-        ("solve/standard", EXTRAPOLATING, "solve", "jaxsens_solve", dict(std2, hessian="bfgs", max_step=MAX_STEP)),
+        ("solve/standard", BFGS, "solve", "jaxsens_solve", dict(std2, bfgs=True)),
+        ("solve/standard", EXTRAPOLATING, "solve", "jaxsens_solve", dict(std2, bfgs=True, max_step=MAX_STEP)),
         ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
         ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
          dict(n_intervals=n, sensitivity=False, repeats=ipopt_repeats, save_file=ipopt_standard)),
         ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve", sens2),
         ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", cached(sens2, "sensitivity")),
         ("solve/sensitivity", REUSED, "solve", "jaxsens_solve", dict(sens2, hessian_every=2)),
-        ("solve/sensitivity", BFGS, "solve", "jaxsens_solve", dict(sens2, hessian="bfgs")),
+        ("solve/sensitivity", BFGS, "solve", "jaxsens_solve", dict(sens2, bfgs=True)),
         ("solve/sensitivity", EXTRAPOLATING, "solve", "jaxsens_solve",
-         dict(sens2, hessian="bfgs", max_step=MAX_STEP)),
+         dict(sens2, bfgs=True, max_step=MAX_STEP)),
         ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
          dict(jx, sensitivity=True, order=1, guess_file=standard)),
         ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",

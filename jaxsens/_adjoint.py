@@ -14,7 +14,7 @@ the solution of an LQ problem of the form of `_riccati`:
                + w_P' z_{N-1} + 1/2 z_{N-1}' W_P z_{N-1}
     subject to z_{k+1} = A_k z_k + B_k v_k + e_k,   z_0 = dx0,
 
-with W_k the Hessian of the discrete Lagrangian (Newton's `hessian="exact"` model), and the
+with W_k the Hessian of the discrete Lagrangian (`Newton(hessian="exact")`'s model), and the
 data w_k, w_P, e_k, dx0 the derivatives along dtheta of the conditions above at fixed (xi*,
 lambda): one `jax.jvp`. The tangent is linear in the data, so JAX transposes it for reverse
 mode: `jax.grad`, `jax.jacfwd` and `jax.vjp` of any function of the `Solution` all work, at
@@ -29,10 +29,11 @@ raises) and its derivatives nan.
 """
 
 import abc
-from typing import Callable
+from typing import Any, Callable
 
 import equinox as eqx
 import jax
+from jax.core import Tracer
 import jax.numpy as jnp
 import jax.tree_util as jtu
 
@@ -47,7 +48,7 @@ class AbstractAdjoint(eqx.Module):
     """How to differentiate `pronto` (the `adjoint` argument)."""
 
     @abc.abstractmethod
-    def apply(self, solve, problem, guess):
+    def apply(self, solve, problem, guess) -> Any:
         """Run `solve(problem, guess, loop_kind)`, differentiably in `problem`."""
 
 
@@ -59,7 +60,7 @@ class ImplicitAdjoint(AbstractAdjoint):
     every floating-point array of the `Problem` (dynamics parameters, x0, cost weights, a
     reference stored as arrays, values the dynamics or the cost close over). The tangent
     dxi*/dtheta dtheta is the solution of an LQ problem weighted by the Lagrangian's Hessian
-    (Newton's `hessian="exact"` model), so `jax.grad`, `jax.jacfwd` and `jax.vjp` cost one LQ
+    (`Newton(hessian="exact")`'s model), so `jax.grad`, `jax.jacfwd` and `jax.vjp` cost one LQ
     solve per direction, whatever the number of iterations; the guess gets no derivative.
     Second derivatives (`jax.hessian`, `jax.jacrev(jax.grad(f))`) differentiate that tangent
     again, with the optimum moving by the same rule.
@@ -134,7 +135,7 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
 
     def captures(fn, *args):
         consts = eqx.filter_make_jaxpr(fn)(*args)[0].consts
-        return any(isinstance(c, jax.core.Tracer) and id(c) not in visible for c in consts)
+        return any(isinstance(c, Tracer) and id(c) not in visible for c in consts)
 
     if captures(problem.dynamics, t, x, u, problem.params):
         dynamics = eqx.filter_closure_convert(problem.dynamics, t, x, u, problem.params)

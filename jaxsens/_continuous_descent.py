@@ -1,6 +1,6 @@
 """PRONTO's first-order descent direction in continuous time, integrated by diffrax.
 
-The variant `pronto(descent="continuous")` of the LQ problem of `_pronto` (DESIGN.md, step 3):
+`ContinuousFirstOrder`, the continuous-time variant of the first-order LQ problem of `_descent`:
 
     minimize   integral [ a' z + b' v + 1/2 [z; v]' W(t) [z; v] ] dt + p' z(T) + 1/2 z(T)' W_P z(T)
     subject to z' = A(t) z + B(t) v,  z(T0) = 0,
@@ -15,30 +15,66 @@ grid points, control held). It is solved by the backward Riccati and affine ODEs
 then v = -R^{-1} [(B' P + N') z + B' s + b] and the forward z ODE, all with diffrax (Tsit5, PID,
 stepping onto the grid, where the held control jumps). The direction is sampled at the grid
 (v_k = v(t_k)): it is the continuous problem's, so it differs from the exact discretization's
-(`descent="discrete"`) by O(dt), and it is no tangent of the discrete trajectories (z solves the
+(`FirstOrder`) by O(dt), and it is no tangent of the discrete trajectories (z solves the
 z ODE under v(t), not the discrete linearization under the held v_k). So it is mapped onto one
 by the projection's derivative, DP(xi).zeta (`_projection.projection_derivative`): the line
 search moves along P(xi + gamma zeta), whose slope at gamma = 0 is Dh(xi).DP(xi).zeta, and the
 discrete problem's Dh(xi).zeta of the mapped direction is that slope exactly (without the map
 the two differed, by 2.5% on a cart-pendulum at 81 points, and line searches failed). Near the
 optimum the direction is mostly its O(dt) error, so it no longer decreases the discrete cost,
-or too little for a step to pass Armijo's test: there `pronto` takes the discrete step instead
-and stops on its decrement, at the discrete optimum.
+or too little for a step to pass Armijo's test: there the discrete step is taken instead, and
+the solve stops on its decrement, at the discrete optimum.
 """
 
+from typing import cast
+
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._descent import AbstractDescent, Direction, check_metric, checked_by_first_order
 from ._linalg import cholesky_solve
 from ._linearize import running_metric, terminal_metric
 from ._projection import projection_derivative
-from ._riccati import LQSolution
 
 
-def continuous_descent(problem, trajectory, lin, gains, metric: str, rtol: float = 1e-8, atol: float = 1e-8):
-    """The descent direction of the module docstring, as an `LQSolution` on the grid (`lin`:
-    the discrete linearization along `trajectory`; `gains`: the projection's regulator)."""
+class ContinuousFirstOrder(AbstractDescent):
+    """The first-order step of the continuous-time LQ problem (the module docstring), solved by
+    diffrax's Riccati, affine and z ODEs and mapped onto the discrete trajectories' tangents.
+
+    It differs from the discrete step (`FirstOrder`) by O(dt), so near the optimum it no longer
+    decreases the discrete cost, or too little for its line search: where its decrement falls
+    below `tol`, and after its first failed line search, the step is the discrete one, and the
+    solve stops on the discrete decrement, at the discrete problem's optimum.
+
+    **Arguments:**
+    - `metric`: `"cost"` or `"identity"`, as for `FirstOrder`.
+    - `rtol`, `atol`: the ODE solves' tolerances.
+    """
+
+    metric: str = eqx.field(static=True, default="cost")
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1e-8)
+
+    def __check_init__(self):
+        check_metric("ContinuousFirstOrder", self.metric)
+
+    def init(self, problem, trajectory):
+        return jnp.array(False)  # whether every later step is the discrete one
+
+    def step(self, problem, iterate, discrete):
+        discrete = discrete | iterate.fallback
+        continuous = lambda: continuous_direction(problem, iterate, self.metric, self.rtol, self.atol)
+        return checked_by_first_order(problem, iterate, continuous, discrete, self.metric)[0], discrete
+
+    def max_retries(self, max_steps):
+        return 1
+
+
+def continuous_direction(problem, iterate, metric: str, rtol: float, atol: float) -> Direction:
+    """The descent direction of the module docstring at `iterate`, on the grid."""
+    trajectory, lin, gains = iterate.trajectory, iterate.linearization, iterate.gains
     n, m = trajectory.n, trajectory.m
     ts = trajectory.ts
     dynamics, cost, params = problem.dynamics, problem.cost, problem.params
@@ -95,7 +131,8 @@ def continuous_descent(problem, trajectory, lin, gains, metric: str, rtol: float
         y0=jnp.zeros(n, xT.dtype), saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller,
         max_steps=max_steps, throw=False,
     )
-    _, v, ok = jax.vmap(law)(ts[:-1], fwd.ys[:-1])
-    z, v = projection_derivative(lin, gains, fwd.ys, v)
+    zs = cast(jax.Array, fwd.ys)  # saved at `ts`
+    _, v, ok = jax.vmap(law)(ts[:-1], zs[:-1])
+    z, v = projection_derivative(lin, gains, zs, v)
     ok = jnp.all(ok) & (back.result == diffrax.RESULTS.successful) & (fwd.result == diffrax.RESULTS.successful)
-    return LQSolution(z=z, v=v, ok=ok)
+    return Direction(z, v, ok, jnp.zeros((), z.dtype), jnp.array(False))

@@ -10,7 +10,7 @@ with JAX.
 """
 
 import abc
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import equinox as eqx
 import jax
@@ -120,8 +120,8 @@ class QuadraticCost(AbstractCost):
     Q: Float[Array, "n n"]
     R: Float[Array, "m m"]
     P: Float[Array, "n n"]
-    x_ref: object = None
-    u_ref: object = None
+    x_ref: Any = None
+    u_ref: Any = None
     T: Float[Array, ""] | None = None
 
     def __init__(self, Q, R, P=None, x_ref=None, u_ref=None, T=None):

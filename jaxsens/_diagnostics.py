@@ -17,9 +17,12 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._bfgs import BFGS
+from ._descent import Iterate, dh_zeta
 from ._linearize import linearize
 from ._misc import is_concrete
-from ._pronto import _check_model, _descent, _dh_zeta, _regulator_and_search, _regulator_gains, _trial
+from ._pronto import _trial, check_moved, descent_of, strategies
+from ._search import Armijo
 
 
 class DescentProfile(eqx.Module):
@@ -35,39 +38,46 @@ class DescentProfile(eqx.Module):
     curvature: Float[Array, ""]
 
 
-def descent_profile(problem, trajectory, gammas, *, order=1, metric="cost", hessian="exact",
-                    regulator=None, search=None) -> DescentProfile:
-    """Evaluate the projected cost and the LQ model along PRONTO's direction from `trajectory`,
-    a feasible one (an iterate: `problem.simulate(us)` or a `Solution`'s), where phi(0) = h(xi).
+def descent_profile(problem, trajectory, gammas, *, order=None, descent=None, regulator=None, search=None,
+                    **moved) -> DescentProfile:
+    """Evaluate the projected cost and the LQ model along PRONTO's first direction from
+    `trajectory`, a feasible one (an iterate: `problem.simulate(us)` or a `Solution`'s), where
+    phi(0) = h(xi). `order` and `descent` as for `pronto` (the descent's first step from
+    `trajectory`); `search` an `Armijo` (its alpha draws the line). The model's curvature along
+    the LQ problem's own solution zeta is zeta' W zeta = -Dh(xi).zeta (the minimum of
+    gamma Dh.zeta + gamma^2 / 2 zeta' W zeta lies at gamma = 1).
 
-    **Raises:** `ValueError` for an `order` other than 1 or 2, an unknown `hessian` or one other
-    than "exact" without `order=2`, for `hessian="bfgs"`, whose model depends on the iterates
-    before (pass "exact" or "sampled"), and for a concrete `trajectory` that its controls do
-    not produce (the curves would disagree at gamma = 0)."""
+    **Raises:** `ValueError` for a bad `order`, for a `BFGS` descent, whose model depends on the
+    iterates before (pass `Newton()`), and for a concrete `trajectory` that its controls do not
+    produce (the curves would disagree at gamma = 0); `TypeError` for a `search` that is not an
+    `Armijo`, and as `pronto` does."""
+    check_moved("descent_profile", moved)
     if is_concrete(trajectory):
         fed = problem.simulate(trajectory.us).xs
         if not jnp.allclose(fed, trajectory.xs, rtol=1e-8, atol=1e-8 * float(jnp.max(jnp.abs(fed)))):
             raise ValueError("`trajectory` is not feasible (its controls, simulated from x0, give other "
                              "states): pass `problem.simulate(trajectory.us)` or a `Solution`'s trajectory.")
-    if hessian == "bfgs":
-        raise ValueError("`descent_profile` evaluates one iterate's model, and `hessian='bfgs'` builds its "
-                         "model from the iterates before: pass hessian='exact' or 'sampled'.")
-    _check_model(order, hessian)
-    regulator, search = _regulator_and_search(regulator, search)
+    descent = descent_of(order, descent)
+    if isinstance(descent, BFGS):
+        raise ValueError("`descent_profile` evaluates one iterate's model, and `BFGS` builds its model from the "
+                         "iterates before: pass `descent=jaxsens.Newton()`.")
+    regulator, search = strategies(regulator, search)
+    if not isinstance(search, Armijo):
+        raise TypeError(f"`descent_profile(search=...)` draws Armijo's line: pass a `jaxsens.Armijo`, "
+                        f"got {type(search).__name__}.")
     gammas = jnp.asarray(gammas)
     lin = linearize(problem, trajectory)
-    gains = _regulator_gains(problem, trajectory, lin, regulator)
-    desc, tau, (W, WP) = _descent(problem, trajectory, lin, order, metric, hessian, gains)
-    zv = jnp.concatenate([desc.z[:-1], desc.v], axis=-1)
-    curvature = jnp.einsum("ki,kij,kj->", zv, W, zv) + desc.z[-1] @ WP @ desc.z[-1]
-    dh = _dh_zeta(lin, desc)
+    gains = regulator.gains(problem, trajectory, lin)
+    zero = jnp.zeros((), trajectory.xs.dtype)
+    iterate = Iterate(trajectory, lin, gains, jnp.array(0), jnp.array(False), zero)
+    direction, _ = descent.step(problem, iterate, descent.init(problem, trajectory))
+    dh = dh_zeta(lin, direction.z, direction.v)
     h0 = problem.cost_of(trajectory)
 
     def true_cost(gamma):
-        return _trial(problem, trajectory, desc, gains, gamma)[1]
+        return _trial(problem, trajectory, direction, gains, gamma)[1]
 
     return DescentProfile(
-        gammas=gammas, cost=jax.vmap(true_cost)(gammas),
-        model=h0 + gammas * dh + 0.5 * gammas**2 * curvature,
-        armijo=h0 + search.alpha * gammas * dh, dh_zeta=dh, curvature=tau,
+        gammas=gammas, cost=jax.vmap(true_cost)(gammas), model=h0 + (gammas - 0.5 * gammas**2) * dh,
+        armijo=h0 + search.alpha * gammas * dh, dh_zeta=dh, curvature=direction.curvature,
     )

@@ -24,12 +24,11 @@ import threading
 
 import equinox as eqx
 import jax
+from jax.extend import core as jax_core
 
-try:  # whether JAX is tracing nothing now
-    from jax._src.core import trace_state_clean as _trace_state_clean
-except ImportError:  # a JAX that does not say: never pass the options
-    def _trace_state_clean() -> bool:
-        return False
+def _trace_state_clean() -> bool:
+    """Whether JAX is tracing nothing now: the current trace is JAX's eager one."""
+    return type(jax_core.find_top_trace(())).__name__ == "EvalTrace"
 
 
 _FAST_COMPILE = {"xla_cpu_use_fusion_emitters": False}
@@ -76,7 +75,8 @@ class _Jit:
             with self._lock:
                 if top_level not in self._made:
                     options = compiler_options() if top_level else None
-                    self._made[top_level] = eqx.filter_jit(self._fn, compiler_options=options)
+                    # (equinox's overloads type the options as a dict; None is JAX's "none")
+                    self._made[top_level] = eqx.filter_jit(self._fn, compiler_options=options)  # pyright: ignore[reportCallIssue,reportArgumentType]
         return self._made[top_level]
 
     def _prepared(self, args, kwargs):
@@ -160,5 +160,5 @@ def jit(fn=None, *, prepare=None):
         __tracebackhide__ = True
         return compiled(*args, **kwargs)
 
-    call.lower = compiled.lower
+    setattr(call, "lower", compiled.lower)  # noqa: B010 (an attribute of a wrapped function)
     return call

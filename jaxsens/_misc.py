@@ -1,18 +1,21 @@
 """Small helpers shared by the modules."""
 
 import dataclasses
+import numbers
 import sys
 import warnings
 from collections.abc import Mapping
+from typing import Any
 
 import equinox as eqx
 import jax
+from jax.core import Tracer
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 
 
-def as_pytree_callable(fn):
+def as_pytree_callable(fn) -> Any:
     """Wrap a plain function so that it is static in a pytree (`jax.jit` then accepts it).
 
     Callables that are already pytrees (equinox Modules, `jtu.Partial`) are left as they are,
@@ -34,8 +37,20 @@ def warn(message: str):
     warnings.warn(message, stacklevel=level)
 
 
+def python_int(value):
+    """A numpy integer as a Python int (a static field must not hold an array); anything else
+    as it is, for its owner's check (`check_count`)."""
+    return int(value) if isinstance(value, numbers.Integral) else value
+
+
+def check_count(name: str, value, minimum: int):
+    """Raise `ValueError` unless `value` is a Python int of at least `minimum`."""
+    if not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"`{name}` must be a Python int >= {minimum}, got {value!r}.")
+
+
 def is_concrete(*arrays) -> bool:
-    return not any(isinstance(a, jax.core.Tracer) for a in jtu.tree_leaves(arrays))
+    return not any(isinstance(a, Tracer) for a in jtu.tree_leaves(arrays))
 
 
 def floating(dtype):

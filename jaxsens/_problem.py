@@ -1,5 +1,7 @@
 """The optimal control problem: minimize h(xi) subject to x' = f(t, x, u, p), x(T0) = x0."""
 
+from typing import Callable
+
 import diffrax
 import equinox as eqx
 import jax
@@ -60,7 +62,7 @@ class Problem(eqx.Module):
     cost a scalar of that dtype, or the terminal cost a scalar.
     """
 
-    dynamics: object
+    dynamics: Callable
     cost: AbstractCost
     x0: Float[Array, " n"]
     ts: Float[Array, " N"]
@@ -68,7 +70,7 @@ class Problem(eqx.Module):
     solver: diffrax.AbstractSolver = eqx.field(static=True, default=RK4())
     substeps: int = eqx.field(static=True, default=1)
 
-    def __init__(self, dynamics, cost, x0, ts, params=None, *, solver=RK4(), substeps=1):
+    def __init__(self, dynamics, cost, x0, ts, params=None, *, solver: diffrax.AbstractSolver = RK4(), substeps=1):
         self.dynamics = as_pytree_callable(dynamics)
         x0, ts = jnp.asarray(x0), jnp.asarray(ts)
         dtype = floating(jnp.promote_types(x0.dtype, ts.dtype))  # integer states or times: floats

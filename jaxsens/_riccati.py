@@ -68,7 +68,8 @@ def riccati(A, B, W, WP):
     its callers check the gains).
     """
     def back(P, stage):
-        K, P_prev, _, _ = _riccati_step(*stage, P)
+        A, B, W = stage
+        K, P_prev, _, _ = _riccati_step(A, B, W, P)
         return P_prev, K
 
     _, K = jax.lax.scan(back, WP, (A, B, W), reverse=True)

@@ -23,6 +23,7 @@ from typing import Callable
 
 import equinox as eqx
 import jax
+from jax.core import Tracer
 import jax.numpy as jnp
 import numpy as np
 from jax.extend import core
@@ -205,9 +206,10 @@ def _check_size(var, max_size):
 try:  # JAX's own conversion to a weak type (no public function makes one)
     from jax._src.lax.lax import _convert_element_type
 
-    def _weakly_typed(x):
+    def _weakly_typed(x):  # pyright: ignore[reportRedeclaration]
         return _convert_element_type(x, x.dtype, weak_type=True)
 except ImportError:  # a JAX without it: the results stay strongly typed
+
     def _weakly_typed(x):
         return x
 
@@ -225,7 +227,7 @@ def _is_const(x):
 def _split(value, aval):
     """The elements of `value` (a constant or a JAX array of type `aval`; PRNG keys, which
     numpy cannot hold, stay JAX arrays)."""
-    if not isinstance(value, jax.core.Tracer) and not jax.dtypes.issubdtype(aval.dtype, jax.dtypes.extended):
+    if not isinstance(value, Tracer) and not jnp.issubdtype(aval.dtype, jax.dtypes.extended):
         value = np.asarray(value, aval.dtype)
         elements = np.empty(value.shape, object)
         for i in np.ndindex(value.shape):
@@ -403,7 +405,7 @@ def _equation(eqn, ins, max_size):
     dtype = eqn.outvars[0].aval.dtype if eqn.outvars else None  # none: effects such as debug prints
     avals = [v.aval for v in (*eqn.invars, *eqn.outvars)]
     if any(0 in getattr(a, "shape", ()) for a in avals) or (
-            name == "dot_general" and (dtype == bool or any(v.aval.dtype != dtype for v in eqn.invars))):
+            name == "dot_general" and (dtype == np.dtype(bool) or any(v.aval.dtype != dtype for v in eqn.invars))):
         name = None  # empty arrays, or a boolean product or one accumulated in another dtype: run whole
     if name in _INLINED:
         body = params[_INLINED[name]]
@@ -417,7 +419,7 @@ def _equation(eqn, ins, max_size):
     if name in _STRUCTURAL:
         return [_STRUCTURAL[name](ins, params)]
     if name == "dot_general":
-        return [_dot_general(*ins, params, dtype)]
+        return [_dot_general(ins[0], ins[1], params, dtype)]
     if name == "reduce_sum":
         return [_reduce_sum(ins[0], params, dtype)]
     if name == "split":

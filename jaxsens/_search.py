@@ -1,6 +1,8 @@
-"""Armijo backtracking on the projected cost (DESIGN.md, step 4).
+"""The line search of `pronto` (`search=...`): Armijo backtracking on the projected cost.
 
-A step gamma along the descent direction zeta is accepted when
+A search takes the trial function gamma -> P(xi + gamma zeta), the projected trajectory and its
+cost h a step gamma along the descent direction, and returns the step it accepts
+(`AbstractSearch`). Armijo's (`Armijo`, PRONTO's) accepts a step gamma along the descent direction zeta is accepted when
 
     h(P(xi + gamma zeta)) - h(xi) <= alpha gamma Dh(xi).zeta,
 
@@ -17,20 +19,27 @@ minimizer of the quadratic through h(0), its slope Dh(xi).zeta and h(1),
 
 clipped to `max_step`, is tried where it exceeds 1 by more than `EXTRAPOLATE_ABOVE`, and taken
 if its cost is lower. It is for steps whose model overstates the curvature along them, such as
-the quasi-Newton blocks of `pronto(hessian="bfgs")` on the vehicle's sensitivity problem: there
+the quasi-Newton blocks of `BFGS` on the vehicle's sensitivity problem: there
 full steps decreased the cost 1.3-1.5 times as much as the model predicted (quartiles), and
-with `max_step=4` the benchmark's solve took 44 iterations instead of 46 (56 instead of 126
-before a rounding-level change of the quadrature moved both paths: `benchmarks/README.md`,
-sections 5 and 7). A trial whose cost is lower is taken without Armijo's test at its
-step: the accepted gamma = 1 already gave a sufficient decrease.
+with `max_step=4` its solve took fewer iterations. A trial whose cost is lower is taken
+without Armijo's test at its step: the accepted gamma = 1 already gave a sufficient decrease.
 """
 
+import abc
 import numbers
+from typing import Any, Literal
 
 import equinox as eqx
 import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
+
+from jaxtyping import Array, Bool, Float, Int
+
+from ._misc import python_int
+
+# `equinox.internal.while_loop`'s kinds: "bounded" where a solve is differentiated through its iterations
+LoopKind = Literal["lax", "checkpointed", "bounded"]
 
 
 # The extrapolated trial is skipped where gamma* <= 1 + this: the gain would not pay for a projection.
@@ -38,16 +47,33 @@ EXTRAPOLATE_ABOVE = 0.1
 
 
 class SearchResult(eqx.Module):
-    trajectory: object
-    cost: object
-    step: object
-    backtracks: object
-    accepted: object
+    """What a line search returns.
+
+    **Fields:**
+    - `trajectory`, `cost`: the last trial's, `trial(step)` (the iterate if `accepted`).
+    - `step`: the step gamma of that trial.
+    - `backtracks`: how many trials after the first it took (`Stats.backtracks`).
+    - `accepted`: whether the step is taken; where not, the solve stops with
+      `RESULTS.line_search_failed` (after the first-order step's search, see `Direction`).
+    """
+
+    trajectory: Any
+    cost: Float[Array, ""]
+    step: Float[Array, ""]
+    backtracks: Int[Array, ""]
+    accepted: Bool[Array, ""]
 
 
-def _python_int(value):
-    """A numpy integer as a Python int (a static field must not hold an array)."""
-    return int(value) if isinstance(value, numbers.Integral) else value
+class AbstractSearch(eqx.Module):
+    """A line search along PRONTO's descent direction (the module docstring)."""
+
+    @abc.abstractmethod
+    def __call__(self, trial, cost, dh_zeta, loop_kind: LoopKind = "lax", skip: Any = False) -> SearchResult:
+        """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost` (inf for
+        the guess, whose projection `trial(1)` along the zero direction is) with slope `dh_zeta`
+        = Dh(xi).zeta < 0. `loop_kind`: the `equinox.internal.while_loop` kind of any loop, as
+        `Iterate.loop_kind`. Where `skip` (a converged solve's last pass), run no trial and
+        accept nothing."""
 
 
 def _python_float(value):
@@ -55,7 +81,7 @@ def _python_float(value):
     return float(value) if isinstance(value, numbers.Real) else value
 
 
-class Armijo(eqx.Module):
+class Armijo(AbstractSearch):
     """Armijo backtracking (PRONTO's usual alpha = 0.4, beta = 0.7).
 
     **Arguments:**
@@ -69,7 +95,7 @@ class Armijo(eqx.Module):
 
     alpha: float = 0.4
     beta: float = 0.7
-    max_backtracks: int = eqx.field(static=True, default=25, converter=_python_int)
+    max_backtracks: int = eqx.field(static=True, default=25, converter=python_int)
     max_step: float = eqx.field(static=True, default=1.0, converter=_python_float)
 
     def __check_init__(self):
@@ -82,12 +108,7 @@ class Armijo(eqx.Module):
         if not isinstance(self.max_step, numbers.Real) or not self.max_step >= 1:
             raise ValueError(f"`Armijo(max_step=...)` must be a number >= 1 (1: no extrapolation), got {self.max_step!r}.")
 
-    def __call__(self, trial, cost, dh_zeta, loop_kind="lax", skip=False) -> SearchResult:
-        """Search along `trial(gamma) -> (trajectory, cost)` from a point of cost `cost`
-        (`loop_kind`: the `equinox.internal.while_loop` kind, "bounded" to differentiate through
-        it in reverse mode). Where `skip` (a converged solve's last pass), no trial runs and
-        nothing is accepted."""
-
+    def __call__(self, trial, cost, dh_zeta, loop_kind: LoopKind = "lax", skip: Any = False) -> SearchResult:
         skip = jnp.asarray(skip, bool)
 
         def accepted(gamma, c):

@@ -15,7 +15,7 @@ S has shape (n, k), S[i, j] = dx_i / dp_j, with p the chosen part of the paramet
 flattened in `jax.flatten_util.ravel_pytree` order, and vec(S) = S.reshape(-1) (row-major).
 """
 
-from typing import Callable
+from typing import Any, Callable
 
 import equinox as eqx
 import jax
@@ -77,7 +77,7 @@ class SelectedLeaves(eqx.Module):
     that builds the problem is a new object, and would compile anew, at each call)."""
 
     positions: tuple[int, ...] = eqx.field(static=True)
-    structure: jax.tree_util.PyTreeDef = eqx.field(static=True)
+    structure: Any = eqx.field(static=True)  # a `jax.tree_util.PyTreeDef`
 
     def __call__(self, params):
         leaves, structure = jax.tree.flatten(params)

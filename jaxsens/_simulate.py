@@ -9,6 +9,7 @@ rate), to the dynamics with parameters `params`, which may differ from the nomin
 pure and vmappable over `params`: `jax.vmap` of it is the friction sweep.
 """
 
+import diffrax
 import jax.numpy as jnp
 import numpy as np
 
@@ -28,7 +29,7 @@ def _check_state_mask(*args, state_mask=None, **kwargs):
 
 @jit(prepare=_check_state_mask)
 def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_mask=None,
-            solver=RK4(unroll=True), substeps: int = 1) -> Trajectory:
+            solver: diffrax.AbstractSolver = RK4(unroll=True), substeps: int = 1) -> Trajectory:
     """Simulate the tracking law U = u* + K (x* - x) about `trajectory`.
 
     **Arguments:**

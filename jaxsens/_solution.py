@@ -10,7 +10,9 @@ from ._misc import is_concrete
 from ._trajectory import Trajectory
 
 
-class RESULTS(diffrax.RESULTS):
+# (pyright takes equinox's enumerations for Python enums, which cannot be subclassed, and so types
+# the members inherited from diffrax as diffrax's: the lines that pass one say so)
+class RESULTS(diffrax.RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
     """diffrax's result codes, extended with the ways a PRONTO solve can end."""
 
     line_search_failed = (
@@ -23,7 +25,7 @@ class RESULTS(diffrax.RESULTS):
         "The descent direction's Riccati recursion broke down: its control Hessian R dt + B' P B "
         "is not positive definite. Check that the cost is positive definite in u "
         "(`QuadraticCost`'s R; for a cost of your own, d^2 l / du^2 along the trajectory); for a "
-        "cost without curvature in some control, pass `metric='identity'`."
+        "cost without curvature in some control, pass `descent=jaxsens.FirstOrder(metric='identity')`."
     )
     regulator_failed = (
         "The projection regulator's Riccati recursion broke down: its control Hessian "
@@ -65,10 +67,10 @@ class Stats(eqx.Module):
       `Armijo(max_step=...)` extrapolated; 0 where none was).
     - `backtracks`: how many times gamma was reduced at iteration i.
     - `curvature`: the fraction tau of the Lagrangian's curvature in the model at iteration i:
-      1 for Newton's step, 0 for the first-order step (see `pronto(order=2)`); with
-      `hessian="bfgs"`, 1 for the blocks' step (at the first iteration the blocks are the
-      first-order metric) and 0 where the first-order step replaced it. An iteration whose
-      second-order step's line search failed records the first-order step taken instead.
+      1 for Newton's step, 0 for the first-order step (see `Newton`); with `BFGS`, 1 for the
+      blocks' step (at the first iteration the blocks are the first-order metric) and 0 where
+      the first-order step replaced it. An iteration whose second-order step's line search
+      failed records the first-order step taken instead.
     """
 
     iterations: Int[Array, ""]
@@ -86,6 +88,19 @@ class Stats(eqx.Module):
         zeros = jnp.zeros(slots, dtype)
         return cls(iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, dtype), dh_zeta=zeros,
                    step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros)
+
+    def record(self, i, first_pass, take, cost, dh_zeta, found, curvature) -> "Stats":
+        """The history after pass i (the guess's projection where `first_pass`), whose search
+        `found` was `take`n or not, at the new `cost`, with its direction's Dh.zeta and tau."""
+        record = lambda history, value: history.at[i].set(jnp.where(first_pass, history[i], value))
+        return Stats(
+            iterations=i + (take & ~first_pass).astype(int),
+            cost=self.cost.at[jnp.where(first_pass, 0, i + 1)].set(jnp.where(take, cost, jnp.nan)),
+            dh_zeta=record(self.dh_zeta, dh_zeta),
+            step=record(self.step, jnp.where(take, found.step, 0.0)),
+            backtracks=record(self.backtracks, found.backtracks),
+            curvature=record(self.curvature, curvature),
+        )
 
 
 class Solution(eqx.Module):
@@ -127,7 +142,8 @@ class Solution(eqx.Module):
         ts = jnp.asarray(ts)
         N = ts.shape[0]
         trajectory = Trajectory(ts, jnp.zeros((N, n), ts.dtype), jnp.zeros((N, m), ts.dtype))
-        return cls(trajectory, jnp.zeros((N, m, n), ts.dtype), jnp.zeros((), ts.dtype), RESULTS.successful,
+        result = RESULTS.successful
+        return cls(trajectory, jnp.zeros((N, m, n), ts.dtype), jnp.zeros((), ts.dtype), result,  # pyright: ignore[reportArgumentType] (an inherited member: see RESULTS)
                    Stats.empty(max_steps, ts.dtype))
 
     @property

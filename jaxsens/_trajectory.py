@@ -14,6 +14,7 @@ last control `us[-1]` repeats `us[-2]`. States are interpolated linearly between
 
 import equinox as eqx
 import jax
+from jax.core import Tracer
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
@@ -25,7 +26,7 @@ def check_grid(ts, name="ts"):
     """Raise `ValueError` unless `ts` is a 1-D, strictly increasing, finite grid of >= 2 points."""
     if jnp.ndim(ts) != 1 or jnp.shape(ts)[0] < 2:
         raise ValueError(f"`{name}` must be a 1-D grid of at least 2 times, got shape {jnp.shape(ts)}.")
-    if isinstance(ts, jax.core.Tracer):  # only known at run time: not checked
+    if isinstance(ts, Tracer):  # only known at run time: not checked
         return
     concrete = np.asarray(ts)
     if not np.all(np.isfinite(concrete)):

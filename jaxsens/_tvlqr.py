@@ -15,6 +15,8 @@ meets the largest steps). `method="continuous"` integrates the equation above ba
 diffrax (Tsit5, adaptive, stepping exactly onto the grid where the held control jumps).
 """
 
+from typing import cast
+
 import diffrax
 import jax
 import jax.numpy as jnp
@@ -120,6 +122,6 @@ def _continuous(dynamics, trajectory, cost, params, rtol, atol):
         y0=P_T, saveat=diffrax.SaveAt(ts=ts[::-1]), stepsize_controller=controller,
         max_steps=100 * ts.shape[0],
     )
-    Ps = sol.ys[::-1]
+    Ps = cast(jax.Array, sol.ys)[::-1]  # saved at the grid, backwards
     Bs = jax.vmap(lambda t: AB(t)[1])(ts)
     return jax.vmap(lambda B, P: jsl.cho_solve(factor, B.T @ P))(Bs, Ps)

@@ -47,13 +47,3 @@ def pytest_collection_modifyitems(items):
     for item in items:
         if rank(item) < len(order):
             item.add_marker(pytest.mark.xdist_group("vehicle"))
-
-
-@pytest.fixture
-def overstated_bfgs(monkeypatch):
-    """PRONTO's BFGS blocks scaled to 4 times their damped update: a model that overstates the
-    curvature along the steps, as BFGS's did on the vehicle's sensitivity problem."""
-    from jaxsens import _pronto
-    from jaxsens._quasi_newton import damped_bfgs
-
-    monkeypatch.setattr(_pronto, "damped_bfgs", lambda W, s, y: 4 * damped_bfgs(W, s, y))

@@ -1,5 +1,8 @@
 """Small test systems shared by the tests."""
 
+from typing import Callable
+
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -71,3 +74,36 @@ def obstacle_problem(N=101, T=5.0):
     """From the origin to (5, 0) heading 0 in T, past an obstacle of radius 0.8 at (2.5, 0.15)."""
     cost = ObstacleCost(r=jnp.array(0.8), centre=jnp.array([2.5, 0.15]), goal=jnp.array([5.0, 0.0, 0.0]))
     return js.Problem(unicycle_kinematics, cost, jnp.zeros(3), jnp.linspace(0.0, T, N), None)
+
+
+class CountedTerminalHessian(js.AbstractCost):
+    """`base`, whose terminal cost's second derivative appends to `on_hessian` (at run time) each
+    time it is evaluated (its first derivative does not)."""
+
+    base: js.QuadraticCost
+    on_hessian: Callable = eqx.field(static=True)
+
+    def running(self, t, x, u):
+        return self.base.running(t, x, u)
+
+    def terminal(self, x):
+        @jax.custom_jvp
+        def zero(x):
+            return jnp.zeros((), x.dtype)
+
+        @jax.custom_jvp
+        def zero_gradient(x):
+            return jnp.zeros_like(x)
+
+        @zero.defjvp
+        def zero_jvp(primals, tangents):
+            (x,), (t,) = primals, tangents
+            return zero(x), zero_gradient(x) @ t
+
+        @zero_gradient.defjvp
+        def zero_gradient_jvp(primals, tangents):
+            jax.debug.callback(self.on_hessian)
+            (x,), _ = primals, tangents
+            return zero_gradient(x), jnp.zeros_like(x)
+
+        return self.base.terminal(x) + zero(x)

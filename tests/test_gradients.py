@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from strategies import Scaled, Traced
 from systems import pendulum, pendulum_problem
 from test_lq import X0, exact_optimum, problem
 
@@ -23,7 +24,7 @@ def test_gradient_of_lq_optimal_cost_equals_riccati(adjoint, mode):
 
     def optimal_cost(x0, tol):
         p = eqx.tree_at(lambda p: p.x0, prob, x0)
-        return js.pronto(p, jnp.zeros((2001, 1)), order=2, hessian="exact", adjoint=adjoint, tol=tol).cost
+        return js.pronto(p, jnp.zeros((2001, 1)), order=2, adjoint=adjoint, tol=tol).cost
 
     d_x0, d_tol = mode(optimal_cost, argnums=(0, 1))(jnp.asarray(X0), 1e-8)
     np.testing.assert_allclose(d_x0, P0 @ X0 + s0, rtol=2e-6)
@@ -39,7 +40,7 @@ def _swing_up(theta, guess):
         lambda p: (p.params["g"], p.params["c"], p.cost.Q, p.x0), prob,
         (theta[0], theta[1], prob.cost.Q.at[0, 0].set(theta[2]), prob.x0.at[1].set(theta[3])),
     )
-    sol = js.pronto(prob, guess, order=2, hessian="exact", tol=1e-22, max_steps=30, throw=False)
+    sol = js.pronto(prob, guess, order=2, tol=1e-22, max_steps=30, throw=False)
     weights = jnp.linspace(0.0, 1.0, 201)
     return jnp.stack([weights @ sol.trajectory.us[:, 0], weights @ sol.gains[:, 0, 0], sol.cost])
 
@@ -78,17 +79,17 @@ def test_unrolled_gradient_through_damped_newton_steps_equals_finite_differences
     np.testing.assert_allclose(grad, fd, rtol=1e-6)
 
 
-def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_finite_differences(overstated_bfgs):
-    """Reverse mode through six iterations of `hessian="bfgs"` (five damped BFGS updates of the
-    blocks, each depending on g, here scaled to 4 times the update so that they overstate the
-    curvature), three of them extrapolated by `Armijo(max_step=4)` (the step then depends on the
+def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_finite_differences():
+    """Reverse mode through six iterations of `BFGS()` (five damped BFGS updates of the blocks,
+    each depending on g, their steps here a quarter long, as from blocks that overstate the
+    curvature), some of them extrapolated by `Armijo(max_step=4)` (the step then depends on the
     costs of the trials), equals central differences of the same truncated solve."""
     base = pendulum_problem(101)
 
     @jax.jit
     def cost(g):
         prob = eqx.tree_at(lambda p: p.params["g"], base, g)
-        sol = js.pronto(prob, jnp.zeros((101, 1)), order=2, hessian="bfgs", max_steps=6, throw=False,
+        sol = js.pronto(prob, jnp.zeros((101, 1)), descent=Scaled(js.BFGS(), 0.25), max_steps=6, throw=False,
                         search=js.Armijo(max_step=4.0), adjoint=js.UnrolledAdjoint())
         return sol.cost, sol.stats.step
 
@@ -161,21 +162,14 @@ def test_the_regulator_weights_move_the_gains_not_the_optimum():
     np.testing.assert_allclose(d_gains, fd[1], rtol=1e-5)
 
 
-def test_a_differentiated_solve_traces_its_iterations_once(monkeypatch):
+def test_a_differentiated_solve_traces_its_iterations_once():
     """Under `jax.grad` (implicit adjoint) the solve's iterations, its longest trace, are
     traced once: the primal and the JVP rule evaluate the one traced program."""
-    from jaxsens import _pronto
-
     traced = []
-
-    def iterate(*args, **kwargs):
-        traced.append(1)
-        return _iterate(*args, **kwargs)
-
-    _iterate = _pronto._iterate
-    monkeypatch.setattr(_pronto, "_iterate", iterate)
+    descent = Traced(js.FirstOrder(), lambda: traced.append(1))
     prob = pendulum_problem(51)
-    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1))).cost
+    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1)),
+                                descent=descent).cost
     jax.jit(jax.grad(solve)).trace(9.81)
     assert len(traced) == 1
 
@@ -264,7 +258,7 @@ def test_a_saddle_is_reported_not_differentiable_instead_of_nan_derivatives():
     def solve(a, throw):
         problem = js.Problem(lambda t, x, u, p: jnp.array([p["a"] * x[0] + u[0]]), _DoubleWell(), jnp.zeros(1),
                              ts, {"a": a})
-        return js.pronto(problem, jnp.zeros((51, 1)), order=1, metric="identity",
+        return js.pronto(problem, jnp.zeros((51, 1)), descent=js.FirstOrder(metric="identity"),
                          regulator=js.Regulator(Q=np.eye(1), R=np.eye(1)), throw=throw)
 
     assert solve(0.5, throw=False).status == "successful"

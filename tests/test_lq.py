@@ -66,7 +66,7 @@ def test_discretization_error_shrinks_quadratically():
 
 def test_newton_step_solves_lq_in_one_step():
     """On an LQ problem the second-order model is exact: one full step reaches the optimum."""
-    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=2, hessian="exact")
+    sol = js.pronto(problem(201), jnp.zeros((201, 1)), order=2)
     assert int(sol.stats.iterations) == 1
     assert float(sol.stats.step[0]) == 1.0 and float(sol.stats.curvature[0]) == 1.0
     assert abs(float(sol.stats.dh_zeta[1])) < 1e-20
@@ -115,7 +115,7 @@ def test_continuous_regulator_projection_reaches_the_same_optimum():
 
 
 def test_continuous_descent_step_is_accurate_to_dt2_and_the_solve_ends_at_the_discrete_optimum():
-    """`descent="continuous"` (diffrax's Riccati, affine and z ODEs): its first step from zero
+    """`ContinuousFirstOrder()` (diffrax's Riccati, affine and z ODEs): its first step from zero
     controls lands within O(dt^2) of the exact continuous optimum, below 1e-5 on fine grids.
     Its direction is the discrete one's to O(dt) only, so the next one no longer decreased the
     discrete cost (Dh.zeta > 0), where the solve used to stop, 4e-7 above the discrete optimum
@@ -123,7 +123,7 @@ def test_continuous_descent_step_is_accurate_to_dt2_and_the_solve_ends_at_the_di
     J_exact, _ = exact_optimum()
     errors = []
     for N in (1001, 2001):
-        sol = js.pronto(problem(N), jnp.zeros((N, 1)), descent="continuous")
+        sol = js.pronto(problem(N), jnp.zeros((N, 1)), descent=js.ContinuousFirstOrder())
         errors.append(abs(float(sol.stats.cost[1]) - J_exact) / J_exact)
         discrete = js.pronto(problem(N), jnp.zeros((N, 1)))
         np.testing.assert_allclose(float(sol.cost), float(discrete.cost), rtol=1e-12)

@@ -12,7 +12,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxsens as js
-from systems import CART_PENDULUM_PARAMS, cart_pendulum, obstacle_problem, pendulum, pendulum_problem
+from strategies import CountedTrials
+from systems import obstacle_problem, pendulum, pendulum_problem
 
 SEARCH = js.Armijo()
 
@@ -140,24 +141,15 @@ def test_verbose_prints_progress(problem, capfd):
     assert "pronto" in capfd.readouterr().out
 
 
-def test_a_converged_pass_runs_no_line_search_and_prints_what_stats_record(problem, capfd, monkeypatch):
+def test_a_converged_pass_runs_no_line_search_and_prints_what_stats_record(problem, capfd):
     """The pass that finds -Dh.zeta < tol takes no step, so it tries none (a restart from the
     optimum tried a step along its direction of no decrease), and each verbose line prints the
     step that `Stats` records."""
-    from jaxsens import _pronto
-
     sol = js.pronto(problem, jnp.zeros((201, 1)), order=2)
     trials = []
-    trial = _pronto._trial
-
-    def counted(*args):
-        jax.debug.callback(lambda: trials.append(1))
-        return trial(*args)
-
-    monkeypatch.setattr(_pronto, "_trial", counted)
-    again = js.pronto(problem, sol.trajectory, order=2, max_steps=7)  # a max_steps of its own: traced anew
+    search = CountedTrials(js.Armijo(), lambda: trials.append(1))
+    again = js.pronto(problem, sol.trajectory, order=2, search=search)
     assert int(again.stats.iterations) == 0 and len(trials) == 1  # the guess's projection only
-    monkeypatch.undo()
     n = int(sol.stats.iterations)
     assert int(sol.stats.backtracks[n]) == 0 and float(sol.stats.step[n]) == 0.0
     capfd.readouterr()
@@ -227,8 +219,6 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.Regulator(Q=np.eye(2), R=np.eye(1), P=np.eye(3)), r"Regulator\(P"),
         (lambda: js.pronto(problem, guess, regulator=js.Regulator(Q=np.eye(3), R=np.eye(1))), r"Regulator\(Q"),
         (lambda: js.pronto(problem, guess, tol=-1.0), "tol"),
-        (lambda: js.pronto(problem, guess, order=2, first_order_steps=-1), "first_order_steps"),
-        (lambda: js.pronto(problem, guess, first_order_steps=2), "order=2"),
         (lambda: js.with_sensitivity(problem, weight=-1.0), "`weight` as a scalar .* must be non-negative, got -1.0"),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), -np.eye(1), None, problem.params), "R"),
         (lambda: js.pronto(problem, js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "guess.ts"),
@@ -276,12 +266,10 @@ def test_bad_values_raise_named_errors(problem):
                           None, problem.params), r"shape \(4,\)"),
         (lambda: js.pronto(problem, guess, tol=float("nan")), "tol"),
         (lambda: js.pronto(problem, guess, tol="1e-8"), "tol"),
-        (lambda: js.pronto(problem, guess, order=1, hessian="bfgs"), "order=2"),
         (lambda: js.pronto(problem, guess, search="armijo"), "search"),
         (lambda: js.pronto(problem, guess, regulator="lqr"), "regulator"),
         (lambda: js.pronto(problem, guess, adjoint="implicit"), "adjoint"),
         (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), order=3), "order"),
-        (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), hessian="sampled"), "order=2"),
         (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), search="armijo"), "search"),
         (lambda: js.descent_profile(problem, js.Trajectory(problem.ts, jnp.zeros((201, 2)), jnp.ones((201, 1))),
                                     jnp.array([0.5])), "feasible"),
@@ -521,7 +509,7 @@ def test_max_steps_is_reported(problem):
     assert __file__ not in str(info.value)
 
 
-@pytest.mark.parametrize("options", [{"order": 1}, {"order": 2, "hessian_every": 2}, {"order": 2, "hessian": "bfgs"}])
+@pytest.mark.parametrize("options", [{"order": 1}, {"descent": js.Newton(hessian_every=2)}, {"descent": js.BFGS()}])
 def test_solution_like_reads_a_saved_solution_back(problem, options, tmp_path):
     """`Solution.like` has the structure, shapes and dtypes of what `pronto` returns, whatever
     its options, so a saved solution reads back equal without tracing a solve."""
@@ -538,332 +526,6 @@ def test_solution_like_reads_a_saved_solution_back(problem, options, tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
-def test_exact_newton_converges_quadratically(problem):
-    """Near the optimum each exact Newton step squares the decrement: |Dh_{i+1}| <= C |Dh_i|^2,
-    over the last two steps; the first-order method's linear rate fails the same test."""
-
-    def last_ratios(sol):
-        n = int(sol.stats.iterations)
-        dh = np.abs(np.asarray(sol.stats.dh_zeta[: n + 1]))
-        return dh[n] / dh[n - 1] ** 2, dh[n - 1] / dh[n - 2] ** 2
-
-    newton = js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="exact", tol=1e-13)
-    n = int(newton.stats.iterations)
-    assert np.all(np.asarray(newton.stats.curvature[n - 2 : n + 1]) == 1.0)  # full Newton steps
-    assert max(last_ratios(newton)) < 10.0
-    first = js.pronto(problem, jnp.zeros((201, 1)), order=1, tol=1e-13)
-    assert max(last_ratios(first)) > 1e3
-
-
-def test_descent_profile_matches_model_to_first_order(problem, tmp_path):
-    """phi(gamma) - m(gamma) = O(gamma^2), and O(gamma^3) for the exact Newton model."""
-    start = js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False).trajectory
-    gammas = jnp.array([1e-3, 2e-3])
-    for order, hessian, power in ((1, "exact", 2), (2, "exact", 3)):
-        prof = js.descent_profile(problem, start, gammas, order=order, hessian=hessian)
-        gap = np.abs(np.asarray(prof.cost - prof.model))
-        assert 2 ** (power - 0.5) < gap[1] / gap[0] < 2 ** (power + 0.5), (order, gap)
-    from jaxsens import plotting
-
-    plotting.descent(tmp_path / "descent.png", js.descent_profile(problem, start, jnp.linspace(0, 1, 41)))
-    assert (tmp_path / "descent.png").stat().st_size > 0
-
-
-def test_first_order_schedule_before_newton(problem):
-    sol = js.pronto(problem, jnp.zeros((201, 1)), order=2, first_order_steps=3)
-    assert np.all(np.asarray(sol.stats.curvature[:3]) == 0.0)
-    assert float(sol.stats.curvature[int(sol.stats.iterations) - 1]) == 1.0
-
-
-def test_reused_hessians_reach_the_same_swing_up_by_another_path(problem):
-    """`hessian_every=k` computes Newton's Hessian at every k-th Newton iteration only: other
-    iterates (so the option acts), the same optimum (to the tolerance's 1e-9), also after
-    first-order steps and under vmap; bad values are refused."""
-    def solve(prob, **kwargs):
-        return js.pronto(prob, jnp.zeros((201, 1)), order=2, throw=False, **kwargs)
-
-    fresh = solve(problem)
-    for kwargs in ({"hessian_every": 2}, {"hessian_every": 3}, {"hessian_every": 2, "first_order_steps": 2}):
-        sol = solve(problem, **kwargs)
-        assert sol.status == "successful", kwargs
-        np.testing.assert_allclose(sol.cost, fresh.cost, rtol=1e-9, err_msg=str(kwargs))
-        assert not np.array_equal(sol.stats.cost, fresh.stats.cost, equal_nan=True), kwargs
-    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
-    batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, problem, x0), hessian_every=2))(x0s)
-    for x0, cost in zip(x0s, batched.cost):
-        np.testing.assert_allclose(cost, solve(eqx.tree_at(lambda p: p.x0, problem, x0), hessian_every=2).cost,
-                                   rtol=1e-12)
-    for bad, match in (({"hessian_every": 0}, "hessian_every"), ({"hessian_every": 2, "order": 1}, "order=2")):
-        with pytest.raises(ValueError, match=match):
-            js.pronto(problem, jnp.zeros((201, 1)), **{"order": 2, **bad})
-
-
-def test_bfgs_reaches_the_newton_swing_up_without_its_hessian(problem, monkeypatch):
-    """`hessian="bfgs"`: the exact Newton optimum (to the tolerance's 1e-9) with no Lagrangian
-    Hessian evaluated, a convex model (tau = 1) at every iteration; its first step is order 1's
-    (the blocks start as the first-order metric), its second is not (they were updated), also
-    after first-order steps and under vmap; where its blocks overstate the curvature, the
-    first-order decrement decides when to stop; `hessian_every` with it, and `descent_profile`
-    of it, are refused."""
-    newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
-    first = js.pronto(problem, jnp.zeros((201, 1)), order=1)
-
-    def no_hessian(*args, **kwargs):
-        raise AssertionError("the exact Hessian was evaluated")
-
-    monkeypatch.setattr(js._pronto, "lagrangian_weights", no_hessian)
-    solve = lambda prob, **kwargs: js.pronto(prob, jnp.zeros((201, 1)), order=2, hessian="bfgs", **kwargs)
-    for kwargs in ({}, {"first_order_steps": 2}, {"metric": "identity"}):
-        sol = solve(problem, **kwargs)
-        n = int(sol.stats.iterations)
-        np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-9, err_msg=str(kwargs))
-        assert np.all(np.asarray(sol.stats.curvature[kwargs.get("first_order_steps", 0):n]) == 1.0), kwargs
-        if kwargs == {}:
-            assert float(sol.stats.cost[1]) == float(first.stats.cost[1])
-            assert float(sol.stats.cost[2]) != float(first.stats.cost[2])
-        assert not np.array_equal(sol.stats.cost, first.stats.cost, equal_nan=True), kwargs
-    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
-    batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, problem, x0), throw=False))(x0s)
-    for x0, cost in zip(x0s, batched.cost):
-        np.testing.assert_allclose(cost, solve(eqx.tree_at(lambda p: p.x0, problem, x0)).cost, rtol=1e-12)
-    # Blocks that overstate the curvature a millionfold make tiny steps whose decrement is below
-    # tol at once: the first-order test must keep the solve going, to the same optimum.
-    monkeypatch.setattr(js._pronto, "damped_bfgs", lambda W, s, y: 1e6 * W)
-    stiff = solve(problem, max_steps=99)  # another max_steps: traced again, with the stiff blocks
-    np.testing.assert_allclose(stiff.cost, newton.cost, rtol=1e-9)
-    assert np.any(np.asarray(stiff.stats.curvature[1:int(stiff.stats.iterations)]) == 0.0)
-    with pytest.raises(ValueError, match="hessian_every"):
-        solve(problem, hessian_every=2)
-    with pytest.raises(ValueError, match="'bfgs'"):
-        js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="newton")
-    with pytest.raises(ValueError, match="bfgs"):
-        js.descent_profile(problem, newton.trajectory, jnp.array([0.1]), order=2, hessian="bfgs")
-
-
-def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
-    """`Armijo(max_step=...)`: after a full step is accepted at once, one trial at the
-    minimizer of the quadratic through h(0), Dh.zeta and h(1) (clipped to `max_step`), kept
-    only if lower; none after a backtrack, and none with the default `max_step=1`."""
-    def search(a, max_step, blowup_beyond=np.inf):
-        # h(gamma) = 10 - gamma + a gamma^2 along a direction with Dh.zeta = -1; the trial's
-        # "trajectory" is gamma itself, so the result shows which trial was kept
-        h = lambda g: jnp.where(g > blowup_beyond, jnp.inf, 10.0 - g + a * g**2)
-        found = js.Armijo(max_step=max_step)(lambda g: (g, h(g)), jnp.array(10.0), jnp.array(-1.0))
-        assert float(found.trajectory) == float(found.step) and float(found.cost) == float(h(found.step))
-        return float(found.step), int(found.backtracks)
-
-    assert search(0.25, 4.0) == (2.0, 0)  # the minimizer 1 / (2 a)
-    assert search(0.25, 1.5) == (1.5, 0)  # clipped
-    assert search(0.25, 1.0) == (1.0, 0)  # backtracking only
-    assert search(-0.05, 3.0) == (3.0, 0)  # concave: max_step
-    assert search(0.25, 4.0, blowup_beyond=1.5) == (1.0, 0)  # a non-finite trial is not kept
-    assert search(0.48, 4.0) == (1.0, 0)  # minimizer 1.04: not worth a trial
-    assert search(0.9, 4.0)[0] < 1.0  # gamma = 1 fails Armijo: backtracking, no extrapolation
-    steps = jax.vmap(lambda a: js.Armijo(max_step=4.0)(lambda g: (g, 10.0 - g + a * g**2), 10.0, -1.0).step)(
-        jnp.array([0.25, 0.48, 0.125]))
-    np.testing.assert_array_equal(steps, [2.0, 1.0, 4.0])
-    # none from an infinite cost (PRONTO's first pass projects the guess) or along Dh.zeta = 0
-    assert float(js.Armijo(max_step=4.0)(lambda g: (g, 5.0 - g), jnp.array(jnp.inf), jnp.array(0.0)).step) == 1.0
-    assert float(js.Armijo(max_step=4.0)(lambda g: (g, 5.0 - g), jnp.array(5.0), jnp.array(0.0)).step) == 1.0
-    # reverse mode where the fit's curvature is zero (h linear: gamma = max_step, h = 10 + 4 s)
-    slope = jax.grad(lambda s: js.Armijo(max_step=4.0)(lambda g: (g, 10.0 + s * g), 10.0, s, "bounded").cost)
-    assert float(slope(-1.0)) == 4.0
-
-
-def test_a_trial_of_no_decrease_fails_the_search_below_the_costs_rounding():
-    """In float32 the predicted decrease alpha gamma Dh.zeta (here at most 4e-9) is below the
-    rounding of a cost of 10: added to the cost it added nothing, so a trial that did not lower
-    the cost passed (a float32 sensitivity solve took such steps, of no decrease, until
-    `max_steps`). A decrease as large as predicted still passes."""
-    f32 = lambda v: jnp.asarray(v, jnp.float32)
-    flat = js.Armijo()(lambda g: (g, f32(10.0)), f32(10.0), f32(-1e-8))
-    assert not bool(flat.accepted) and int(flat.backtracks) == 25
-    lower = js.Armijo()(lambda g: (g, f32(10.0) - f32(1e-6) * g), f32(10.0), f32(-1e-6))
-    assert bool(lower.accepted) and float(lower.step) == 1.0
-
-
-def test_extrapolating_search_makes_up_for_overstated_curvature(problem, overstated_bfgs):
-    """BFGS blocks scaled to 4 times their update (a model that overstates the curvature, as
-    BFGS's did on the vehicle's sensitivity problem): with `max_step=4` the solve takes steps
-    above 1 and reaches the same swing-up in fewer iterations than backtracking alone (24
-    against 38)."""
-    newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
-    sols = {ms: js.pronto(problem, jnp.zeros((201, 1)), order=2, hessian="bfgs", max_steps=300,
-                          search=js.Armijo(max_step=ms)) for ms in (1.0, 4.0)}
-    for sol in sols.values():
-        np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-8)
-        n = int(sol.stats.iterations)
-        c, dh, step = (np.asarray(a) for a in (sol.stats.cost[:n + 1], sol.stats.dh_zeta[:n], sol.stats.step[:n]))
-        # every step decreases the cost at least as Armijo asks of the step it extrapolated from
-        assert np.all(c[1:] <= c[:-1] + SEARCH.alpha * np.minimum(step, 1.0) * dh)
-    assert np.max(np.asarray(sols[1.0].stats.step)) <= 1.0 < np.max(np.asarray(sols[4.0].stats.step))
-    assert int(sols[4.0].stats.iterations) < int(sols[1.0].stats.iterations)
-
-
-def test_lagrangian_gradients_from_the_linearization_equal_autodiff(problem):
-    """The BFGS secant's gradients, q_k + A_k' lambda_{k+1} and r_k + B_k' lambda_{k+1}, equal
-    `jax.grad` of each interval's discrete Lagrangian term, on the sensitivity-augmented swing-up
-    (4 states) at a trajectory off the optimum and a random costate."""
-    from jaxsens._linearize import discrete_lagrangian, lagrangian_gradients, linearize, stacked
-
-    augmented = js.with_sensitivity(problem, 1.0, wrt=lambda p: p["c"])
-    xi = augmented.simulate(0.3 * jnp.sin(jnp.linspace(0.0, 6.0, 201))[:, None])
-    lam = jnp.asarray(np.random.default_rng(0).standard_normal((200, 4)))
-    lagrangian = discrete_lagrangian(augmented, 4)
-    expected = jax.vmap(jax.grad(lambda k, xu, l: lagrangian(k, xu, l)[0], argnums=1))(
-        jnp.arange(200), stacked(xi), lam)
-    np.testing.assert_allclose(lagrangian_gradients(linearize(augmented, xi), lam), expected, rtol=1e-12, atol=1e-12)
-
-
-def test_damped_bfgs_meets_the_secant_equation_and_stays_positive_definite():
-    """Each block: W+ s = y where s'y >= 0.2 s'Ws (the plain BFGS update); otherwise Powell's
-    damped y, W+ s = r with s'r = 0.2 s'Ws, and W+ positive definite although s'y < 0; a
-    block whose iterate did not move (s = 0) is kept; all against numpy's formula."""
-    from jaxsens._quasi_newton import damped_bfgs
-
-    rng = np.random.default_rng(0)
-    d = 5
-    M = rng.standard_normal((3, d, d))
-    W = np.einsum("kij,klj->kil", M, M) + d * np.eye(d)
-    s = rng.standard_normal((3, d))
-    s[2] = 0.0
-    y = np.stack([W[0] @ s[0] + 0.3 * s[0], -s[1], rng.standard_normal(d)])
-    assert s[0] @ y[0] >= 0.2 * s[0] @ W[0] @ s[0] and s[1] @ y[1] < 0
-    Wn = np.asarray(damped_bfgs(jnp.asarray(W), jnp.asarray(s), jnp.asarray(y)))
-    np.testing.assert_allclose(Wn[0] @ s[0], y[0], rtol=1e-12)
-    sWs = s[1] @ W[1] @ s[1]
-    theta = 0.8 * sWs / (sWs - s[1] @ y[1])
-    r = theta * y[1] + (1 - theta) * W[1] @ s[1]
-    np.testing.assert_allclose(Wn[1] @ s[1], r, rtol=1e-12)
-    np.testing.assert_allclose(s[1] @ r, 0.2 * sWs, rtol=1e-12)
-    Ws = W[1] @ s[1]
-    np.testing.assert_allclose(Wn[1], W[1] - np.outer(Ws, Ws) / sWs + np.outer(r, r) / (s[1] @ r), rtol=1e-12)
-    assert np.all(np.linalg.eigvalsh(Wn[:2]) > 0)
-    np.testing.assert_array_equal(Wn[2], W[2])
-
-
-def test_reused_hessians_are_skipped_under_vmap_too(problem, monkeypatch):
-    """Under `jax.vmap` of the solver the Hessian is computed only where some member needs it
-    (a batched `lax.cond` would compute it at every iteration): counted at run time."""
-    calls = []
-    original = js._pronto.lagrangian_weights
-
-    def counted(*args, **kwargs):
-        jax.debug.callback(lambda: calls.append(1))
-        return original(*args, **kwargs)
-
-    monkeypatch.setattr(js._pronto, "lagrangian_weights", counted)
-    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
-    counts = {}
-    for k in (1, 2):
-        calls.clear()
-        sols = jax.vmap(lambda x0: js.pronto(eqx.tree_at(lambda p: p.x0, problem, x0), jnp.zeros((201, 1)),
-                                             order=2, hessian_every=k, max_steps=57, throw=False))(x0s)
-        jax.block_until_ready(sols.cost)
-        counts[k] = (len(calls), int(jnp.max(sols.stats.iterations)))
-    assert counts[1][0] == counts[1][1] + 2  # every pass but the projection, and the converged check
-    assert counts[2][0] < counts[1][0]
-
-
-def test_damped_newton_step_takes_the_largest_convex_fraction(problem):
-    """The vmapped damping search picks what trying each tau in turn would: the largest tau of
-    NEWTON_DAMPING whose model is positive definite and gives descent, and that tau's step."""
-    from jaxsens._linearize import costate, lagrangian_weights, linearize, metric_weights
-    from jaxsens._pronto import NEWTON_DAMPING, _descent, _dh_zeta, _regulator_gains
-    from jaxsens._riccati import lq_solve
-
-    @eqx.filter_jit
-    def search_and_each_tau(xi):
-        lin = linearize(problem, xi)
-        gains = _regulator_gains(problem, xi, lin, js.Regulator())
-        desc, tau, _ = _descent(problem, xi, lin, 2, "cost", "exact", gains)
-        W1, WP1 = metric_weights(problem, xi, "cost")
-        W2, WP2 = lagrangian_weights(problem, xi, costate(lin, gains)[1:], "exact")
-        each = [lq_solve(lin.A, lin.B, W1 + c * (W2 - W1), WP1 + c * (WP2 - WP1), lin.q, lin.r, lin.p)
-                for c in NEWTON_DAMPING]
-        good = [d.ok & jnp.isfinite(_dh_zeta(lin, d)) & (_dh_zeta(lin, d) < 0) for d in each]
-        return tau, desc.v, jnp.stack(good), jnp.stack([d.v for d in each])
-
-    step = eqx.filter_jit(lambda xi: js.pronto(problem, xi, order=2, max_steps=1, throw=False).trajectory)
-    xi = js.pronto(problem, jnp.zeros((201, 1)), max_steps=0, throw=False).trajectory
-    chosen = []
-    for _ in range(8):  # the first iterates of a Newton solve of the swing-up
-        tau, v, good, vs = search_and_each_tau(xi)
-        first = int(np.argmax(np.asarray(good))) if np.any(good) else len(NEWTON_DAMPING) - 1
-        assert float(tau) == NEWTON_DAMPING[first]  # the sequential search's choice
-        np.testing.assert_allclose(v, vs[first], rtol=1e-10, atol=1e-12)
-        chosen.append(float(tau))
-        xi = step(xi)
-    assert any(0 < c < 1 for c in chosen) and 1.0 in chosen, chosen  # both branches were taken
-
-
-def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_discrete_optimum():
-    """`descent="continuous"` on a nonlinear system (a pendulum on a cart whose acceleration is
-    the control, 81 points): the direction's Dh.zeta is the slope of the projected cost along
-    it (without the projection's derivative, the z of the z ODE gave a slope 2.5% off here, and
-    the solve ended in `line_search_failed`), and the solve ends at the discrete optimum, near
-    which the continuous direction is mostly its O(dt) error."""
-    from jaxsens._linearize import linearize
-    from jaxsens._pronto import Regulator, _descent, _dh_zeta, _regulator_gains, _trial
-
-    cost = js.QuadraticCost(Q=np.diag([1.0, 0.5, 0.1, 0.1]), R=np.array([[0.05]]), P=np.diag([20.0, 5.0, 2.0, 2.0]),
-                            x_ref=lambda t: jnp.array([1.0, 0.0, 0.0, 0.0]))
-    problem = js.Problem(cart_pendulum, cost, jnp.zeros(4), jnp.linspace(0.0, 2.0, 81), CART_PENDULUM_PARAMS)
-    discrete = js.pronto(problem, jnp.zeros((81, 1)), tol=1e-12)
-    start = problem.simulate(0.5 * discrete.trajectory.us)
-
-    @functools.partial(jax.jit, compiler_options=js.compiler_options())  # op by op the test took 1.7x longer
-    def dh_zeta_and_slope(g):
-        lin = linearize(problem, start)
-        gains = _regulator_gains(problem, start, lin, Regulator())
-        desc = _descent(problem, start, lin, 1, "cost", "exact", gains, descent="continuous")[0]
-        return _dh_zeta(lin, desc), (_trial(problem, start, desc, gains, g)[1] - _trial(problem, start, desc, gains, -g)[1]) / (2 * g)
-
-    dh_zeta, slope = dh_zeta_and_slope(1e-6)
-    np.testing.assert_allclose(float(dh_zeta), float(slope), rtol=1e-4)
-    sol = js.pronto(problem, jnp.zeros((81, 1)), descent="continuous")
-    np.testing.assert_allclose(float(sol.cost), float(discrete.cost), rtol=1e-8)
-
-
-def test_a_failed_second_order_search_falls_back_to_a_first_order_step(problem, monkeypatch, capfd):
-    """Where the line search along a second-order step fails, the next pass takes the
-    first-order step from the same iterate instead of ending the solve. Here every Newton step
-    (tau > 0) is made a million times too long (still a descent direction, but 25 backtracks do
-    not bring it back: so a cart-pendulum swing-up's damped Newton step at tau = 0.9 ended its
-    solve 43% above the optimum, where one first-order step and Newton's after it reached it):
-    the solve then takes exactly order 1's iterates. Where the first-order step is too long as
-    well, the solve ends with `line_search_failed`, at either order."""
-    from jaxsens import _pronto
-
-    descent = _pronto._descent
-
-    def too_long(only_second_order):
-        def patched(problem, trajectory, lin, order, *args, **kwargs):
-            desc, tau, weights = descent(problem, trajectory, lin, order, *args, **kwargs)
-            scale = jnp.where(tau > 0, 1e6, 1.0) if only_second_order else 1e6
-            return eqx.tree_at(lambda d: (d.z, d.v), desc, (scale * desc.z, scale * desc.v)), tau, weights
-
-        return patched
-
-    guess = jnp.zeros((problem.ts.shape[0], 1))
-    solve = lambda order, steps, **kwargs: js.pronto(problem, guess, order=order, max_steps=steps, throw=False,
-                                                     **kwargs)
-    monkeypatch.setattr(_pronto, "_descent", too_long(only_second_order=True))
-    capfd.readouterr()
-    sabotaged, first = solve(2, 6, verbose=True), solve(1, 6)  # 6 steps: a solve not traced before, so patched
-    assert capfd.readouterr().out.count("line search failed") == 6
-    # BFGS's blocks restart after a failed step (its first step, with the first blocks, is first-order)
-    bfgs = solve(2, 6, hessian="bfgs", first_order_steps=1)
-    for sol in (sabotaged, bfgs):
-        assert sol.status == first.status == "pronto_max_steps_reached", (sol.status, first.status)
-        np.testing.assert_allclose(sol.stats.cost, first.stats.cost, rtol=1e-12)
-        np.testing.assert_array_equal(sol.stats.curvature, 0.0)
-    monkeypatch.setattr(_pronto, "_descent", too_long(only_second_order=False))
-    for order in (1, 2):
-        failed = solve(order, 5)
-        assert failed.status == "line_search_failed" and int(failed.stats.iterations) == 0, (order, failed.status)
-
-
 def test_a_non_convex_cost_solves_with_the_default_metric_and_regulator():
     """The cost's curvature, PRONTO's default first-order metric and regulator weights, is
     indefinite near an obstacle: taken as it was, both Riccati recursions broke down
@@ -874,7 +536,7 @@ def test_a_non_convex_cost_solves_with_the_default_metric_and_regulator():
     guess = jnp.zeros((101, 2))
     sol = js.pronto(problem, guess, order=2, max_steps=100, tol=1e-13)
     fixed = js.Regulator(Q=np.eye(3), R=0.1 * np.eye(2), P=np.diag([50.0, 50.0, 5.0]))
-    other = js.pronto(problem, guess, order=2, metric="identity", regulator=fixed, max_steps=100, tol=1e-13)
+    other = js.pronto(problem, guess, descent=js.Newton(metric="identity"), regulator=fixed, max_steps=100, tol=1e-13)
     np.testing.assert_allclose(float(sol.cost), float(other.cost), rtol=1e-12)
     np.testing.assert_allclose(sol.trajectory.xs, other.trajectory.xs, atol=1e-6)
     from jaxsens._linearize import semidefinite

@@ -16,15 +16,18 @@ diverged: reported as such, never plotted as a number.
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _pronto
+from .._bfgs import BFGS
 from .._jit import jit
 from .._scalarize import scalarize
+from .._newton import Newton
+from .._pronto import pronto
 from .._search import Armijo
 from .._simulate import l2_error, rollout
 from .._solution import RESULTS, Solution
@@ -70,29 +73,23 @@ VEHICLE = scalarize(viv.dynamics)
 
 
 # The sensitivity solves' second-order model: damped BFGS blocks instead of Newton's exact
-# Hessian, which needs third derivatives of the vehicle and was most of each iteration. Paired
-# reproductions (701 points, load average 0.2-1.8, the sixteenth session): 42.4 s cold and
-# 33.1 s warm against 61.0 and 42.6 s with the exact Hessian at every second iteration. The
+# Hessian, which needs third derivatives of the vehicle and was most of each iteration. The
 # four warm starts end in neighbouring minima of the same manoeuvres as exact Newton's
-# (`benchmarks/sensitivity_variants.py`: 60.5778, 61.1728, 59.4956, 59.7249 against 60.5701,
-# 61.1728, 59.4893, 59.7479; the best 0.011% higher).
-SENSITIVITY_HESSIAN = "bfgs"
+# (`benchmarks/sensitivity_variants.py` compares them).
+SENSITIVITY_DESCENT = BFGS()
 # Their line search extrapolates after a full step (`Armijo(max_step=...)`): along BFGS's steps
-# the cost fell 1.3-1.5 times as much as the blocks predicted (`benchmarks/README.md`, section 5,
-# eighteenth session).
+# the cost fell 1.3-1.5 times as much as the blocks predicted.
 SENSITIVITY_SEARCH = Armijo(max_step=4.0)
 
 
 @jit
-def _solve(problem, guess, max_steps, hessian="exact", search=None):
-    """Second-order PRONTO, the faster order on both problems once compiled: with `hessian`
-    "exact" (Newton's steps; the standard solves) or "bfgs" (`SENSITIVITY_HESSIAN`, with
-    `SENSITIVITY_SEARCH` as `search`; None: `Armijo()`): on each problem the fastest of the
-    jaxsens variants timed in `benchmarks/README.md`, section 2, that reach the lowest of
-    their minima (701 points; the seconds move with the machine, so they are quoted there, by
-    run). The CLI keeps compiled solves in JAX's persistent cache."""
-    return _pronto.pronto(problem, guess, order=2, max_steps=max_steps, hessian=hessian,
-                          search=search, throw=False)
+def _solve(problem, guess, max_steps, descent=Newton(), search=None):
+    """Second-order PRONTO, the faster order on both problems once compiled: `Newton()` (the
+    standard solves) or `SENSITIVITY_DESCENT`, with `SENSITIVITY_SEARCH` as `search` (None:
+    `Armijo()`): on each problem the fastest of the jaxsens variants timed in the benchmarks
+    that reach the lowest of their minima. The CLI keeps compiled solves in JAX's persistent
+    cache."""
+    return pronto(problem, guess, descent=descent, max_steps=max_steps, search=search, throw=False)
 
 
 def _cheapest_first(solutions) -> list[int]:
@@ -130,7 +127,7 @@ def _mass_at_hairpins(solution) -> list[float]:
     return [float(tr.evaluate(t)[0][3]) for t in viv.HAIRPIN_TIMES]
 
 
-def solve(quick: bool = False, progress=print, hessian=SENSITIVITY_HESSIAN, search=SENSITIVITY_SEARCH) -> dict:
+def solve(quick: bool = False, progress=print, descent=SENSITIVITY_DESCENT, search=SENSITIVITY_SEARCH) -> dict:
     """Solve the standard and the sensitivity problems; returns solutions, problems and timings.
 
     The local minima found are manoeuvres of the movable mass at the two hairpins (to the front
@@ -145,14 +142,14 @@ def solve(quick: bool = False, progress=print, hessian=SENSITIVITY_HESSIAN, sear
     problem's, so it is solved from each manoeuvre's standard optimum (the
     `config(quick)["sensitivity_starts"]` cheapest manoeuvres) taken whole, states and
     sensitivity included (`_sensitivity_guess`), by second-order PRONTO with BFGS blocks
-    (`hessian`, default `SENSITIVITY_HESSIAN`) and the extrapolating line search (`search`,
+    (`descent`, default `SENSITIVITY_DESCENT`) and the extrapolating line search (`search`,
     default `SENSITIVITY_SEARCH`), the cheapest kept.
     """
     cfg = config(quick)
     problems = _problems(cfg)
     standard, sensitive = problems["standard"], problems["sensitivity"]
     N = standard.ts.shape[0]
-    out = {"problems": problems}
+    out: dict[str, Any] = {"problems": problems}
     zeros = jnp.zeros((N, 3), standard.x0.dtype)
     progress(f"standard problem ({N} grid points): Newton solves from zero controls and from "
              f"{len(MANOEUVRES)} manoeuvres of the mass (guide problem, then the real one)")
@@ -166,7 +163,7 @@ def solve(quick: bool = False, progress=print, hessian=SENSITIVITY_HESSIAN, sear
     like = Trajectory(sensitive.ts, jnp.zeros((N, sensitive.n), zeros.dtype), zeros)
     t_build = time.perf_counter()
     lowered = _solve.lower(standard, zeros, cfg["max_steps"])
-    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], hessian, search)
+    building = builder.submit(_compile, _solve, sensitive, like, cfg["max_steps"], descent, search)
     solve_standard = lowered.compile()
     compile_s = time.perf_counter() - t_build
 
@@ -206,7 +203,7 @@ def solve(quick: bool = False, progress=print, hessian=SENSITIVITY_HESSIAN, sear
 
     def warm_start(k):
         return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"],
-                    hessian, search)
+                    descent, search)
 
     warm = {k: pool.submit(warm_start, k) for k in starts}
     warm = {k: f.result() for k, f in warm.items()}
