@@ -55,13 +55,13 @@ jax.config.update("jax_enable_x64", True)
 
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-
-import jaxsens  # noqa: E402
 import viv_equations  # noqa: E402
 import worker  # noqa: E402
+
+import jaxsens  # noqa: E402
 from jaxsens import _pronto  # noqa: E402
-from jaxsens._newton import NEWTON_DAMPING  # noqa: E402
 from jaxsens._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, metric_weights  # noqa: E402
+from jaxsens._newton import NEWTON_DAMPING  # noqa: E402
 from jaxsens._projection import projection  # noqa: E402
 from jaxsens._riccati import lq_solve  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
@@ -91,8 +91,11 @@ def _print_runs(times, solutions):
     """Each label's run times, with its solution's cost and iterations (steps 3 and 6)."""
     for label, t in times.items():
         sol = solutions[label]
-        print(f"  runs with {label}: {', '.join(f'{x:.2f}' for x in t)} s (cost {float(sol.cost):.10f}, "
-              f"{int(sol.stats.iterations)} iterations)", flush=True)
+        print(
+            f"  runs with {label}: {', '.join(f'{x:.2f}' for x in t)} s (cost {float(sol.cost):.10f}, "
+            f"{int(sol.stats.iterations)} iterations)",
+            flush=True,
+        )
 
 
 def _median_time(fn, *args, repeats):
@@ -120,17 +123,21 @@ def dynamics_cost(batch=1000):
         "autodiff, scalar coordinates (viv.dynamics)": vehicle,
         "the same, scalarized": jaxsens.scalarize(vehicle),
         "autodiff, array coordinates": lambda xu, mu: arrays(0.0, xu[:8], xu[8:], eqx.tree_at(lambda q: q.mu, p, mu)),
-        "closed form (viv_equations)": lambda xu, mu: jnp.stack(viv_equations.rhs(
-            list(xu[:8]), list(xu[8:]), dict(fields, mu=mu), jnp.sin, jnp.cos)),
+        "closed form (viv_equations)": lambda xu, mu: jnp.stack(
+            viv_equations.rhs(list(xu[:8]), list(xu[8:]), dict(fields, mu=mu), jnp.sin, jnp.cos)
+        ),
     }
     reference = jax.jit(jax.vmap(forms["closed form (viv_equations)"]))(xu, mus)
-    print(f"per {batch} states, us (and XLA's flops per state): f, its Jacobian (jax.jacfwd), "
-          f"the Hessian of lambda' f (jax.hessian)")
+    print(
+        f"per {batch} states, us (and XLA's flops per state): f, its Jacobian (jax.jacfwd), "
+        f"the Hessian of lambda' f (jax.hessian)"
+    )
     for name, f in forms.items():
         gap = float(jnp.max(jnp.abs(jax.jit(jax.vmap(f))(xu, mus) - reference)))
         pieces = (f, jax.jacfwd(f), jax.hessian(lambda xu, mu, f=f: lam @ f(xu, mu)))
-        compiled = [jax.jit(jax.vmap(g), compiler_options=jaxsens.compiler_options()).lower(xu, mus).compile()
-                    for g in pieces]
+        compiled = [
+            jax.jit(jax.vmap(g), compiler_options=jaxsens.compiler_options()).lower(xu, mus).compile() for g in pieces
+        ]
         cells = [f"{1e6 * _median_time(c, xu, mus, repeats=100):6.0f} ({_flops(c) / batch:5.0f})" for c in compiled]
         print(f"  {name:44s} " + "  ".join(cells) + f"   (f vs closed form {gap:.1e})")
 
@@ -150,10 +157,11 @@ def hessian_compile(n_intervals=140):
     forward_over_reverse = jax.hessian(value, argnums=1)
     reference = None
     for name, H, options in [
-            ("forward-over-reverse (jax.hessian), XLA's default options", forward_over_reverse, XLA_DEFAULT),
-            ("forward-over-reverse (jax.hessian)", forward_over_reverse, jaxsens.compiler_options()),
-            ("forward-over-forward", jax.jacfwd(jax.jacfwd(value, argnums=1), argnums=1), jaxsens.compiler_options()),
-            ("reverse-over-reverse", jax.jacrev(jax.jacrev(value, argnums=1), argnums=1), jaxsens.compiler_options())]:
+        ("forward-over-reverse (jax.hessian), XLA's default options", forward_over_reverse, XLA_DEFAULT),
+        ("forward-over-reverse (jax.hessian)", forward_over_reverse, jaxsens.compiler_options()),
+        ("forward-over-forward", jax.jacfwd(jax.jacfwd(value, argnums=1), argnums=1), jaxsens.compiler_options()),
+        ("reverse-over-reverse", jax.jacrev(jax.jacrev(value, argnums=1), argnums=1), jaxsens.compiler_options()),
+    ]:
         t0 = time.perf_counter()
         compiled = jax.jit(jax.vmap(H), compiler_options=options).lower(k, xu, lam).compile()
         compile_s = time.perf_counter() - t0
@@ -161,8 +169,11 @@ def hessian_compile(n_intervals=140):
         values = compiled(k, xu, lam)
         reference = values if reference is None else reference
         gap = float(jnp.max(jnp.abs(values - reference)) / jnp.max(jnp.abs(reference)))
-        print(f"exact Hessian, sensitivity problem, {n_intervals + 1} points, {name}: "
-              f"compile {compile_s:.0f} s, run {1e3 * run_s:.0f} ms (relative gap to the first {gap:.0e})", flush=True)
+        print(
+            f"exact Hessian, sensitivity problem, {n_intervals + 1} points, {name}: "
+            f"compile {compile_s:.0f} s, run {1e3 * run_s:.0f} ms (relative gap to the first {gap:.0e})",
+            flush=True,
+        )
 
 
 def graph_sizes(batch=560):
@@ -177,13 +188,18 @@ def graph_sizes(batch=560):
     xb, nu = 0.1 * jax.random.normal(key, (batch, 16)), jax.random.normal(key, (batch, 16))
     u = jnp.full((batch, 3), 0.1)
     weighted = lambda w, nu: nu @ fbar(0.0, w[:16], w[16:], p)
-    parts = {"f": lambda xb, u, nu: viv.dynamics(0.0, xb[:8], u, p),
-             "fbar": lambda xb, u, nu: fbar(0.0, xb, u, p),
-             "Jacobian of fbar": lambda xb, u, nu: jax.jacfwd(lambda xb: fbar(0.0, xb, u, p))(xb),
-             "Hessian of lambda' fbar": lambda xb, u, nu: jax.hessian(weighted)(jnp.concatenate([xb, u]), nu)}
+    parts = {
+        "f": lambda xb, u, nu: viv.dynamics(0.0, xb[:8], u, p),
+        "fbar": lambda xb, u, nu: fbar(0.0, xb, u, p),
+        "Jacobian of fbar": lambda xb, u, nu: jax.jacfwd(lambda xb: fbar(0.0, xb, u, p))(xb),
+        "Hessian of lambda' fbar": lambda xb, u, nu: jax.hessian(weighted)(jnp.concatenate([xb, u]), nu),
+    }
     sizes = {name: len(jax.jit(jax.vmap(fn)).lower(xb, u, nu).as_text().splitlines()) for name, fn in parts.items()}
-    print("lines of StableHLO, per-point functions vmapped over the grid: "
-          + ", ".join(f"{name} {lines}" for name, lines in sizes.items()), flush=True)
+    print(
+        "lines of StableHLO, per-point functions vmapped over the grid: "
+        + ", ".join(f"{name} {lines}" for name, lines in sizes.items()),
+        flush=True,
+    )
 
 
 def trace_and_compile(n_intervals=350):
@@ -197,16 +213,21 @@ def trace_and_compile(n_intervals=350):
         lower_s = time.perf_counter() - t0
         lines = len(lowered.as_text().splitlines())
         name = "sensitivity" if sensitivity else "standard"
-        print(f"Newton solve, {name} problem, {n_intervals + 1} points: trace and lower {lower_s:.0f} s, "
-              f"{lines} lines of StableHLO; memory {_resident_gb():.2f} GB", flush=True)
+        print(
+            f"Newton solve, {name} problem, {n_intervals + 1} points: trace and lower {lower_s:.0f} s, "
+            f"{lines} lines of StableHLO; memory {_resident_gb():.2f} GB",
+            flush=True,
+        )
         # jaxsens's options first, so that the memory after its compile is not the other's;
         # then the runs alternate, so that the machine's load falls on both alike
         compiled = {}
         for label, options in (("jaxsens.compiler_options()", None), ("XLA's default options", XLA_DEFAULT)):
             t0 = time.perf_counter()
             compiled[label] = lowered.compile(compiler_options=options)
-            print(f"  XLA compile with {label}: {time.perf_counter() - t0:.0f} s "
-                  f"(memory then {_resident_gb():.2f} GB)", flush=True)
+            print(
+                f"  XLA compile with {label}: {time.perf_counter() - t0:.0f} s (memory then {_resident_gb():.2f} GB)",
+                flush=True,
+            )
         _print_runs(*_alternate({label: lambda fn=fn: fn(problem, guess, 200) for label, fn in compiled.items()}, 3))
 
 
@@ -219,10 +240,14 @@ def sweep_options(n_rollouts=1000, repeats=12):
     nominal = jaxsens.rollout(viv.dynamics, jaxsens.Trajectory(ts, jnp.tile(viv.x0, (ts.shape[0], 1)), us), None, p)
     K = jaxsens.tvlqr(viv.dynamics, nominal, viv.Q, 50 * viv.R, viv.P, p)
     mus = p.mu * jnp.linspace(0.55, 1.75, n_rollouts)
-    simulate = jax.vmap(lambda mu: jaxsens.rollout(viv.dynamics, nominal, K, eqx.tree_at(lambda q: q.mu, p, mu),
-                                                   substeps=2).xs)
+    simulate = jax.vmap(
+        lambda mu: jaxsens.rollout(viv.dynamics, nominal, K, eqx.tree_at(lambda q: q.mu, p, mu), substeps=2).xs
+    )
     compiled = {}
-    for label, options in (("jaxsens.compiler_options()", jaxsens.compiler_options()), ("XLA's default options", XLA_DEFAULT)):
+    for label, options in (
+        ("jaxsens.compiler_options()", jaxsens.compiler_options()),
+        ("XLA's default options", XLA_DEFAULT),
+    ):
         t0 = time.perf_counter()
         compiled[label] = jax.jit(simulate, compiler_options=options).lower(mus).compile()
         print(f"sweep of {n_rollouts} rollouts, compile with {label}: {time.perf_counter() - t0:.1f} s", flush=True)
@@ -244,8 +269,10 @@ def scalarized_solves(n_intervals=350, repeats=3):
 
     for sensitivity in (False, True):
         scalarized = viv.problem(sensitivity=sensitivity, n_intervals=n_intervals)
-        problems = {"scalarized": scalarized,
-                    "plain": eqx.tree_at(lambda p: p.dynamics, scalarized, scalarized.dynamics.fn)}
+        problems = {
+            "scalarized": scalarized,
+            "plain": eqx.tree_at(lambda p: p.dynamics, scalarized, scalarized.dynamics.fn),
+        }
         guess = jnp.zeros((n_intervals + 1, 3))
         name = "sensitivity" if sensitivity else "standard"
         compiled = {}
@@ -254,11 +281,21 @@ def scalarized_solves(n_intervals=350, repeats=3):
             lowered = paper._solve.lower(problem, guess, 200)
             lower_s, lines = time.perf_counter() - t0, len(lowered.as_text().splitlines())
             compiled[label] = lowered.compile()
-            print(f"Newton solve, {name} problem, {n_intervals + 1} points, {label} dynamics: lowered in "
-                  f"{lower_s:.0f} s ({lines} lines of StableHLO), compiled in {time.perf_counter() - t0 - lower_s:.0f} s; "
-                  f"resident memory +{_resident_gb() - before:.2f} GB", flush=True)
-        _print_runs(*_alternate({f"the {label} dynamics": lambda label=label: compiled[label](problems[label], guess, 200)
-                                 for label in problems}, repeats))
+            print(
+                f"Newton solve, {name} problem, {n_intervals + 1} points, {label} dynamics: lowered in "
+                f"{lower_s:.0f} s ({lines} lines of StableHLO), compiled in {time.perf_counter() - t0 - lower_s:.0f} s; "
+                f"resident memory +{_resident_gb() - before:.2f} GB",
+                flush=True,
+            )
+        _print_runs(
+            *_alternate(
+                {
+                    f"the {label} dynamics": lambda label=label: compiled[label](problems[label], guess, 200)
+                    for label in problems
+                },
+                repeats,
+            )
+        )
 
 
 def iteration_pieces(n_intervals=700, repeats=7):
@@ -269,8 +306,10 @@ def iteration_pieces(n_intervals=700, repeats=7):
     zeros = jnp.zeros((n_intervals + 1, 3))
     optimum = jaxsens.pronto(standard, zeros, order=2, max_steps=1000)  # as solve.py's, raising if it fails
     sensitive = viv.problem(sensitivity=True, n_intervals=n_intervals)
-    curves = {"standard": (standard, _pronto._as_guess(standard, zeros)),
-              "sensitivity": (sensitive, sensitive.simulate(optimum.trajectory.us))}
+    curves = {
+        "standard": (standard, _pronto._as_guess(standard, zeros)),
+        "sensitivity": (sensitive, sensitive.simulate(optimum.trajectory.us)),
+    }
     taus = jnp.asarray(NEWTON_DAMPING)
 
     def weights(problem, trajectory, lin, gains):
@@ -292,20 +331,32 @@ def iteration_pieces(n_intervals=700, repeats=7):
             "regulator gains (a Riccati recursion)": (regulator, (problem, trajectory, lin)),
             "costate and exact Hessian weights": (weights, (problem, trajectory, lin, gains)),
             "one LQ solve (Riccati, affine, forward)": (solve, (problem, trajectory, lin, taus[0], W2)),
-            "the nine damped LQ solves, vmapped": (jax.vmap(solve, in_axes=(None, None, None, 0, None)),
-                                                   (problem, trajectory, lin, taus[1:], W2)),
-            "one projection (a line-search trial)": (lambda *a: projection(*a)[1],
-                                                      (problem, trajectory.xs, trajectory.us, gains)),
+            "the nine damped LQ solves, vmapped": (
+                jax.vmap(solve, in_axes=(None, None, None, 0, None)),
+                (problem, trajectory, lin, taus[1:], W2),
+            ),
+            "one projection (a line-search trial)": (
+                lambda *a: projection(*a)[1],
+                (problem, trajectory.xs, trajectory.us, gains),
+            ),
         }
-        print(f"one Newton iteration's pieces, {name} problem ({problem.n} states, {n_intervals + 1} points), "
-              f"ms (median of {repeats}):", flush=True)
+        print(
+            f"one Newton iteration's pieces, {name} problem ({problem.n} states, {n_intervals + 1} points), "
+            f"ms (median of {repeats}):",
+            flush=True,
+        )
         for label, (fn, args) in pieces.items():
             print(f"  {label:48s} {1e3 * _median_time(jit(fn), *args, repeats=repeats):8.1f}", flush=True)
         arrays, static = eqx.partition((problem, trajectory, lin, gains), eqx.is_array)
-        hessian = jax.jit(lambda arrays: weights(*eqx.combine(arrays, static)),
-                          compiler_options=jaxsens.compiler_options()).lower(arrays).compile()
-        print(f"  the costate and Hessian weights: {_flops(hessian) / n_intervals:,.0f} flops per interval "
-              f"(XLA's count)", flush=True)
+        hessian = (
+            jax.jit(lambda arrays: weights(*eqx.combine(arrays, static)), compiler_options=jaxsens.compiler_options())
+            .lower(arrays)
+            .compile()
+        )
+        print(
+            f"  the costate and Hessian weights: {_flops(hessian) / n_intervals:,.0f} flops per interval (XLA's count)",
+            flush=True,
+        )
 
 
 def gradient_build(n_intervals=350, repeats=3):
@@ -325,13 +376,24 @@ def gradient_build(n_intervals=350, repeats=3):
     compiled = lowered.compile()
     compile_s = time.perf_counter() - t0
     run_s, gradient = _median_time(compiled, 0.7, repeats=repeats), compiled(0.7)
-    print(f"gradient of the Newton solve's optimal cost in mu, {n_intervals + 1} points: trace and lower "
-          f"{lower_s:.1f} s, {lines} lines of StableHLO, XLA compile {compile_s:.1f} s, run {run_s:.2f} s "
-          f"(dJ*/dmu = {float(gradient):.10g})", flush=True)
+    print(
+        f"gradient of the Newton solve's optimal cost in mu, {n_intervals + 1} points: trace and lower "
+        f"{lower_s:.1f} s, {lines} lines of StableHLO, XLA compile {compile_s:.1f} s, run {run_s:.2f} s "
+        f"(dJ*/dmu = {float(gradient):.10g})",
+        flush=True,
+    )
 
 
-STEPS = {"1": dynamics_cost, "2": hessian_compile, "3": trace_and_compile, "4": graph_sizes,
-         "5": sweep_options, "6": scalarized_solves, "7": iteration_pieces, "8": gradient_build}
+STEPS = {
+    "1": dynamics_cost,
+    "2": hessian_compile,
+    "3": trace_and_compile,
+    "4": graph_sizes,
+    "5": sweep_options,
+    "6": scalarized_solves,
+    "7": iteration_pieces,
+    "8": gradient_build,
+}
 
 if __name__ == "__main__":
     chosen = sys.argv[1:] or list(STEPS)

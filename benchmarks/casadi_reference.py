@@ -35,7 +35,6 @@ import time
 
 import casadi as ca
 import numpy as np
-
 import viv_equations
 
 VIV_PARAMS = dict(
@@ -141,7 +140,9 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
     options = {"tol": 1e-10, "max_iter": 1000, "print_level": 0}
     options.update(ipopt_options or {})
     solver = ca.nlpsol(
-        "ms", "ipopt", {"x": w, "f": cost, "g": defects},
+        "ms",
+        "ipopt",
+        {"x": w, "f": cost, "g": defects},
         {"ipopt": options, "print_time": False},
     )
     lbw = np.full(w.shape[0], -np.inf)
@@ -160,7 +161,7 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
     return dict(
         ts=ts,
         xs=w_opt[: n * (N + 1)].reshape(N + 1, n),
-        us=w_opt[n * (N + 1):].reshape(N, nu),
+        us=w_opt[n * (N + 1) :].reshape(N, nu),
         cost=float(sol["f"]),
         defect=float(np.max(np.abs(np.array(sol["g"])))),
         status=stats["return_status"],
@@ -175,16 +176,23 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
 def viv_dynamics(x, u, params):
     """The VIV's X' = [x', y', theta', Mc', x'', y'', theta'', nu] in CasADi symbols
     (`viv_equations.rhs`, the hand-derived closed form)."""
-    return ca.vertcat(*viv_equations.rhs([x[i] for i in range(8)], [u[i] for i in range(3)],
-                                         params, ca.sin, ca.cos))
+    return ca.vertcat(*viv_equations.rhs([x[i] for i in range(8)], [u[i] for i in range(3)], params, ca.sin, ca.cos))
 
 
 def _desired(t, where):
     """MODEL.md's desired state built with `where(cond, a, b)` (numpy or CasADi)."""
     out = None
     for t_s, (x_s, y_s), (dx, dy), heading in _SEGMENTS:
-        seg = [x_s + _SPEED * dx * (t - t_s), y_s + _SPEED * dy * (t - t_s), heading, 0.0,
-               _SPEED * dx, _SPEED * dy, 0.0, 0.0]
+        seg = [
+            x_s + _SPEED * dx * (t - t_s),
+            y_s + _SPEED * dy * (t - t_s),
+            heading,
+            0.0,
+            _SPEED * dx,
+            _SPEED * dy,
+            0.0,
+            0.0,
+        ]
         out = seg if out is None else [where(t >= t_s, a, b) for a, b in zip(seg, out)]
     return out
 
@@ -237,8 +245,7 @@ def viv_problem(ts, sensitivity=False, params=None):
     return f, l, m, x0
 
 
-def solve_viv(ts=None, sensitivity=False, u_guess=None, substeps=1, ipopt_options=None,
-              params=None, repeats=1):
+def solve_viv(ts=None, sensitivity=False, u_guess=None, substeps=1, ipopt_options=None, params=None, repeats=1):
     """`viv_problem` on `ts` (default `viv_grid()`) solved by `solve_ms` from `u_guess` (default
     zero controls); returns `solve_ms`'s dict (`repeats` solves)."""
     ts = viv_grid() if ts is None else np.asarray(ts, dtype=float)
@@ -270,11 +277,18 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sensitivity", action="store_true", help="the augmented problem")
     parser.add_argument("--limited-memory", action="store_true", help="L-BFGS Hessian")
-    parser.add_argument("--from-solutions", metavar="FILE",
-                        help="start from the controls of jaxsens's optimum in FILE (solutions.eqx of a full reproduce)")
-    parser.add_argument("--random-guess", metavar="SEED", type=int,
-                        help="start from white-noise controls of scale (5 N, 0.1 rad, 0.5 m/s^2), as "
-                             "`random_starts.py`'s, drawn with numpy's generator of this seed")
+    parser.add_argument(
+        "--from-solutions",
+        metavar="FILE",
+        help="start from the controls of jaxsens's optimum in FILE (solutions.eqx of a full reproduce)",
+    )
+    parser.add_argument(
+        "--random-guess",
+        metavar="SEED",
+        type=int,
+        help="start from white-noise controls of scale (5 N, 0.1 rad, 0.5 m/s^2), as "
+        "`random_starts.py`'s, drawn with numpy's generator of this seed",
+    )
     args = parser.parse_args()
     options = {"print_level": 5}
     if args.limited_memory:
@@ -282,7 +296,9 @@ if __name__ == "__main__":
     u_guess = None
     if args.from_solutions:
         u_guess = jaxsens_controls(args.from_solutions, "sensitivity" if args.sensitivity else "standard")
-        print(f"start: jaxsens's {'sensitivity' if args.sensitivity else 'standard'} optimum from {args.from_solutions}")
+        print(
+            f"start: jaxsens's {'sensitivity' if args.sensitivity else 'standard'} optimum from {args.from_solutions}"
+        )
     elif args.random_guess is not None:
         u_guess = np.random.default_rng(args.random_guess).normal(size=(len(viv_grid()) - 1, 3)) * [5.0, 0.1, 0.5]
     result = solve_viv(sensitivity=args.sensitivity, u_guess=u_guess, ipopt_options=options)

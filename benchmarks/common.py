@@ -47,8 +47,7 @@ def isolated(module, function, env=None, **kwargs):
     environment variables `env`: its result dict."""
     env = {**{k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}, **(env or {})}
     with tempfile.NamedTemporaryFile(suffix=".json") as out:
-        cmd = [sys.executable, os.path.join(HERE, "worker.py"), module, function,
-               json.dumps(kwargs), out.name]
+        cmd = [sys.executable, os.path.join(HERE, "worker.py"), module, function, json.dumps(kwargs), out.name]
         done = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"{module}.{function}({kwargs}) failed:\n{done.stderr[-4000:]}")
@@ -59,9 +58,8 @@ def isolated(module, function, env=None, **kwargs):
 def machine():
     """The machine and software the numbers were taken on, and its load at the time."""
     import casadi
-    import scipy
-
     import jax
+    import scipy
 
     cpu = platform.processor() or platform.machine()
     try:
@@ -69,17 +67,31 @@ def machine():
             cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return {"cpu": cpu, "cpus": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__,
-            "scipy": scipy.__version__, "casadi": casadi.__version__,
-            "load_avg_1m": round(os.getloadavg()[0], 2)}
+    return {
+        "cpu": cpu,
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "casadi": casadi.__version__,
+        "load_avg_1m": round(os.getloadavg()[0], 2),
+    }
 
 
 def record(benchmark, implementation, result, **extra):
     """A result record from a worker's dict (`compile_s`, `run_times`, `peak_mem_mb`, ...)."""
     result = dict(result)
     times = result.pop("run_times")
-    return {"benchmark": benchmark, "implementation": implementation,
-            "compile_s": result.pop("compile_s"), "run_s": statistics.median(times),
-            "repeats": len(times), "peak_mem_mb": result.pop("peak_mem_mb"),
-            **result, **extra, "machine": machine()}
+    return {
+        "benchmark": benchmark,
+        "implementation": implementation,
+        "compile_s": result.pop("compile_s"),
+        "run_s": statistics.median(times),
+        "repeats": len(times),
+        "peak_mem_mb": result.pop("peak_mem_mb"),
+        **result,
+        **extra,
+        "machine": machine(),
+    }

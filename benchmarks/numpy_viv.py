@@ -20,22 +20,23 @@ The worker functions (`batched`, `looped`, `scipy_ivp`) load the nominal traject
 frictions from `.npz` files and return `worker.py`'s dict: run times, extrapolation, error.
 """
 
+import common
 import numpy as np
+import viv_equations
 from scipy.integrate import solve_ivp
 
-import common
-import viv_equations
-
-PARAMS = dict(m_b=2.0 * np.sqrt(10.0), J_b=0.04 * np.sqrt(10.0), m_m=np.sqrt(10.0),
-              a=0.15, b=0.10, g=9.81, c_lat=1.0, c_lon=0.1)
+PARAMS = dict(
+    m_b=2.0 * np.sqrt(10.0), J_b=0.04 * np.sqrt(10.0), m_m=np.sqrt(10.0), a=0.15, b=0.10, g=9.81, c_lat=1.0, c_lon=0.1
+)
 SCIPY_TOL = dict(method="RK45", rtol=1e-8, atol=1e-8)
 REFERENCE_TOL = dict(method="DOP853", rtol=1e-11, atol=1e-11)
 
 
 def dynamics(x, u, mu, p=PARAMS):
     """X' of the vehicle for states x (..., 8), controls u (..., 3), frictions mu (...)."""
-    parts = viv_equations.rhs([x[..., i] for i in range(8)], [u[..., i] for i in range(3)],
-                              {**p, "mu": mu}, np.sin, np.cos)
+    parts = viv_equations.rhs(
+        [x[..., i] for i in range(8)], [u[..., i] for i in range(3)], {**p, "mu": mu}, np.sin, np.cos
+    )
     return np.stack(np.broadcast_arrays(*parts), axis=-1)
 
 
@@ -83,8 +84,7 @@ def batched(nominal_file, reference_file, substeps, repeats):
     """Worker: all rollouts in one (B, 8) RK4 loop."""
     nominal, ref = _load(nominal_file, reference_file)
     times, xs = common.timed(lambda: rk4_closed_loop(nominal, ref["mus"], substeps), repeats)
-    return {"compile_s": 0.0, "run_times": times,
-            "max_state_error": common.max_error(xs[ref["index"]], ref["xs"])}
+    return {"compile_s": 0.0, "run_times": times, "max_state_error": common.max_error(xs[ref["index"]], ref["xs"])}
 
 
 def _per_rollout(simulate, ref, repeats):
@@ -92,8 +92,12 @@ def _per_rollout(simulate, ref, repeats):
     subset = ref["mus"][ref["index"]]
     times, xs = common.timed(lambda: np.stack([simulate(mu) for mu in subset]), repeats)
     scale = len(ref["mus"]) / len(subset)
-    return {"compile_s": 0.0, "run_times": [t * scale for t in times],
-            "extrapolated_from": len(subset), "max_state_error": common.max_error(xs, ref["xs"])}
+    return {
+        "compile_s": 0.0,
+        "run_times": [t * scale for t in times],
+        "extrapolated_from": len(subset),
+        "max_state_error": common.max_error(xs, ref["xs"]),
+    }
 
 
 def looped(nominal_file, reference_file, substeps, repeats):
@@ -106,4 +110,3 @@ def scipy_ivp(nominal_file, reference_file, repeats):
     """Worker: `solve_ivp` (RK45, rtol = atol = 1e-8) per interval, per rollout (a subset)."""
     nominal, ref = _load(nominal_file, reference_file)
     return _per_rollout(lambda mu: ivp_closed_loop(nominal, mu, SCIPY_TOL), ref, repeats)
-

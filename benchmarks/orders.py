@@ -33,21 +33,23 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import common  # noqa: E402
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-
-import common  # noqa: E402
-import jaxsens  # noqa: E402
 import solve  # noqa: E402
+
+import jaxsens  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
 START_TOL = 1.0
 TOL = 1e-10
-VARIANTS = {"order 2, exact Hessian": dict(descent=jaxsens.Newton(hessian="exact"), max_steps=300),
-            "order 2, sampled Hessian": dict(descent=jaxsens.Newton(hessian="sampled"), max_steps=300),
-            "order 2, BFGS": dict(descent=jaxsens.BFGS(), max_steps=1000),
-            "order 1": dict(descent=jaxsens.FirstOrder(), max_steps=3000)}
+VARIANTS = {
+    "order 2, exact Hessian": dict(descent=jaxsens.Newton(hessian="exact"), max_steps=300),
+    "order 2, sampled Hessian": dict(descent=jaxsens.Newton(hessian="sampled"), max_steps=300),
+    "order 2, BFGS": dict(descent=jaxsens.BFGS(), max_steps=1000),
+    "order 1": dict(descent=jaxsens.FirstOrder(), max_steps=3000),
+}
 MAKES_START = "order 2, exact Hessian"
 PROBLEMS = ("standard", "sensitivity")
 
@@ -60,8 +62,10 @@ def config(quick):
 
 def _compiled_solve(problem, guess, variant):
     """PRONTO `variant` compiled for `problem`, the tolerance an argument: (fn, compile_s)."""
-    fn = eqx.filter_jit(lambda problem, guess, tol: jaxsens.pronto(
-        problem, guess, tol=tol, throw=False, **VARIANTS[variant]), compiler_options=jaxsens.compiler_options())
+    fn = eqx.filter_jit(
+        lambda problem, guess, tol: jaxsens.pronto(problem, guess, tol=tol, throw=False, **VARIANTS[variant]),
+        compiler_options=jaxsens.compiler_options(),
+    )
     times, compiled = common.timed(lambda: fn.lower(problem, guess, jnp.asarray(TOL)).compile(), 1)
     return compiled, times[0]
 
@@ -95,9 +99,16 @@ def jaxsens_orders(n_intervals, sensitivity, variant, repeats, budget_s, start_f
         compiled, compile_s = _compiled_solve(problem, start, variant)
         extra = {}
     times, sol = common.timed(
-        lambda: jax.block_until_ready(compiled(problem, start, jnp.asarray(TOL))), repeats, budget_s)
-    return {"compile_s": compile_s, "run_times": times, "cost": float(sol.cost),
-            "iterations": int(sol.stats.iterations), "status": sol.status, **extra}
+        lambda: jax.block_until_ready(compiled(problem, start, jnp.asarray(TOL))), repeats, budget_s
+    )
+    return {
+        "compile_s": compile_s,
+        "run_times": times,
+        "cost": float(sol.cost),
+        "iterations": int(sol.stats.iterations),
+        "status": sol.status,
+        **extra,
+    }
 
 
 def compare_orders(records):
@@ -105,8 +116,9 @@ def compare_orders(records):
     second-order records."""
     for r in records:
         if r["implementation"] != "jaxsens order 1":
-            first = next(p for p in records if p["benchmark"] == r["benchmark"]
-                         and p["implementation"] == "jaxsens order 1")
+            first = next(
+                p for p in records if p["benchmark"] == r["benchmark"] and p["implementation"] == "jaxsens order 1"
+            )
             r["rel_cost_gap"] = abs(r["cost"] / first["cost"] - 1)
             r["iteration_ratio"] = first["iterations"] / max(r["iterations"], 1)
     return records
@@ -123,16 +135,28 @@ def run(quick, workdir, progress=print):
         standard = solve.standard_optimum(workdir, n) if sensitivity else None
         for variant in VARIANTS:  # MAKES_START first
             progress(f"orders/{name}: jaxsens {variant} from the common start ({n + 1}-point grid)")
-            result = common.isolated("orders", "jaxsens_orders", n_intervals=n, sensitivity=sensitivity,
-                                     variant=variant, repeats=cfg["repeats"], budget_s=cfg["budget_s"],
-                                     start_file=start_file,
-                                     standard_file=standard)
+            result = common.isolated(
+                "orders",
+                "jaxsens_orders",
+                n_intervals=n,
+                sensitivity=sensitivity,
+                variant=variant,
+                repeats=cfg["repeats"],
+                budget_s=cfg["budget_s"],
+                start_file=start_file,
+                standard_file=standard,
+            )
             records.append(common.record(f"orders/{name}", f"jaxsens {variant}", result, n_intervals=n))
             r = records[-1]
-            start = (f" (start: {r['start_iterations']} Newton iterations, cost {r['start_cost']:.6f})"
-                     if variant == MAKES_START else "")
-            progress(f"  cost {r['cost']:.10f} in {r['iterations']} iterations ({r['status']}), run {r['run_s']:.2f} s, "
-                     f"compile {r['compile_s']:.1f} s, {r['peak_mem_mb']:.0f} MB{start}")
+            start = (
+                f" (start: {r['start_iterations']} Newton iterations, cost {r['start_cost']:.6f})"
+                if variant == MAKES_START
+                else ""
+            )
+            progress(
+                f"  cost {r['cost']:.10f} in {r['iterations']} iterations ({r['status']}), run {r['run_s']:.2f} s, "
+                f"compile {r['compile_s']:.1f} s, {r['peak_mem_mb']:.0f} MB{start}"
+            )
     return compare_orders(records)
 
 
@@ -147,7 +171,9 @@ if __name__ == "__main__":
         records = run(parser.parse_args().quick, workdir)
     for r in records:
         if "rel_cost_gap" in r:
-            print(f"{r['benchmark']}, {r['implementation']}: relative cost gap {r['rel_cost_gap']:.2e}, "
-                  f"order 1 iterations / these {r['iteration_ratio']:.1f}")
+            print(
+                f"{r['benchmark']}, {r['implementation']}: relative cost gap {r['rel_cost_gap']:.2e}, "
+                f"order 1 iterations / these {r['iteration_ratio']:.1f}"
+            )
     claim = [r for r in records if r["implementation"] == "jaxsens " + MAKES_START]
     sys.exit(0 if all(r["rel_cost_gap"] <= 1e-6 and r["iteration_ratio"] >= 3 for r in claim) else 1)

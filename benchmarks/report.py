@@ -19,8 +19,13 @@ CACHED = "jaxsens order 2, persistent cache"
 
 
 def _find(records, benchmark, implementation, **fields):
-    return next(r for r in records if r["benchmark"] == benchmark and r["implementation"] == implementation
-                and all(r.get(k) == v for k, v in fields.items()))
+    return next(
+        r
+        for r in records
+        if r["benchmark"] == benchmark
+        and r["implementation"] == implementation
+        and all(r.get(k) == v for k, v in fields.items())
+    )
 
 
 def _jaxsens_solves(records):
@@ -47,12 +52,24 @@ def targets(records):
     """The issue's targets, each with its measured value, met or not, and the margin."""
     npb = _find(records, "sweep", "numpy batched", integrator=SWEEP_TARGET_INTEGRATOR)
     rows = []
-    for jx in (r for r in records if r["benchmark"] == "sweep" and r["implementation"].startswith("jaxsens")
-               and r["integrator"] == SWEEP_TARGET_INTEGRATOR):
+    for jx in (
+        r
+        for r in records
+        if r["benchmark"] == "sweep"
+        and r["implementation"].startswith("jaxsens")
+        and r["integrator"] == SWEEP_TARGET_INTEGRATOR
+    ):
         who = jx["implementation"]
-        rows += [_target(f"sweep of {jx['n_rollouts']} rollouts, dt = {jx['dt']:g} s, <= 0.2 s ({who})",
-                         jx["run_s"], 0.2, True, "s"),
-                 _target(f"sweep >= 5x faster than numpy batched ({who})", npb["run_s"] / jx["run_s"], 5, False, "x")]
+        rows += [
+            _target(
+                f"sweep of {jx['n_rollouts']} rollouts, dt = {jx['dt']:g} s, <= 0.2 s ({who})",
+                jx["run_s"],
+                0.2,
+                True,
+                "s",
+            ),
+            _target(f"sweep >= 5x faster than numpy batched ({who})", npb["run_s"] / jx["run_s"], 5, False, "x"),
+        ]
     cold = [r for r in _jaxsens_solves(records) if r["implementation"] != CACHED]
     for r in cold:
         problem, who = r["benchmark"].split("/")[1], r["implementation"]
@@ -62,23 +79,53 @@ def targets(records):
         else:
             rows.append(_target(f"sensitivity solve ({who}) peak memory <= 1 GB", r["peak_mem_mb"], 1024, True, "MiB"))
     slowest = max(cold, key=lambda r: r["compile_s"])
-    rows.append(_target(f"compile <= 20 s for any solve, cold (slowest: {slowest['benchmark']}, "
-                        f"{slowest['implementation']})", slowest["compile_s"], 20, True, "s"))
+    rows.append(
+        _target(
+            f"compile <= 20 s for any solve, cold (slowest: {slowest['benchmark']}, {slowest['implementation']})",
+            slowest["compile_s"],
+            20,
+            True,
+            "s",
+        )
+    )
     for r in (r for r in records if r["implementation"] == CACHED):
         problem = r["benchmark"].split("/")[1]
         first = _find(records, r["benchmark"], "jaxsens order 2")
-        rows.append(_target(f"{problem} solve: compile with the persistent cache <= 1/5 of cold "
-                            f"({r['compile_s']:.1f} s against {first['compile_s']:.1f} s)",
-                            first["compile_s"] / r["compile_s"], 5, False, "x"))
+        rows.append(
+            _target(
+                f"{problem} solve: compile with the persistent cache <= 1/5 of cold "
+                f"({r['compile_s']:.1f} s against {first['compile_s']:.1f} s)",
+                first["compile_s"] / r["compile_s"],
+                5,
+                False,
+                "x",
+            )
+        )
         if problem == "sensitivity":
-            rows.append(_target(f"sensitivity solve ({CACHED}) peak memory <= 1 GB", r["peak_mem_mb"], 1024, True, "MiB"))
+            rows.append(
+                _target(f"sensitivity solve ({CACHED}) peak memory <= 1 GB", r["peak_mem_mb"], 1024, True, "MiB")
+            )
     for r in records:
         if r["benchmark"].startswith("orders/") and r["implementation"] == ORDERS_CLAIM:
             problem = r["benchmark"].split("/")[1]
-            rows.append(_target(f"{problem}: exact Newton's optimum within 1e-6 of order 1's (relative)",
-                                r["rel_cost_gap"], 1e-6, True, "rel"))
-            rows.append(_target(f"{problem}: exact Newton in >= 3x fewer iterations than order 1",
-                                r["iteration_ratio"], 3, False, "x"))
+            rows.append(
+                _target(
+                    f"{problem}: exact Newton's optimum within 1e-6 of order 1's (relative)",
+                    r["rel_cost_gap"],
+                    1e-6,
+                    True,
+                    "rel",
+                )
+            )
+            rows.append(
+                _target(
+                    f"{problem}: exact Newton in >= 3x fewer iterations than order 1",
+                    r["iteration_ratio"],
+                    3,
+                    False,
+                    "x",
+                )
+            )
     return rows
 
 
@@ -96,19 +143,67 @@ def _sweep_table(records):
         vs = f"{r['run_s'] / jx['run_s']:.2f}x" + ("" if r["dt"] else " (vs 2 steps)")
         extra = f" (from {r['extrapolated_from']})" if "extrapolated_from" in r else ""
         step = f", dt = {r['dt']:g} s" if r["dt"] else ""
-        rows.append([r["implementation"], r["integrator"] + step, f"{r['run_s']:.4g}{extra}", f"{r['compile_s']:.1f}",
-                     r["repeats"], f"{r['peak_mem_mb']:.0f}", f"{r['max_state_error']:.1e}", vs])
-    return _table(["implementation", "integrator", "run (s)", "compile (s)", "repeats", "peak (MiB)",
-                   "max state error", "time / jaxsens's"], rows)
+        rows.append(
+            [
+                r["implementation"],
+                r["integrator"] + step,
+                f"{r['run_s']:.4g}{extra}",
+                f"{r['compile_s']:.1f}",
+                r["repeats"],
+                f"{r['peak_mem_mb']:.0f}",
+                f"{r['max_state_error']:.1e}",
+                vs,
+            ]
+        )
+    return _table(
+        [
+            "implementation",
+            "integrator",
+            "run (s)",
+            "compile (s)",
+            "repeats",
+            "peak (MiB)",
+            "max state error",
+            "time / jaxsens's",
+        ],
+        rows,
+    )
 
 
 def _solve_table(records):
-    rows = [[r["benchmark"].split("/")[1], r["implementation"], f"{r['cost']:.6f}", f"{100 * r['cost_vs_ipopt']:+.3f}%",
-             r["iterations"], r["status"], f"{r['run_s']:.3g}", f"{r['compile_s']:.1f}", r["repeats"],
-             f"{r['peak_mem_mb']:.0f}", f"{r['ipopt_speedup']:.1f}x"]
-            for r in records if r["benchmark"].startswith("solve/")]
-    return _table(["problem", "implementation", "cost", "cost vs IPOPT", "iterations", "status", "run (s)",
-                   "compile (s)", "repeats", "peak (MiB)", "IPOPT time / this"], rows)
+    rows = [
+        [
+            r["benchmark"].split("/")[1],
+            r["implementation"],
+            f"{r['cost']:.6f}",
+            f"{100 * r['cost_vs_ipopt']:+.3f}%",
+            r["iterations"],
+            r["status"],
+            f"{r['run_s']:.3g}",
+            f"{r['compile_s']:.1f}",
+            r["repeats"],
+            f"{r['peak_mem_mb']:.0f}",
+            f"{r['ipopt_speedup']:.1f}x",
+        ]
+        for r in records
+        if r["benchmark"].startswith("solve/")
+    ]
+    return _table(
+        [
+            "problem",
+            "implementation",
+            "cost",
+            "cost vs IPOPT",
+            "iterations",
+            "status",
+            "run (s)",
+            "compile (s)",
+            "repeats",
+            "peak (MiB)",
+            "IPOPT time / this",
+        ],
+        rows,
+    )
 
 
 def _orders_table(records):
@@ -117,32 +212,102 @@ def _orders_table(records):
         gap = f"{r['rel_cost_gap']:.1e}" if "rel_cost_gap" in r else ""
         ratio = f"{r['iteration_ratio']:.1f}x" if "iteration_ratio" in r else ""
         start = f"{r['start_cost']:.6f} ({r['start_iterations']} its)" if "start_cost" in r else ""
-        rows.append([r["benchmark"].split("/")[1], r["implementation"], start, f"{r['cost']:.10f}", gap,
-                     r["iterations"], ratio, r["status"], f"{r['run_s']:.3g}", f"{r['compile_s']:.1f}",
-                     r["repeats"], f"{r['peak_mem_mb']:.0f}"])
-    return _table(["problem", "implementation", "common start: cost", "cost", "gap to order 1", "iterations",
-                   "order 1 iterations / these", "status", "run (s)", "compile (s)", "repeats", "peak (MiB)"], rows)
+        rows.append(
+            [
+                r["benchmark"].split("/")[1],
+                r["implementation"],
+                start,
+                f"{r['cost']:.10f}",
+                gap,
+                r["iterations"],
+                ratio,
+                r["status"],
+                f"{r['run_s']:.3g}",
+                f"{r['compile_s']:.1f}",
+                r["repeats"],
+                f"{r['peak_mem_mb']:.0f}",
+            ]
+        )
+    return _table(
+        [
+            "problem",
+            "implementation",
+            "common start: cost",
+            "cost",
+            "gap to order 1",
+            "iterations",
+            "order 1 iterations / these",
+            "status",
+            "run (s)",
+            "compile (s)",
+            "repeats",
+            "peak (MiB)",
+        ],
+        rows,
+    )
 
 
 def _iteration_table(records):
-    rows = [[r["n_intervals"] + 1, f"{1e3 * r['run_s']:.2f}", f"{1e3 * r['run_s'] / (r['n_intervals'] + 1):.4f}",
-             f"{r['compile_s']:.1f}", r["repeats"], f"{r['peak_mem_mb']:.0f}", f"{r['cost']:.4f}"]
-            for r in records if r["benchmark"] == "scaling/pronto_iteration"]
-    return _table(["grid points", "ms per iteration", "ms per iteration and point", "compile (s)", "repeats",
-                   "peak (MiB)", "cost after 5 steps"], rows)
+    rows = [
+        [
+            r["n_intervals"] + 1,
+            f"{1e3 * r['run_s']:.2f}",
+            f"{1e3 * r['run_s'] / (r['n_intervals'] + 1):.4f}",
+            f"{r['compile_s']:.1f}",
+            r["repeats"],
+            f"{r['peak_mem_mb']:.0f}",
+            f"{r['cost']:.4f}",
+        ]
+        for r in records
+        if r["benchmark"] == "scaling/pronto_iteration"
+    ]
+    return _table(
+        [
+            "grid points",
+            "ms per iteration",
+            "ms per iteration and point",
+            "compile (s)",
+            "repeats",
+            "peak (MiB)",
+            "cost after 5 steps",
+        ],
+        rows,
+    )
 
 
 def _batch_table(records):
     scaling = [r for r in records if r["benchmark"] == "scaling/sweep"]
     rows = []
     for B in sorted({r["n_rollouts"] for r in scaling}):
-        jx, npb = (next(r for r in scaling if r["n_rollouts"] == B and r["implementation"] == name)
-                   for name in ("jaxsens", "numpy batched"))
-        rows.append([B, f"{jx['run_s']:.4g}", f"{1e3 * jx['run_s'] / B:.3f}", f"{jx['peak_mem_mb']:.0f}",
-                     f"{npb['run_s']:.4g}", f"{npb['peak_mem_mb']:.0f}", f"{npb['run_s'] / jx['run_s']:.1f}x",
-                     f"{max(jx['max_state_error'], npb['max_state_error']):.1e}"])
-    return _table(["rollouts", "jaxsens (s)", "jaxsens ms per rollout", "jaxsens peak (MiB)", "numpy batched (s)",
-                   "numpy peak (MiB)", "numpy / jaxsens", "max state error (both)"], rows)
+        jx, npb = (
+            next(r for r in scaling if r["n_rollouts"] == B and r["implementation"] == name)
+            for name in ("jaxsens", "numpy batched")
+        )
+        rows.append(
+            [
+                B,
+                f"{jx['run_s']:.4g}",
+                f"{1e3 * jx['run_s'] / B:.3f}",
+                f"{jx['peak_mem_mb']:.0f}",
+                f"{npb['run_s']:.4g}",
+                f"{npb['peak_mem_mb']:.0f}",
+                f"{npb['run_s'] / jx['run_s']:.1f}x",
+                f"{max(jx['max_state_error'], npb['max_state_error']):.1e}",
+            ]
+        )
+    return _table(
+        [
+            "rollouts",
+            "jaxsens (s)",
+            "jaxsens ms per rollout",
+            "jaxsens peak (MiB)",
+            "numpy batched (s)",
+            "numpy peak (MiB)",
+            "numpy / jaxsens",
+            "max state error (both)",
+        ],
+        rows,
+    )
 
 
 def _targets_table(records):
@@ -153,9 +318,11 @@ def _targets_table(records):
 def _machine(records):
     m = records[0]["machine"]
     loads = [r["machine"]["load_avg_1m"] for r in records]
-    return (f"Machine: {m['cpu']}, {m['cpus']} CPUs, {m['platform']}; Python {m['python']}, JAX {m['jax']}, "
-            f"numpy {m['numpy']}, scipy {m['scipy']}, CasADi {m['casadi']}. Load average (1 min) when each "
-            f"result was recorded: {min(loads):.2f} to {max(loads):.2f} (the machine is shared).")
+    return (
+        f"Machine: {m['cpu']}, {m['cpus']} CPUs, {m['platform']}; Python {m['python']}, JAX {m['jax']}, "
+        f"numpy {m['numpy']}, scipy {m['scipy']}, CasADi {m['casadi']}. Load average (1 min) when each "
+        f"result was recorded: {min(loads):.2f} to {max(loads):.2f} (the machine is shared)."
+    )
 
 
 def markdown(records, quick=False):

@@ -40,9 +40,11 @@ def main(quick):
         print(f"  best {float(sol.cost):.9f} from {warm['best']} ({int(sol.stats.iterations)} iterations)")
         for key in ("shared/high", "own/high"):
             c = checked[key]
-            print(f"  {key}: sensitivity lower at {c['sensitivity_lower_at']} of the {c['both_bounded']} "
-                  f"frictions where both stay bounded, diverged {c['diverged_standard']} (standard) / "
-                  f"{c['diverged_sensitivity']} (sensitivity) of {c['of']}")
+            print(
+                f"  {key}: sensitivity lower at {c['sensitivity_lower_at']} of the {c['both_bounded']} "
+                f"frictions where both stay bounded, diverged {c['diverged_standard']} (standard) / "
+                f"{c['diverged_sensitivity']} (sensitivity) of {c['of']}"
+            )
 
 
 if __name__ == "__main__":

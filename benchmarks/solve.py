@@ -37,11 +37,11 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import common  # noqa: E402
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-import common  # noqa: E402
 import jaxsens  # noqa: E402
 from jaxsens._cli import enable_persistent_cache  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
@@ -73,9 +73,21 @@ def standard_optimum(workdir, n_intervals):
     return path
 
 
-def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess_file=None, save_file=None,
-                  max_steps=MAX_STEPS, tol=1e-8, cache_dir=None, hessian_every=1,
-                  bfgs=False, max_step=1.0):
+def jaxsens_solve(
+    n_intervals,
+    sensitivity,
+    order,
+    repeats,
+    budget_s=None,
+    guess_file=None,
+    save_file=None,
+    max_steps=MAX_STEPS,
+    tol=1e-8,
+    cache_dir=None,
+    hessian_every=1,
+    bfgs=False,
+    max_step=1.0,
+):
     """Worker: compile the PRONTO solve, then time `repeats` runs of it (fewer once they took
     `budget_s` seconds). With `cache_dir`, JAX's persistent compilation cache in that folder
     (with `jaxsens reproduce`'s settings) is read and written."""
@@ -90,17 +102,30 @@ def jaxsens_solve(n_intervals, sensitivity, order, repeats, budget_s=None, guess
         descent = jaxsens.FirstOrder()
     else:
         descent = jaxsens.BFGS() if bfgs else jaxsens.Newton(hessian_every=hessian_every)
-    solve = eqx.filter_jit(lambda problem, guess: jaxsens.pronto(
-        problem, guess, descent=descent, max_steps=max_steps, tol=tol, throw=False,
-        search=jaxsens.Armijo(max_step=max_step)),
-        compiler_options=jaxsens.compiler_options())
+    solve = eqx.filter_jit(
+        lambda problem, guess: jaxsens.pronto(
+            problem,
+            guess,
+            descent=descent,
+            max_steps=max_steps,
+            tol=tol,
+            throw=False,
+            search=jaxsens.Armijo(max_step=max_step),
+        ),
+        compiler_options=jaxsens.compiler_options(),
+    )
     compile_times, compiled = common.timed(lambda: solve.lower(problem, guess).compile(), 1)
     times, sol = common.timed(lambda: jax.block_until_ready(compiled(problem, guess)), repeats, budget_s)
     if save_file is not None:
         tr = sol.trajectory
         np.savez(save_file, ts=tr.ts, xs=tr.xs[:, :8], us=tr.us)
-    return {"compile_s": compile_times[0], "run_times": times, "cost": float(sol.cost),
-            "iterations": int(sol.stats.iterations), "status": sol.status}
+    return {
+        "compile_s": compile_times[0],
+        "run_times": times,
+        "cost": float(sol.cost),
+        "iterations": int(sol.stats.iterations),
+        "status": sol.status,
+    }
 
 
 def plan(workdir, n, repeats, budget_s, ipopt_repeats=1):
@@ -117,18 +142,32 @@ def plan(workdir, n, repeats, budget_s, ipopt_repeats=1):
         ("solve/standard", BFGS, "solve", "jaxsens_solve", dict(std2, bfgs=True)),
         ("solve/standard", EXTRAPOLATING, "solve", "jaxsens_solve", dict(std2, bfgs=True, max_step=MAX_STEP)),
         ("solve/standard", "jaxsens order 1", "solve", "jaxsens_solve", dict(jx, sensitivity=False, order=1)),
-        ("solve/standard", "ipopt", "solve_ipopt", "ipopt_solve",
-         dict(n_intervals=n, sensitivity=False, repeats=ipopt_repeats, save_file=ipopt_standard)),
+        (
+            "solve/standard",
+            "ipopt",
+            "solve_ipopt",
+            "ipopt_solve",
+            dict(n_intervals=n, sensitivity=False, repeats=ipopt_repeats, save_file=ipopt_standard),
+        ),
         ("solve/sensitivity", "jaxsens order 2", "solve", "jaxsens_solve", sens2),
         ("solve/sensitivity", CACHED, "solve", "jaxsens_solve", cached(sens2, "sensitivity")),
         ("solve/sensitivity", REUSED, "solve", "jaxsens_solve", dict(sens2, hessian_every=2)),
         ("solve/sensitivity", BFGS, "solve", "jaxsens_solve", dict(sens2, bfgs=True)),
-        ("solve/sensitivity", EXTRAPOLATING, "solve", "jaxsens_solve",
-         dict(sens2, bfgs=True, max_step=MAX_STEP)),
-        ("solve/sensitivity", "jaxsens order 1", "solve", "jaxsens_solve",
-         dict(jx, sensitivity=True, order=1, guess_file=standard)),
-        ("solve/sensitivity", "ipopt", "solve_ipopt", "ipopt_solve",
-         dict(n_intervals=n, sensitivity=True, repeats=ipopt_repeats, guess_file=ipopt_standard)),
+        ("solve/sensitivity", EXTRAPOLATING, "solve", "jaxsens_solve", dict(sens2, bfgs=True, max_step=MAX_STEP)),
+        (
+            "solve/sensitivity",
+            "jaxsens order 1",
+            "solve",
+            "jaxsens_solve",
+            dict(jx, sensitivity=True, order=1, guess_file=standard),
+        ),
+        (
+            "solve/sensitivity",
+            "ipopt",
+            "solve_ipopt",
+            "ipopt_solve",
+            dict(n_intervals=n, sensitivity=True, repeats=ipopt_repeats, guess_file=ipopt_standard),
+        ),
     ]
 
 
@@ -148,7 +187,9 @@ def run(quick, workdir, progress=print, only=None):
     cfg = config(quick)
     n = cfg["n_intervals"]
     records = []
-    for benchmark, name, module, function, kwargs in plan(workdir, n, cfg["repeats"], cfg["budget_s"], cfg["ipopt_repeats"]):
+    for benchmark, name, module, function, kwargs in plan(
+        workdir, n, cfg["repeats"], cfg["budget_s"], cfg["ipopt_repeats"]
+    ):
         if only is not None and name not in only and module != "solve_ipopt" and "save_file" not in kwargs:
             continue
         progress(f"{benchmark}: {name} ({n + 1}-point grid)")
@@ -158,8 +199,10 @@ def run(quick, workdir, progress=print, only=None):
         result = common.isolated(module, function, **kwargs)
         records.append(common.record(benchmark, name, result, n_intervals=n))
         r = records[-1]
-        progress(f"  cost {r['cost']:.6f} in {r['iterations']} iterations ({r['status']}), "
-                 f"run {r['run_s']:.2f} s, compile {r['compile_s']:.1f} s, {r['peak_mem_mb']:.0f} MB")
+        progress(
+            f"  cost {r['cost']:.6f} in {r['iterations']} iterations ({r['status']}), "
+            f"run {r['run_s']:.2f} s, compile {r['compile_s']:.1f} s, {r['peak_mem_mb']:.0f} MB"
+        )
     return compare_to_ipopt(records)
 
 
@@ -169,9 +212,13 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the 141-point grid")
-    parser.add_argument("--only", nargs="+", metavar="IMPLEMENTATION",
-                        help="these implementations (with IPOPT and the standard order-2 solve), e.g. "
-                             f"--only '{BFGS}' '{EXTRAPOLATING}'")
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        metavar="IMPLEMENTATION",
+        help="these implementations (with IPOPT and the standard order-2 solve), e.g. "
+        f"--only '{BFGS}' '{EXTRAPOLATING}'",
+    )
     args = parser.parse_args()
     known = {name for _, name, *_ in plan("", 0, 1, None)}
     if args.only is not None and not set(args.only) <= known:
@@ -179,5 +226,7 @@ if __name__ == "__main__":
     with tempfile.TemporaryDirectory(prefix="jaxsens-solve-") as workdir:
         records = run(args.quick, workdir, only=args.only)
     for r in records:
-        print(f"{r['benchmark']}, {r['implementation']}: cost {r['cost']:.6f} ({100 * r['cost_vs_ipopt']:+.3f}% "
-              f"vs IPOPT), run {r['run_s']:.2f} s, IPOPT time / this {r['ipopt_speedup']:.1f}x")
+        print(
+            f"{r['benchmark']}, {r['implementation']}: cost {r['cost']:.6f} ({100 * r['cost_vs_ipopt']:+.3f}% "
+            f"vs IPOPT), run {r['run_s']:.2f} s, IPOPT time / this {r['ipopt_speedup']:.1f}x"
+        )

@@ -7,9 +7,8 @@ IPOPT's `repeats` solves from the same start.
 No JAX here, so the process's peak memory is CasADi's and IPOPT's own.
 """
 
-import numpy as np
-
 import casadi_reference
+import numpy as np
 
 
 def ipopt_solve(n_intervals, sensitivity, repeats, guess_file=None, save_file=None):
@@ -19,5 +18,10 @@ def ipopt_solve(n_intervals, sensitivity, repeats, guess_file=None, save_file=No
     res = casadi_reference.solve_viv(ts, sensitivity=sensitivity, u_guess=guess, repeats=repeats)
     if save_file is not None:
         np.savez(save_file, us=res["us"])
-    return {"compile_s": res["build_s"], "run_times": res["solve_times"], "cost": res["cost"],
-            "iterations": res["iterations"], "status": res["status"]}
+    return {
+        "compile_s": res["build_s"],
+        "run_times": res["solve_times"],
+        "cost": res["cost"],
+        "iterations": res["iterations"],
+        "status": res["status"],
+    }

@@ -36,14 +36,14 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import common  # noqa: E402
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-
-import common  # noqa: E402
-import jaxsens  # noqa: E402
 import numpy_viv  # noqa: E402
 import solve  # noqa: E402
+
+import jaxsens  # noqa: E402
 from jaxsens.models import viv  # noqa: E402
 
 RATIOS = (0.55, 1.75)
@@ -54,8 +54,11 @@ INTEGRATORS = {1: "RK4, 1 step per interval", 2: "RK4, 2 steps per interval"}
 
 def config(quick):
     """Grid, batch and repeats; --quick uses a 141-point grid and fewer repeats."""
-    return {"n_intervals": 140 if quick else N_INTERVALS, "n_rollouts": 1000,
-            "repeats": {"jaxsens": 3 if quick else 10, "numpy": 1 if quick else 3}}
+    return {
+        "n_intervals": 140 if quick else N_INTERVALS,
+        "n_rollouts": 1000,
+        "repeats": {"jaxsens": 3 if quick else 10, "numpy": 1 if quick else 3},
+    }
 
 
 def frictions(n_rollouts):
@@ -104,11 +107,19 @@ def jaxsens_sweep(nominal_file, reference_file, substeps, repeats, trig="polynom
     """Worker: every rollout in one `jax.jit(jax.vmap(rollout))` call."""
     traj, K, mus, ref, simulate = _rollouts(nominal_file, reference_file, substeps, trig)
     compile_times, compiled = common.timed(
-        lambda: jax.jit(jax.vmap(simulate, in_axes=(0, None, None)), compiler_options=jaxsens.compiler_options())
-        .lower(mus, traj, K).compile(), 1)
+        lambda: (
+            jax.jit(jax.vmap(simulate, in_axes=(0, None, None)), compiler_options=jaxsens.compiler_options())
+            .lower(mus, traj, K)
+            .compile()
+        ),
+        1,
+    )
     times, xs = common.timed(lambda: compiled(mus, traj, K).block_until_ready(), repeats)
-    return {"compile_s": compile_times[0], "run_times": times,
-            "max_state_error": common.max_error(np.asarray(xs)[ref["index"]], ref["xs"])}
+    return {
+        "compile_s": compile_times[0],
+        "run_times": times,
+        "max_state_error": common.max_error(np.asarray(xs)[ref["index"]], ref["xs"]),
+    }
 
 
 SHARDED_DEVICES = 2
@@ -122,8 +133,11 @@ def jaxsens_sharded(nominal_file, reference_file, substeps, repeats):
     run = lambda: jax.block_until_ready(jaxsens.sweep(simulate, mus, (traj, K), chunk_size=chunk))
     first, _ = common.timed(run, 1)  # traces and compiles, then runs
     times, xs = common.timed(run, repeats)
-    return {"compile_s": first[0] - statistics.median(times), "run_times": times,
-            "max_state_error": common.max_error(np.asarray(xs)[ref["index"]], ref["xs"])}
+    return {
+        "compile_s": first[0] - statistics.median(times),
+        "run_times": times,
+        "max_state_error": common.max_error(np.asarray(xs)[ref["index"]], ref["xs"]),
+    }
 
 
 def implementations(nominal, reference, repeats):
@@ -136,12 +150,26 @@ def implementations(nominal, reference, repeats):
         out.append(("jaxsens", integrator, "sweep", "jaxsens_sweep", jx))
         if substeps == 1:
             out.append(("jaxsens, JAX's sin and cos", integrator, "sweep", "jaxsens_sweep", dict(jx, trig="jax")))
-        out += [("jaxsens.sweep, 2 devices", integrator, "sweep", "jaxsens_sharded",
-                 dict(jx, env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"})),
-                ("numpy batched", integrator, "numpy_viv", "batched", dict(rk4, repeats=repeats["numpy"])),
-                ("numpy loop", integrator, "numpy_viv", "looped", dict(rk4, repeats=repeats["numpy"]))]
-    out.append(("scipy solve_ivp", "RK45 adaptive, rtol = atol = 1e-8", "numpy_viv", "scipy_ivp",
-                dict(paths, repeats=repeats["numpy"])))
+        out += [
+            (
+                "jaxsens.sweep, 2 devices",
+                integrator,
+                "sweep",
+                "jaxsens_sharded",
+                dict(jx, env={"XLA_FLAGS": f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"}),
+            ),
+            ("numpy batched", integrator, "numpy_viv", "batched", dict(rk4, repeats=repeats["numpy"])),
+            ("numpy loop", integrator, "numpy_viv", "looped", dict(rk4, repeats=repeats["numpy"])),
+        ]
+    out.append(
+        (
+            "scipy solve_ivp",
+            "RK45 adaptive, rtol = atol = 1e-8",
+            "numpy_viv",
+            "scipy_ivp",
+            dict(paths, repeats=repeats["numpy"]),
+        )
+    )
     return out
 
 
@@ -157,10 +185,20 @@ def run(quick, workdir, progress=print):
     for name, integrator, module, function, kwargs in implementations(nominal, reference, cfg["repeats"]):
         result = common.isolated(module, function, **kwargs)
         substeps = kwargs.get("substeps")
-        records.append(common.record(
-            "sweep", name, result, integrator=integrator, n_rollouts=B, n_intervals=n,
-            dt=None if substeps is None else 10.0 / (n * substeps)))
+        records.append(
+            common.record(
+                "sweep",
+                name,
+                result,
+                integrator=integrator,
+                n_rollouts=B,
+                n_intervals=n,
+                dt=None if substeps is None else 10.0 / (n * substeps),
+            )
+        )
         r = records[-1]
-        progress(f"  {name:16s} {integrator:26s} run {r['run_s']:9.4f} s  compile {r['compile_s']:5.1f} s  "
-                 f"error {r['max_state_error']:.2e}  {r['peak_mem_mb']:.0f} MB")
+        progress(
+            f"  {name:16s} {integrator:26s} run {r['run_s']:9.4f} s  compile {r['compile_s']:5.1f} s  "
+            f"error {r['max_state_error']:.2e}  {r['peak_mem_mb']:.0f} MB"
+        )
     return records

@@ -29,13 +29,14 @@ raises) and its derivatives nan.
 """
 
 import abc
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import equinox as eqx
 import jax
-from jax.core import Tracer
 import jax.numpy as jnp
 import jax.tree_util as jtu
+from jax.core import Tracer
 
 from ._cost import AbstractCost
 from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, stacked
@@ -142,8 +143,9 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
         problem = eqx.tree_at(lambda p: p.dynamics, problem, dynamics)
     cost = problem.cost
     if captures(cost.running, t, x, u) or captures(cost.terminal, x):
-        cost = _ConvertedCost(eqx.filter_closure_convert(cost.running, t, x, u),
-                              eqx.filter_closure_convert(cost.terminal, x), cost.convex)
+        cost = _ConvertedCost(
+            eqx.filter_closure_convert(cost.running, t, x, u), eqx.filter_closure_convert(cost.terminal, x), cost.convex
+        )
         problem = eqx.tree_at(lambda p: p.cost, problem, cost)
     return problem
 
@@ -166,8 +168,9 @@ def _implicit_jvp(primals, tangents, *, solve):
     failed = (final.result == RESULTS.successful) & ~ok
     final = eqx.tree_at(lambda s: s.result, final, RESULTS.where(failed, RESULTS.not_differentiable, final.result))
     t_final = jtu.tree_map(lambda _: None, final)
-    t_final = eqx.tree_at(lambda s: (s.trajectory.xs, s.trajectory.us, s.cost), t_final,
-                          (xs, us, cost), is_leaf=lambda x: x is None)
+    t_final = eqx.tree_at(
+        lambda s: (s.trajectory.xs, s.trajectory.us, s.cost), t_final, (xs, us, cost), is_leaf=lambda x: x is None
+    )
     return final, t_final
 
 

@@ -95,8 +95,9 @@ class BFGS(AbstractDescent):
     def init(self, problem, trajectory):
         N, n, m = trajectory.xs.shape[0], trajectory.n, trajectory.m
         zeros = lambda *shape: jnp.zeros(shape, trajectory.xs.dtype)
-        before = Linearization(A=zeros(N - 1, n, n), B=zeros(N - 1, n, m), q=zeros(N - 1, n), r=zeros(N - 1, m),
-                               p=zeros(n))
+        before = Linearization(
+            A=zeros(N - 1, n, n), B=zeros(N - 1, n, m), q=zeros(N - 1, n), r=zeros(N - 1, m), p=zeros(n)
+        )
         return _Blocks(zeros(N - 1, n + m, n + m), zeros(N - 1, n + m), before)
 
     def step(self, problem, iterate, state):

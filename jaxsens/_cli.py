@@ -31,8 +31,11 @@ def main(argv=None):
     rep = sub.add_parser("reproduce", help="the paper's Figures 1, 3, 4 on the built-in vehicle")
     rep.add_argument("--out", default="out", help="output folder (default: ./out)")
     rep.add_argument("--quick", action="store_true", help="coarser grid and fewer frictions (CI)")
-    rep.add_argument("--cache", default=os.path.join(os.path.expanduser("~"), ".cache", "jaxsens"),
-                     help="JAX's persistent compilation cache folder")
+    rep.add_argument(
+        "--cache",
+        default=os.path.join(os.path.expanduser("~"), ".cache", "jaxsens"),
+        help="JAX's persistent compilation cache folder",
+    )
     args = parser.parse_args(argv)
     _enable_jax(args.cache)
     from .experiments import paper

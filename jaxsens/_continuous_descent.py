@@ -112,9 +112,16 @@ def continuous_direction(problem, iterate, metric: str, rtol: float, atol: float
     controller = diffrax.ClipStepSizeController(diffrax.PIDController(rtol=rtol, atol=atol), jump_ts=ts)
     max_steps = 100 * ts.shape[0]
     back = diffrax.diffeqsolve(
-        diffrax.ODETerm(backward), diffrax.Tsit5(), t0=ts[-1], t1=ts[0], dt0=-(ts[-1] - ts[-2]),
-        y0=(WP, jax.grad(cost.terminal)(xT)), saveat=diffrax.SaveAt(dense=True),
-        stepsize_controller=controller, max_steps=max_steps, throw=False,
+        diffrax.ODETerm(backward),
+        diffrax.Tsit5(),
+        t0=ts[-1],
+        t1=ts[0],
+        dt0=-(ts[-1] - ts[-2]),
+        y0=(WP, jax.grad(cost.terminal)(xT)),
+        saveat=diffrax.SaveAt(dense=True),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        throw=False,
     )
 
     def law(t, z):
@@ -127,9 +134,16 @@ def continuous_direction(problem, iterate, metric: str, rtol: float, atol: float
         return A @ z + B @ v
 
     fwd = diffrax.diffeqsolve(
-        diffrax.ODETerm(forward), diffrax.Tsit5(), t0=ts[0], t1=ts[-1], dt0=ts[1] - ts[0],
-        y0=jnp.zeros(n, xT.dtype), saveat=diffrax.SaveAt(ts=ts), stepsize_controller=controller,
-        max_steps=max_steps, throw=False,
+        diffrax.ODETerm(forward),
+        diffrax.Tsit5(),
+        t0=ts[0],
+        t1=ts[-1],
+        dt0=ts[1] - ts[0],
+        y0=jnp.zeros(n, xT.dtype),
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        throw=False,
     )
     zs = cast(jax.Array, fwd.ys)  # saved at `ts`
     _, v, ok = jax.vmap(law)(ts[:-1], zs[:-1])

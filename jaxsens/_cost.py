@@ -67,13 +67,16 @@ def _reference(ref, name):
     except TypeError:
         value = None
     if value is None:
-        raise TypeError(f"`{name}` must be a callable of t, a Trajectory or a constant vector, got a "
-                        f"{type(ref).__name__}.")
+        raise TypeError(
+            f"`{name}` must be a callable of t, a Trajectory or a constant vector, got a {type(ref).__name__}."
+        )
     if value.ndim > 1:
-        raise TypeError(f"`{name}` must be a callable of t, a Trajectory or a constant vector, got an array "
-                        f"of shape {value.shape}: for a reference sampled on a grid, pass a "
-                        f"`jaxsens.Trajectory(ts, xs, us)`, whose {'states' if name == 'x_ref' else 'controls'} "
-                        f"`{name}` then follows.")
+        raise TypeError(
+            f"`{name}` must be a callable of t, a Trajectory or a constant vector, got an array "
+            f"of shape {value.shape}: for a reference sampled on a grid, pass a "
+            f"`jaxsens.Trajectory(ts, xs, us)`, whose {'states' if name == 'x_ref' else 'controls'} "
+            f"`{name}` then follows."
+        )
     return _Constant(value)
 
 
@@ -137,15 +140,19 @@ class QuadraticCost(AbstractCost):
         check_square("R", self.R)
         check_square("P", self.P)
         if self.P.shape != self.Q.shape:
-            raise ValueError(f"the cost's Q is {self.Q.shape} and P {self.P.shape}: both weigh the state, so they "
-                             f"must agree (and with `x0`): pass a Q or a P of the other's shape, whichever is wrong.")
+            raise ValueError(
+                f"the cost's Q is {self.Q.shape} and P {self.P.shape}: both weigh the state, so they "
+                f"must agree (and with `x0`): pass a Q or a P of the other's shape, whichever is wrong."
+            )
         check_positive_semidefinite("Q", self.Q)
         check_positive_definite("R", self.R)
         check_positive_semidefinite("P", self.P)
         for name, ref, dim in (("x_ref", self.x_ref, self.Q.shape[0]), ("u_ref", self.u_ref, self.R.shape[0])):
             if isinstance(ref, _Constant) and ref.value.shape not in ((), (dim,)):
-                raise ValueError(f"`{name}` must be a vector of shape ({dim},) (or a scalar, the same for every "
-                                 f"component), got shape {ref.value.shape}.")
+                raise ValueError(
+                    f"`{name}` must be a vector of shape ({dim},) (or a scalar, the same for every "
+                    f"component), got shape {ref.value.shape}."
+                )
 
     def check_references(self, t, n: int, m: int):
         """Raise `ValueError` unless x_ref(t) has shape (n,) and u_ref(t) (m,), or either is a
@@ -154,14 +161,18 @@ class QuadraticCost(AbstractCost):
             try:
                 shape = jax.eval_shape(ref, t).shape
             except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError) as e:
-                fix = ("compute it with `jax.numpy` (`jnp.clip`, `jnp.array`), not numpy"
-                       if isinstance(e, jax.errors.TracerArrayConversionError)
-                       else "branch with `jnp.where(t < t_switch, a, b)`, not Python's `if`")  # a bool conversion
+                fix = (
+                    "compute it with `jax.numpy` (`jnp.clip`, `jnp.array`), not numpy"
+                    if isinstance(e, jax.errors.TracerArrayConversionError)
+                    else "branch with `jnp.where(t < t_switch, a, b)`, not Python's `if`"
+                )  # a bool conversion
                 e.add_note(f"(the cost's `{name}` is called with a traced t, inside jaxsens's jit: {fix}.)")
                 raise
             if shape not in ((), (dim,)):
-                raise ValueError(f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},) "
-                                 f"(or a scalar, the same for every component).")
+                raise ValueError(
+                    f"the cost's `{name}` gives shape {shape} at t = ts[0]; it must give ({dim},) "
+                    f"(or a scalar, the same for every component)."
+                )
 
     def desired_state(self, t):
         if self.x_ref is None:

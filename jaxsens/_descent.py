@@ -162,7 +162,8 @@ def checked_by_first_order(problem, iterate, preferred, fallback, metric):
     lin = iterate.linearization
     direction = jax.lax.cond(eqxi.unvmap_all(fallback), lambda: zero_direction(lin), preferred)
     replaced = fallback | (-dh_zeta(lin, direction.z, direction.v) < iterate.tol)
-    first = jax.lax.cond(eqxi.unvmap_any(replaced), lambda: FirstOrder(metric).step(problem, iterate, None)[0],
-                         lambda: direction)
+    first = jax.lax.cond(
+        eqxi.unvmap_any(replaced), lambda: FirstOrder(metric).step(problem, iterate, None)[0], lambda: direction
+    )
     direction = jax.tree.map(lambda a, b: jnp.where(replaced, a, b), first, direction)
     return direction, replaced

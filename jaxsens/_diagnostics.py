@@ -38,8 +38,9 @@ class DescentProfile(eqx.Module):
     curvature: Float[Array, ""]
 
 
-def descent_profile(problem, trajectory, gammas, *, order=None, descent=None, regulator=None, search=None,
-                    **moved) -> DescentProfile:
+def descent_profile(
+    problem, trajectory, gammas, *, order=None, descent=None, regulator=None, search=None, **moved
+) -> DescentProfile:
     """Evaluate the projected cost and the LQ model along PRONTO's first direction from
     `trajectory`, a feasible one (an iterate: `problem.simulate(us)` or a `Solution`'s), where
     phi(0) = h(xi). `order` and `descent` as for `pronto` (the descent's first step from
@@ -55,16 +56,21 @@ def descent_profile(problem, trajectory, gammas, *, order=None, descent=None, re
     if is_concrete(trajectory):
         fed = problem.simulate(trajectory.us).xs
         if not jnp.allclose(fed, trajectory.xs, rtol=1e-8, atol=1e-8 * float(jnp.max(jnp.abs(fed)))):
-            raise ValueError("`trajectory` is not feasible (its controls, simulated from x0, give other "
-                             "states): pass `problem.simulate(trajectory.us)` or a `Solution`'s trajectory.")
+            raise ValueError(
+                "`trajectory` is not feasible (its controls, simulated from x0, give other "
+                "states): pass `problem.simulate(trajectory.us)` or a `Solution`'s trajectory."
+            )
     descent = descent_of(order, descent)
     if isinstance(descent, BFGS):
-        raise ValueError("`descent_profile` evaluates one iterate's model, and `BFGS` builds its model from the "
-                         "iterates before: pass `descent=jaxsens.Newton()`.")
+        raise ValueError(
+            "`descent_profile` evaluates one iterate's model, and `BFGS` builds its model from the "
+            "iterates before: pass `descent=jaxsens.Newton()`."
+        )
     regulator, search = strategies(regulator, search)
     if not isinstance(search, Armijo):
-        raise TypeError(f"`descent_profile(search=...)` draws Armijo's line: pass a `jaxsens.Armijo`, "
-                        f"got {type(search).__name__}.")
+        raise TypeError(
+            f"`descent_profile(search=...)` draws Armijo's line: pass a `jaxsens.Armijo`, got {type(search).__name__}."
+        )
     gammas = jnp.asarray(gammas)
     lin = linearize(problem, trajectory)
     gains = regulator.gains(problem, trajectory, lin)
@@ -78,6 +84,10 @@ def descent_profile(problem, trajectory, gammas, *, order=None, descent=None, re
         return _trial(problem, trajectory, direction, gains, gamma)[1]
 
     return DescentProfile(
-        gammas=gammas, cost=jax.vmap(true_cost)(gammas), model=h0 + (gammas - 0.5 * gammas**2) * dh,
-        armijo=h0 + search.alpha * gammas * dh, dh_zeta=dh, curvature=direction.curvature,
+        gammas=gammas,
+        cost=jax.vmap(true_cost)(gammas),
+        model=h0 + (gammas - 0.5 * gammas**2) * dh,
+        armijo=h0 + search.alpha * gammas * dh,
+        dh_zeta=dh,
+        curvature=direction.curvature,
     )

@@ -67,8 +67,9 @@ class RK4(diffrax.AbstractSolver):
         control = terms.contr(t0, t1)
         h = t1 - t0
         # k_i = h f(t0 + c_i h, y_i): `vf_prod` with the control h, in the dtypes of y0
-        k = lambda c, y: jax.tree.map(lambda y, dy: dy.astype(jnp.result_type(y)), y0,
-                                      terms.vf_prod(t0 + c * h, y, args, control))
+        k = lambda c, y: jax.tree.map(
+            lambda y, dy: dy.astype(jnp.result_type(y)), y0, terms.vf_prod(t0 + c * h, y, args, control)
+        )
         # Classical RK4's a is zero but for a_{i,i-1} = c_i, so each stage needs only the one
         # before it, y_i = y0 + c_i k_{i-1}: the stages carry k_{i-1} and the running sum of
         # b_j k_j, not a buffer of all the k_j (which made the vehicle's exact Hessians about
@@ -78,8 +79,10 @@ class RK4(diffrax.AbstractSolver):
 
         def stage(carry, i):
             k_before, total = carry
-            k_i = k(jnp.asarray(self.c, jnp.result_type(h))[i],
-                    jax.tree.map(lambda y, kb: y + scale(self.c, i, kb), y0, k_before))
+            k_i = k(
+                jnp.asarray(self.c, jnp.result_type(h))[i],
+                jax.tree.map(lambda y, kb: y + scale(self.c, i, kb), y0, k_before),
+            )
             return (k_i, jax.tree.map(lambda s, ki: s + scale(self.b, i, ki), total, k_i)), None
 
         zeros = jax.tree.map(jnp.zeros_like, y0)
@@ -102,15 +105,19 @@ def check_solver(solver):
     `scan_kind="bounded"`."""
     if isinstance(solver, diffrax.AbstractERK):
         if getattr(solver, "scan_kind", None) != "bounded":
-            raise TypeError(f"`solver={type(solver).__name__}()` must be built with `scan_kind='bounded'` "
-                            f"(e.g. `diffrax.{type(solver).__name__}(scan_kind='bounded')`): its default stage "
-                            f"loop has no forward-mode derivatives, which PRONTO's linearization takes.")
+            raise TypeError(
+                f"`solver={type(solver).__name__}()` must be built with `scan_kind='bounded'` "
+                f"(e.g. `diffrax.{type(solver).__name__}(scan_kind='bounded')`): its default stage "
+                f"loop has no forward-mode derivatives, which PRONTO's linearization takes."
+            )
     elif not isinstance(solver, (RK4, diffrax.Euler)):
-        raise TypeError(f"`solver` must be an explicit one-step Runge-Kutta method: `jaxsens.RK4()`, "
-                        f"`diffrax.Euler()` or an explicit diffrax Runge-Kutta solver built with "
-                        f"`scan_kind='bounded'` (e.g. `diffrax.Tsit5(scan_kind='bounded')`); got "
-                        f"{type(solver).__name__} (each interval is integrated by fresh steps, so a multistep, "
-                        f"implicit or stochastic solver does not apply).")
+        raise TypeError(
+            f"`solver` must be an explicit one-step Runge-Kutta method: `jaxsens.RK4()`, "
+            f"`diffrax.Euler()` or an explicit diffrax Runge-Kutta solver built with "
+            f"`scan_kind='bounded'` (e.g. `diffrax.Tsit5(scan_kind='bounded')`); got "
+            f"{type(solver).__name__} (each interval is integrated by fresh steps, so a multistep, "
+            f"implicit or stochastic solver does not apply)."
+        )
 
 
 def interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running=None):

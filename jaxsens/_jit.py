@@ -26,6 +26,7 @@ import equinox as eqx
 import jax
 from jax.extend import core as jax_core
 
+
 def _trace_state_clean() -> bool:
     """Whether JAX is tracing nothing now: the current trace is JAX's eager one."""
     return type(jax_core.find_top_trace(())).__name__ == "EvalTrace"

@@ -61,19 +61,24 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
             nq = x.shape[0] // 2 if x.ndim == 1 else 0
             nd = nq - n_kinematic
             if x.ndim != 1 or x.shape[0] % 2 or nd < 1:
-                raise ValueError(f"`x` must be [q, q'] for n_q > n_kinematic = {n_kinematic} coordinates, "
-                                 f"shape (2 n_q,), got {x.shape}.")
+                raise ValueError(
+                    f"`x` must be [q, q'] for n_q > n_kinematic = {n_kinematic} coordinates, "
+                    f"shape (2 n_q,), got {x.shape}."
+                )
             if u.ndim != 1 or u.shape[0] < n_kinematic:
-                raise ValueError(f"the last {n_kinematic} controls are the kinematic accelerations; "
-                                 f"`u` has shape {u.shape}.")
+                raise ValueError(
+                    f"the last {n_kinematic} controls are the kinematic accelerations; `u` has shape {u.shape}."
+                )
             q, qdot = x[:nq], x[nq:]
             M, dL_dq, C_qdot = terms(lagrangian, params, x)
-            a_k = u[u.shape[0] - n_kinematic:]
+            a_k = u[u.shape[0] - n_kinematic :]
             Q = force(t, q, qdot, u, params)
             Q = jnp.reshape(Q, (1,)) if nd == 1 and jnp.shape(Q) == () else Q  # one coordinate: a scalar will do
             if jnp.shape(Q) != (nd,):
-                raise ValueError(f"`force(t, q, qdot, u, params)` must return the {nd} generalized forces "
-                                 f"on the dynamic coordinates, shape ({nd},), got {jnp.shape(Q)}.")
+                raise ValueError(
+                    f"`force(t, q, qdot, u, params)` must return the {nd} generalized forces "
+                    f"on the dynamic coordinates, shape ({nd},), got {jnp.shape(Q)}."
+                )
             rhs = Q - (C_qdot - dL_dq)[:nd] - M[:nd, nd:] @ a_k
             a_d = spd_solve(M[:nd, :nd], rhs)
             return jnp.concatenate([qdot, a_d, a_k])
@@ -164,7 +169,7 @@ def _scalar_terms(lagrangian, params, x):
     momentum = lambda *c: jnp.stack(grad(*c)[nq:])
 
     def column(j):
-        along = lambda s: momentum(*coords[:nq + j], s, *coords[nq + j + 1:])
+        along = lambda s: momentum(*coords[: nq + j], s, *coords[nq + j + 1 :])
         return jax.jvp(along, (coords[nq + j],), (jnp.ones_like(coords[nq + j]),))[1]
 
     M = jnp.stack([column(j) for j in range(nq)], axis=1)

@@ -127,8 +127,17 @@ def _augmented_linearization(problem: Problem, trajectory: Trajectory, *, k: int
         return jnp.concatenate([l[None], l_S.T @ xbar[:n]])
 
     def phi(i, x, s, u):
-        xbar_next, c = interval_flow(problem.dynamics, problem.solver, problem.substeps, problem.ts[i],
-                                     problem.ts[i + 1], jnp.concatenate([x, s]), u, problem.params, running)
+        xbar_next, c = interval_flow(
+            problem.dynamics,
+            problem.solver,
+            problem.substeps,
+            problem.ts[i],
+            problem.ts[i + 1],
+            jnp.concatenate([x, s]),
+            u,
+            problem.params,
+            running,
+        )
         return jnp.concatenate([xbar_next, c])
 
     xs = trajectory.xs[:-1]
@@ -137,10 +146,14 @@ def _augmented_linearization(problem: Problem, trajectory: Trajectory, *, k: int
     A = J_x[:, :n]
     A_S = jnp.einsum("kij,ab->kiajb", A, jnp.eye(k, dtype=A.dtype)).reshape(-1, n * k, n * k)
     columns_S = jnp.concatenate([jnp.zeros((xs.shape[0], n, n * k), A.dtype), A_S], axis=1)
-    q_S = jnp.swapaxes(J_x[:, nbar + 1:], 1, 2).reshape(-1, n * k)
-    return Linearization(A=jnp.concatenate([J_x[:, :nbar], columns_S], axis=2), B=J_u[:, :nbar],
-                         q=jnp.concatenate([J_x[:, nbar], q_S], axis=1), r=J_u[:, nbar],
-                         p=jax.grad(problem.cost.terminal)(trajectory.xs[-1]))
+    q_S = jnp.swapaxes(J_x[:, nbar + 1 :], 1, 2).reshape(-1, n * k)
+    return Linearization(
+        A=jnp.concatenate([J_x[:, :nbar], columns_S], axis=2),
+        B=J_u[:, :nbar],
+        q=jnp.concatenate([J_x[:, nbar], q_S], axis=1),
+        r=J_u[:, nbar],
+        p=jax.grad(problem.cost.terminal)(trajectory.xs[-1]),
+    )
 
 
 @_augmented_linearization.def_jvp
@@ -236,5 +249,6 @@ def lagrangian_gradients(lin: Linearization, lam) -> Float[Array, "K n+m"]:
     """d/d(x_k, u_k) [c_k + lambda_{k+1}' Phi_k] = (q_k + A_k' lambda_{k+1}, r_k + B_k' lambda_{k+1})
     from the linearization `lin` and the costate lambda_1 .. lambda_{N-1} `lam`: the gradients
     whose change between iterates is the quasi-Newton secant (`_quasi_newton`)."""
-    return jnp.concatenate([lin.q + jnp.einsum("kij,ki->kj", lin.A, lam),
-                            lin.r + jnp.einsum("kij,ki->kj", lin.B, lam)], axis=-1)
+    return jnp.concatenate(
+        [lin.q + jnp.einsum("kij,ki->kj", lin.A, lam), lin.r + jnp.einsum("kij,ki->kj", lin.B, lam)], axis=-1
+    )

@@ -9,10 +9,10 @@ from typing import Any
 
 import equinox as eqx
 import jax
-from jax.core import Tracer
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
+from jax.core import Tracer
 
 
 def as_pytree_callable(fn) -> Any:
@@ -65,8 +65,11 @@ def check_square(name: str, M, dim: int | None = None):
     if len(shape) != 2 or shape[0] != shape[1] or (dim is not None and shape[0] != dim):
         want = f"({dim}, {dim})" if dim is not None else "square"
         eye = f"jnp.eye({dim})" if dim is not None else "jnp.eye(k)"
-        hint = (f" (for a scalar weight w write `[[w]]` or `w * {eye}`, for a diagonal v `jnp.diag(v)`)"
-                if len(shape) < 2 else "")
+        hint = (
+            f" (for a scalar weight w write `[[w]]` or `w * {eye}`, for a diagonal v `jnp.diag(v)`)"
+            if len(shape) < 2
+            else ""
+        )
         raise ValueError(f"`{name}` must be a {want} matrix, got shape {shape}{hint}.")
 
 
@@ -91,14 +94,18 @@ def check_positive_semidefinite(name: str, M):
     eps = np.finfo(floating(M.dtype)).eps
     tol = max(1e-12, 100 * M.shape[0] * eps) * max(1.0, np.abs(M).max())
     if not np.allclose(M, M.T):
-        raise ValueError(f"`{name}` must be symmetric positive semidefinite; it is not symmetric (largest "
-                         f"|{name} - {name}.T| {np.abs(M - M.T).max():.3g}): pass ({name} + {name}.T) / 2 "
-                         f"if that is what you mean.")
+        raise ValueError(
+            f"`{name}` must be symmetric positive semidefinite; it is not symmetric (largest "
+            f"|{name} - {name}.T| {np.abs(M - M.T).max():.3g}): pass ({name} + {name}.T) / 2 "
+            f"if that is what you mean."
+        )
     eigenvalues = np.linalg.eigvalsh(M)
     if eigenvalues.min() < -tol:
-        raise ValueError(f"`{name}` must be symmetric positive semidefinite; its smallest eigenvalue is "
-                         f"{eigenvalues.min():.6g} ({np.sum(eigenvalues < -tol)} of {len(eigenvalues)} negative): "
-                         f"weights are >= 0 (a diagonal of non-negative entries is one).")
+        raise ValueError(
+            f"`{name}` must be symmetric positive semidefinite; its smallest eigenvalue is "
+            f"{eigenvalues.min():.6g} ({np.sum(eigenvalues < -tol)} of {len(eigenvalues)} negative): "
+            f"weights are >= 0 (a diagonal of non-negative entries is one)."
+        )
 
 
 def keys_of(params) -> str:
@@ -118,8 +125,7 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
     # traced as `pronto`'s filter_jit traces them: the arrays of params, not its numbers
     arrays, numbers = eqx.partition(params, eqx.is_array)
     try:
-        out = jax.eval_shape(lambda t, x, u, arrays: dynamics(t, x, u, eqx.combine(arrays, numbers)),
-                             t, x, u, arrays)
+        out = jax.eval_shape(lambda t, x, u, arrays: dynamics(t, x, u, eqx.combine(arrays, numbers)), t, x, u, arrays)
     except Exception as e:
         if params is None:
             given = "None"
@@ -127,23 +133,34 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
             given = f"an array of shape {jnp.shape(params)} (a Module or a dict names its fields)"
         else:
             given = f"a {type(params).__name__}{keys_of(params)}"
-        hint = (f" If the trajectory is a sensitivity-augmented one, [x, vec(S)], {NOMINAL_PART}."
-                if state == TRAJECTORY_STATES else "")
+        hint = (
+            f" If the trajectory is a sensitivity-augmented one, [x, vec(S)], {NOMINAL_PART}."
+            if state == TRAJECTORY_STATES
+            else ""
+        )
         if isinstance(e, jax.errors.ConcretizationTypeError):  # its TracerBoolConversionError too
-            hint += (" x, u and params are traced: branch with `jnp.where`, not Python's `if`, or hold "
-                     "scalar params as constants with `Problem.with_constant_params()`.")
+            hint += (
+                " x, u and params are traced: branch with `jnp.where`, not Python's `if`, or hold "
+                "scalar params as constants with `Problem.with_constant_params()`."
+            )
         if isinstance(e, jax.errors.TracerArrayConversionError):
             hint += " x, u and params are traced: compute with `jax.numpy`, not numpy."
-        e.add_note(f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
-                   f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.{hint})")
+        e.add_note(
+            f"(jaxsens called `dynamics(t, x, u, params)` with a scalar t, x of shape {jnp.shape(x)} "
+            f"({state}), u of shape {jnp.shape(u)} and params {given}, in this order.{hint})"
+        )
         raise
     if not isinstance(out, jax.ShapeDtypeStruct):
-        raise ValueError(f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
-                         f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one).")
+        raise ValueError(
+            f"`dynamics(t, x, u, params)` must return one array, the state derivative; got "
+            f"{type(out).__name__} (`jnp.array([...])` or `jnp.stack` makes one)."
+        )
     if out.shape != jnp.shape(x):
         hint = augmented_hint(state, jnp.size(x), out.size) if out.ndim == jnp.ndim(x) == 1 else ""
-        raise ValueError(f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
-                         f"derivative, shape {jnp.shape(x)} like {state}.{hint}")
+        raise ValueError(
+            f"`dynamics(t, x, u, params)` returned shape {out.shape}; it must return the state "
+            f"derivative, shape {jnp.shape(x)} like {state}.{hint}"
+        )
     return out
 
 
@@ -158,5 +175,7 @@ def augmented_hint(states: str, n_full: int, n: int) -> str:
     multiple of them: the hint that they may be a sensitivity-augmented trajectory's, else ""."""
     if not (n_full > n > 0 and n_full % n == 0):
         return ""
-    return (f" If {states} are a sensitivity-augmented trajectory's [x, vec(S)] "
-            f"({n_full} = {n} x {n_full // n}), {NOMINAL_PART}.")
+    return (
+        f" If {states} are a sensitivity-augmented trajectory's [x, vec(S)] "
+        f"({n_full} = {n} x {n_full // n}), {NOMINAL_PART}."
+    )

@@ -22,7 +22,6 @@ from ._descent import AbstractDescent, Direction, FirstOrder, check_metric, dh_z
 from ._linearize import costate, lagrangian_weights, metric_weights
 from ._misc import check_count, python_int
 
-
 # The curvature fractions tau tried, largest first. A blended step converges only linearly,
 # at a rate that grows with 1 - tau: on the vehicle's sensitivity problem (701 points, from the
 # standard optimum's rollout) Newton's model stayed indefinite for over 100 iterations, which
@@ -79,8 +78,9 @@ def after_first_order_steps(descent, problem, iterate, second_order) -> Directio
     if descent.first_order_steps == 0:
         return second_order()
     first = FirstOrder(descent.metric)
-    return jax.lax.cond(iterate.step < descent.first_order_steps,
-                        lambda: first.step(problem, iterate, None)[0], second_order)
+    return jax.lax.cond(
+        iterate.step < descent.first_order_steps, lambda: first.step(problem, iterate, None)[0], second_order
+    )
 
 
 class _ReusedHessian(eqx.Module):
@@ -117,8 +117,10 @@ class Newton(AbstractDescent):
 
     def __check_init__(self):
         if self.hessian not in ("exact", "sampled"):
-            raise ValueError(f"`Newton(hessian=...)` must be 'exact' or 'sampled', got {self.hessian!r} "
-                             "(for quasi-Newton blocks pass `descent=jaxsens.BFGS()`).")
+            raise ValueError(
+                f"`Newton(hessian=...)` must be 'exact' or 'sampled', got {self.hessian!r} "
+                "(for quasi-Newton blocks pass `descent=jaxsens.BFGS()`)."
+            )
         check_count("Newton(hessian_every=...)", self.hessian_every, 1)
         check_count("Newton(first_order_steps=...)", self.first_order_steps, 0)
         check_metric("Newton", self.metric)
@@ -148,8 +150,9 @@ class Newton(AbstractDescent):
             return None, None
         newton_step = iterate.step >= self.first_order_steps
         fresh = newton_step & (state.age >= self.hessian_every)
-        new = jax.lax.cond(eqxi.unvmap_any(fresh), lambda: newton_weights(problem, iterate, self.hessian),
-                           lambda: (state.W, state.WP))
+        new = jax.lax.cond(
+            eqxi.unvmap_any(fresh), lambda: newton_weights(problem, iterate, self.hessian), lambda: (state.W, state.WP)
+        )
         W, WP = (jnp.where(fresh, a, b) for a, b in zip(new, (state.W, state.WP)))
         age = jnp.where(fresh, 1, state.age + newton_step.astype(state.age.dtype))
         return (W, WP), _ReusedHessian(W, WP, age)

@@ -1,6 +1,6 @@
 """The optimal control problem: minimize h(xi) subject to x' = f(t, x, u, p), x(T0) = x0."""
 
-from typing import Callable
+from collections.abc import Callable
 
 import diffrax
 import equinox as eqx
@@ -77,8 +77,10 @@ class Problem(eqx.Module):
         self.x0, self.ts = x0.astype(dtype), ts.astype(dtype)
         cost = _with_final_time(cost, self.ts[-1])
         if not all(callable(getattr(cost, name, None)) for name in ("running", "terminal")):
-            raise TypeError(f"`cost` must be a `QuadraticCost`, another `AbstractCost`, or an object with "
-                            f"`running(t, x, u)` and `terminal(x)` methods; got {type(cost).__name__}.")
+            raise TypeError(
+                f"`cost` must be a `QuadraticCost`, another `AbstractCost`, or an object with "
+                f"`running(t, x, u)` and `terminal(x)` methods; got {type(cost).__name__}."
+            )
         check_solver(solver)
         self.cost = cost
         self.params = jax.tree.map(lambda leaf: jnp.asarray(leaf) if type(leaf) is float else leaf, params)
@@ -140,13 +142,22 @@ class Problem(eqx.Module):
             raise ValueError(f"the cost's `running(t, x, u)` returned shape {running.shape}; it must return a scalar.")
         terminal = jax.eval_shape(self.cost.terminal, self.x0)
         if not isinstance(terminal, jax.ShapeDtypeStruct) or terminal.shape != ():
-            raise ValueError(f"the cost's `terminal(x)` returned {jax.tree.map(lambda a: a.shape, terminal)}; "
-                             f"it must return a scalar.")
+            raise ValueError(
+                f"the cost's `terminal(x)` returned {jax.tree.map(lambda a: a.shape, terminal)}; "
+                f"it must return a scalar."
+            )
 
     def interval(self, k, x, u):
         """(x_{k+1}, c_k) = Phi_k(x, u): the state and running cost over interval k."""
         return interval_flow(
-            self.dynamics, self.solver, self.substeps, self.ts[k], self.ts[k + 1], x, u, self.params,
+            self.dynamics,
+            self.solver,
+            self.substeps,
+            self.ts[k],
+            self.ts[k + 1],
+            x,
+            u,
+            self.params,
             running=self.cost.running,
         )
 
@@ -165,8 +176,7 @@ class Problem(eqx.Module):
             raise ValueError(f"`us` must have shape (N, m) = ({N}, m) on the problem's grid, got {us.shape}.")
         self._check_controls(us.shape[1], "`us`")
         curve = Trajectory(self.ts, jnp.broadcast_to(self.x0, (N, self.n)), us)
-        return rollout(self.dynamics, curve, None, self.params, x0=self.x0, solver=self.solver,
-                       substeps=self.substeps)
+        return rollout(self.dynamics, curve, None, self.params, x0=self.x0, solver=self.solver, substeps=self.substeps)
 
     def with_constant_params(self) -> "Problem":
         """This problem with every scalar leaf of `params` a Python number, which `pronto`
@@ -188,8 +198,10 @@ class Problem(eqx.Module):
         """
         leaves = jax.tree.leaves(self.params)
         if not is_concrete(*leaves):
-            raise ValueError("`with_constant_params` needs concrete parameters: call it outside "
-                             "`jax.jit` and other transformations, on the problem you then solve.")
+            raise ValueError(
+                "`with_constant_params` needs concrete parameters: call it outside "
+                "`jax.jit` and other transformations, on the problem you then solve."
+            )
         if not leaves:
             return self
 

@@ -17,8 +17,7 @@ from ._integrate import interval_flow
 from ._trajectory import Trajectory
 
 
-def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, running=None, *,
-                state_as_tuple=False):
+def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, running=None, *, state_as_tuple=False):
     """Simulate u_k = mu_k + gains_k (alpha_k - x_k) on the grid `ts`.
 
     `state_as_tuple`: carry the state through the loop as a tuple of its n components instead
@@ -51,8 +50,16 @@ def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, ru
 def projection(problem, alpha, mu, gains):
     """P(alpha, mu) for `problem`: the feasible trajectory and its cost h."""
     trajectory, c = closed_loop(
-        problem.dynamics, problem.solver, problem.substeps, problem.ts, problem.x0,
-        alpha, mu, gains, problem.params, running=problem.cost.running,
+        problem.dynamics,
+        problem.solver,
+        problem.substeps,
+        problem.ts,
+        problem.x0,
+        alpha,
+        mu,
+        gains,
+        problem.params,
+        running=problem.cost.running,
     )
     return trajectory, jnp.sum(c) + problem.cost.terminal(trajectory.xs[-1])
 

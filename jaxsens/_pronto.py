@@ -42,11 +42,14 @@ from ._trajectory import Trajectory, off_grid, same_grid
 def descent_of(order, descent) -> AbstractDescent:
     """The descent `order` stands for (1: `FirstOrder()`, 2: `Newton()`), or `descent` itself."""
     if isinstance(descent, str):
-        raise TypeError(f"`descent` takes a descent Module, not {descent!r}: pass `descent=jaxsens.FirstOrder()`, "
-                        "`jaxsens.Newton()`, `jaxsens.BFGS()` or `jaxsens.ContinuousFirstOrder()`.")
+        raise TypeError(
+            f"`descent` takes a descent Module, not {descent!r}: pass `descent=jaxsens.FirstOrder()`, "
+            "`jaxsens.Newton()`, `jaxsens.BFGS()` or `jaxsens.ContinuousFirstOrder()`."
+        )
     if descent is not None and order is not None:
-        raise ValueError("pass `order` (1 or 2, the shorthands for `FirstOrder()` and `Newton()`) or `descent`, "
-                         "not both.")
+        raise ValueError(
+            "pass `order` (1 or 2, the shorthands for `FirstOrder()` and `Newton()`) or `descent`, not both."
+        )
     if descent is None:
         if order not in (None, 1, 2):
             raise ValueError(f"`order` must be 1 or 2, got {order!r}.")
@@ -64,8 +67,9 @@ def strategies(regulator, search) -> tuple[Regulator, AbstractSearch]:
     if not isinstance(regulator, Regulator):
         raise TypeError(f"`regulator` must be a `jaxsens.Regulator`, got {type(regulator).__name__}.")
     if not isinstance(search, AbstractSearch):
-        raise TypeError(f"`search` must be a `jaxsens.AbstractSearch` (e.g. `jaxsens.Armijo()`), "
-                        f"got {type(search).__name__}.")
+        raise TypeError(
+            f"`search` must be a `jaxsens.AbstractSearch` (e.g. `jaxsens.Armijo()`), got {type(search).__name__}."
+        )
     return regulator, search
 
 
@@ -84,8 +88,10 @@ def check_moved(function: str, options: dict):
         raise TypeError(f"`{function}` takes no `{name}`: it is a field of the descent, pass {MOVED_TO_DESCENT[name]}.")
 
 
-OFF_GRID = ("`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that grid "
-            "(e.g. `problem.simulate(us)`), or the controls alone.")
+OFF_GRID = (
+    "`guess.ts` is not the problem's grid `problem.ts`: pass a Trajectory on that grid "
+    "(e.g. `problem.simulate(us)`), or the controls alone."
+)
 
 # `pronto`'s default tolerance (named, since `_prepare` sees only the arguments passed).
 TOL = 1e-8
@@ -101,8 +107,10 @@ def _as_guess(problem: Problem, guess) -> Trajectory:
         return jax.tree.map(lambda a: a.astype(dtype), guess)
     us = jnp.asarray(guess, dtype)
     if us.ndim != 2 or us.shape[0] != N:
-        raise ValueError(f"`guess` must be a Trajectory or controls of shape (N, m) = ({N}, m) on the problem's "
-                         f"grid, got shape {us.shape}.")
+        raise ValueError(
+            f"`guess` must be a Trajectory or controls of shape (N, m) = ({N}, m) on the problem's "
+            f"grid, got shape {us.shape}."
+        )
     return Trajectory(problem.ts, jnp.broadcast_to(problem.x0, (N, problem.n)), us)
 
 
@@ -120,8 +128,9 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     problem's dtype (a weakly typed guess, as `jnp.full` makes, or a list would compile a program
     of its own), and `tol` an array of that dtype too (one program serves every tolerance)."""
     check_moved("pronto", options)
-    if isinstance(guess, Trajectory) and (jnp.shape(guess.ts) != problem.ts.shape
-                                          or not same_grid(guess.ts, problem.ts)):
+    if isinstance(guess, Trajectory) and (
+        jnp.shape(guess.ts) != problem.ts.shape or not same_grid(guess.ts, problem.ts)
+    ):
         raise ValueError(OFF_GRID)
     arrays = (guess.xs, guess.us) if isinstance(guess, Trajectory) else (guess,)
     if is_concrete(*arrays) and not all(np.all(np.isfinite(np.asarray(a))) for a in arrays):
@@ -145,9 +154,11 @@ def _checked(problem, guess, regulator):
     problem.check_functions(guess.m)
     warn_unused_parameters(problem, guess.m)
     if problem.x0.dtype == jnp.float32 and not jax.config.read("jax_enable_x64"):
-        warn("pronto is solving in float32, JAX's default: its Riccati equations and line search lose "
-             "digits (a sensitivity solve can end in `line_search_failed`); enable float64 at startup, "
-             "`jax.config.update('jax_enable_x64', True)`, or filter this warning if float32 is meant.")
+        warn(
+            "pronto is solving in float32, JAX's default: its Riccati equations and line search lose "
+            "digits (a sensitivity solve can end in `line_search_failed`); enable float64 at startup, "
+            "`jax.config.update('jax_enable_x64', True)`, or filter this warning if float32 is meant."
+        )
     regulator.check_shapes(problem.n, guess.m)
     return with_closed_over_tracers_as_leaves(problem, guess.m), guess, off
 
@@ -202,10 +213,17 @@ class _Solver(eqx.Module):
     def init(self, problem, guess: Trajectory) -> _State:
         N, n, m = guess.xs.shape[0], guess.n, guess.m
         dtype = guess.xs.dtype
-        return _State(guess, jnp.zeros((N, m, n), dtype), jnp.array(jnp.inf, dtype), jnp.array(0),
-                      RESULTS.successful,  # pyright: ignore[reportArgumentType] (an inherited member: see RESULTS)
-                      jnp.array(False), Stats.empty(self.max_steps, dtype), jnp.array(False),
-                      self.descent.init(problem, guess))
+        return _State(
+            guess,
+            jnp.zeros((N, m, n), dtype),
+            jnp.array(jnp.inf, dtype),
+            jnp.array(0),
+            RESULTS.successful,  # pyright: ignore[reportArgumentType] (an inherited member: see RESULTS)
+            jnp.array(False),
+            Stats.empty(self.max_steps, dtype),
+            jnp.array(False),
+            self.descent.init(problem, guess),
+        )
 
     def cond(self, s: _State) -> Bool[Array, ""]:
         return ~s.done & ((s.step < self.max_steps) | ~jnp.isfinite(s.cost))
@@ -216,8 +234,11 @@ class _Solver(eqx.Module):
         gains = self.regulator.gains(problem, s.trajectory, lin)
         first_pass = ~jnp.isfinite(s.cost)  # only the guess's projection starts from an infinite cost
         iterate = Iterate(s.trajectory, lin, gains, s.step, s.fallback, self.tol, loop_kind)
-        direction, descent_state = jax.lax.cond(first_pass, lambda: (zero_direction(lin), s.descent_state),
-                                                lambda: self.descent.step(problem, iterate, s.descent_state))
+        direction, descent_state = jax.lax.cond(
+            first_pass,
+            lambda: (zero_direction(lin), s.descent_state),
+            lambda: self.descent.step(problem, iterate, s.descent_state),
+        )
         dh = dh_zeta(lin, direction.z, direction.v)
         converged = ~first_pass & (-dh < self.tol)
         trial = lambda gamma: _trial(problem, s.trajectory, direction, gains, gamma)
@@ -244,11 +265,24 @@ def _print(i, first_pass, retry, projected, cost, dh, gamma, tau):
     """The verbose line of pass i (from inside jit)."""
     jax.lax.switch(
         jnp.where(first_pass, 0, jnp.where(retry, 1, 2)),
-        [lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=projected),
-         lambda: jax.debug.print("pronto {i:4d}  line search failed (Dh.zeta {d:.3e}, tau {o:.2f}): "
-                                 "the first-order step next, from the same iterate", i=i, d=dh, o=tau),
-         lambda: jax.debug.print("pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
-                                 i=i, c=cost, d=dh, g=gamma, o=tau)],
+        [
+            lambda: jax.debug.print("pronto guess projected, cost {c:.10e}", c=projected),
+            lambda: jax.debug.print(
+                "pronto {i:4d}  line search failed (Dh.zeta {d:.3e}, tau {o:.2f}): "
+                "the first-order step next, from the same iterate",
+                i=i,
+                d=dh,
+                o=tau,
+            ),
+            lambda: jax.debug.print(
+                "pronto {i:4d}  cost {c:.10e}  Dh.zeta {d:.3e}  gamma {g:.3e}  tau {o:.2f}",
+                i=i,
+                c=cost,
+                d=dh,
+                g=gamma,
+                o=tau,
+            ),
+        ],
     )
 
 
@@ -316,8 +350,10 @@ def pronto(
     descent = descent_of(order, descent)
     regulator, search = strategies(regulator, search)
     if not isinstance(adjoint, AbstractAdjoint):
-        raise TypeError(f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
-                        f"got {type(adjoint).__name__}.")
+        raise TypeError(
+            f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
+            f"got {type(adjoint).__name__}."
+        )
     problem, guess, off = _checked(problem, guess, regulator)
     final = adjoint.apply(_Solver(descent, search, regulator, jnp.asarray(tol), max_steps, verbose), problem, guess)
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)

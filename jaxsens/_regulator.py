@@ -87,9 +87,7 @@ class Regulator(eqx.Module):
     def gains(self, problem, trajectory, linearization):
         """K_r along `trajectory` (linearized as `linearization`), shape (N, m, n)."""
         if self.method == "continuous":
-            return tvlqr(
-                problem.dynamics, trajectory, self.Q, self.R, self.P, problem.params, method="continuous"
-            )
+            return tvlqr(problem.dynamics, trajectory, self.Q, self.R, self.P, problem.params, method="continuous")
         W, WP = self.weights(problem, trajectory)
         K = riccati(linearization.A, linearization.B, W, WP)
         return -jnp.concatenate([K, K[-1:]])

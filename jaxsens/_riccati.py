@@ -67,6 +67,7 @@ def riccati(A, B, W, WP):
     **Returns:** the gains K_k (not finite from a stage whose H_uu is not positive definite:
     its callers check the gains).
     """
+
     def back(P, stage):
         A, B, W = stage
         K, P_prev, _, _ = _riccati_step(A, B, W, P)

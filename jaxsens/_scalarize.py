@@ -19,30 +19,86 @@ becomes a vector over the batch, so a sweep's arithmetic runs on contiguous vect
 import functools
 import numbers
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
-from jax.core import Tracer
 import jax.numpy as jnp
 import numpy as np
+from jax.core import Tracer
 from jax.extend import core
 
 from ._misc import is_concrete
 from ._trig import sincos
 
 _ELEMENTWISE = {
-    "abs", "acos", "add", "add_any", "and", "asin", "atan", "atan2", "ceil", "convert_element_type",
-    "copy", "copy_p", "cos", "cosh", "div", "eq", "erf", "exp", "exp2", "expm1", "floor", "ge", "gt",
-    "integer_pow", "is_finite", "le", "log", "log1p", "logistic", "lt", "max", "min", "mul", "ne",
-    "neg", "nextafter", "not", "or", "pow", "reduce_precision", "rem", "round", "rsqrt", "select_n",
-    "sign", "sin", "sinh", "sqrt", "square", "sub", "tan", "tanh", "xor",
+    "abs",
+    "acos",
+    "add",
+    "add_any",
+    "and",
+    "asin",
+    "atan",
+    "atan2",
+    "ceil",
+    "convert_element_type",
+    "copy",
+    "copy_p",
+    "cos",
+    "cosh",
+    "div",
+    "eq",
+    "erf",
+    "exp",
+    "exp2",
+    "expm1",
+    "floor",
+    "ge",
+    "gt",
+    "integer_pow",
+    "is_finite",
+    "le",
+    "log",
+    "log1p",
+    "logistic",
+    "lt",
+    "max",
+    "min",
+    "mul",
+    "ne",
+    "neg",
+    "nextafter",
+    "not",
+    "or",
+    "pow",
+    "reduce_precision",
+    "rem",
+    "round",
+    "rsqrt",
+    "select_n",
+    "sign",
+    "sin",
+    "sinh",
+    "sqrt",
+    "square",
+    "sub",
+    "tan",
+    "tanh",
+    "xor",
 }
 # Calls whose body is evaluated in place (a custom_jvp rule is not kept; a custom_vjp call runs
 # whole, since its rule may be the only way to differentiate its body, e.g. a while loop).
-_INLINED = {"jit": "jaxpr", "pjit": "jaxpr", "closed_call": "call_jaxpr", "core_call": "call_jaxpr",
-            "call": "call_jaxpr", "custom_jvp_call": "call_jaxpr", "remat": "jaxpr", "remat2": "jaxpr",
-            "checkpoint": "jaxpr"}  # (each name as some JAX version calls it)
+_INLINED = {
+    "jit": "jaxpr",
+    "pjit": "jaxpr",
+    "closed_call": "call_jaxpr",
+    "core_call": "call_jaxpr",
+    "call": "call_jaxpr",
+    "custom_jvp_call": "call_jaxpr",
+    "remat": "jaxpr",
+    "remat2": "jaxpr",
+    "checkpoint": "jaxpr",
+}  # (each name as some JAX version calls it)
 
 
 def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
@@ -103,8 +159,7 @@ class Scalarized(eqx.Module):
 
     def __call__(self, *args, **kwargs):
         leaves, treedef = jax.tree.flatten((args, kwargs))
-        avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type)
-                      for a in map(jax.typeof, leaves))
+        avals = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in map(jax.typeof, leaves))
         closed, out_tree, replay = _program(self.fn, self.max_size, self.trig, treedef, avals, _mesh())
         if is_concrete(leaves):
             replay = core.jaxpr_as_fun(closed)  # called outside any trace: run it as it is, uncompiled
@@ -167,8 +222,7 @@ def _callable_key(fn):
         return fn
     # Python numbers by type and repr: 2 and 2.0, or 0.0 and -0.0, compare equal but trace to
     # different programs.
-    return structure, tuple((type(x), repr(x)) if isinstance(x, (numbers.Number, np.generic)) else x
-                            for x in leaves)
+    return structure, tuple((type(x), repr(x)) if isinstance(x, (numbers.Number, np.generic)) else x for x in leaves)
 
 
 def _scalarized_program(fn, max_size, trig, treedef, avals):
@@ -199,8 +253,10 @@ def _scalarized_program(fn, max_size, trig, treedef, avals):
 def _check_size(var, max_size):
     size = int(np.prod(getattr(var.aval, "shape", ())))
     if size > max_size:
-        raise ValueError(f"`scalarize`: the function has an array of {size} elements ({var.aval}), more than "
-                         f"`max_size={max_size}`. Scalarize only functions of small arrays, or raise `max_size`.")
+        raise ValueError(
+            f"`scalarize`: the function has an array of {size} elements ({var.aval}), more than "
+            f"`max_size={max_size}`. Scalarize only functions of small arrays, or raise `max_size`."
+        )
 
 
 try:  # JAX's own conversion to a weak type (no public function makes one)
@@ -219,6 +275,7 @@ _traced = threading.local()
 
 # An array is held as a numpy object array of its elements: numpy scalars (known constants) or
 # 0-d JAX values.
+
 
 def _is_const(x):
     return isinstance(x, np.generic)
@@ -258,8 +315,11 @@ def _apply(name, op, args, params):
         with jax.ensure_compile_time_eval():
             return np.asarray(op(*map(jnp.asarray, args)))[()]
     try:
-        key = (name, tuple(sorted(params.items())),
-               tuple((x.dtype.str, x.tobytes()) if _is_const(x) else id(x) for x in args))
+        key = (
+            name,
+            tuple(sorted(params.items())),
+            tuple((x.dtype.str, x.tobytes()) if _is_const(x) else id(x) for x in args),
+        )
         hash(key)
     except TypeError:
         key = None
@@ -349,7 +409,9 @@ def _dot_general(lhs, rhs, params, dtype):
     R = np.transpose(rhs, [*rb, *rc, *rf]).reshape(nb, nc, -1)
     out = np.empty((nb, L.shape[1], R.shape[2]), object)
     for b, i, j in np.ndindex(out.shape):
-        out[b, i, j] = _sum((_scalar("mul", jax.lax.mul, [L[b, i, c], R[b, c, j]], {}, dtype) for c in range(nc)), dtype)
+        out[b, i, j] = _sum(
+            (_scalar("mul", jax.lax.mul, [L[b, i, c], R[b, c, j]], {}, dtype) for c in range(nc)), dtype
+        )
     return out.reshape(shape)
 
 
@@ -405,7 +467,8 @@ def _equation(eqn, ins, max_size):
     dtype = eqn.outvars[0].aval.dtype if eqn.outvars else None  # none: effects such as debug prints
     avals = [v.aval for v in (*eqn.invars, *eqn.outvars)]
     if any(0 in getattr(a, "shape", ()) for a in avals) or (
-            name == "dot_general" and (dtype == np.dtype(bool) or any(v.aval.dtype != dtype for v in eqn.invars))):
+        name == "dot_general" and (dtype == np.dtype(bool) or any(v.aval.dtype != dtype for v in eqn.invars))
+    ):
         name = None  # empty arrays, or a boolean product or one accumulated in another dtype: run whole
     if name in _INLINED:
         body = params[_INLINED[name]]
@@ -427,8 +490,9 @@ def _equation(eqn, ins, max_size):
     if name == "iota":
         return [_iota(eqn.outvars[0].aval, params)]
     # Anything else runs whole, on its reassembled operands.
-    out = eqn.primitive.bind(*(_join(x, v.aval) for x, v in zip(ins, eqn.invars)),
-                             **eqn.primitive.get_bind_params(params))
+    out = eqn.primitive.bind(
+        *(_join(x, v.aval) for x, v in zip(ins, eqn.invars)), **eqn.primitive.get_bind_params(params)
+    )
     out = out if eqn.primitive.multiple_results else [out]
     return [_split(x, v.aval) for x, v in zip(out, eqn.outvars)]
 

@@ -33,7 +33,6 @@ import equinox as eqx
 import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
-
 from jaxtyping import Array, Bool, Float, Int
 
 from ._misc import python_int
@@ -104,9 +103,13 @@ class Armijo(AbstractSearch):
         if not 0 < self.beta < 1:
             raise ValueError(f"`Armijo(beta=...)` must lie in (0, 1), got {self.beta}.")
         if not isinstance(self.max_backtracks, numbers.Integral) or self.max_backtracks < 0:
-            raise ValueError(f"`Armijo(max_backtracks=...)` must be a non-negative integer, got {self.max_backtracks!r}.")
+            raise ValueError(
+                f"`Armijo(max_backtracks=...)` must be a non-negative integer, got {self.max_backtracks!r}."
+            )
         if not isinstance(self.max_step, numbers.Real) or not self.max_step >= 1:
-            raise ValueError(f"`Armijo(max_step=...)` must be a number >= 1 (1: no extrapolation), got {self.max_step!r}.")
+            raise ValueError(
+                f"`Armijo(max_step=...)` must be a number >= 1 (1: no extrapolation), got {self.max_step!r}."
+            )
 
     def __call__(self, trial, cost, dh_zeta, loop_kind: LoopKind = "lax", skip: Any = False) -> SearchResult:
         skip = jnp.asarray(skip, bool)
@@ -128,8 +131,7 @@ class Armijo(AbstractSearch):
         # program (`eval_shape` only traces it for the placeholder's shapes).
         untried = jax.tree.map(lambda s: jnp.full(s.shape, jnp.inf, s.dtype), jax.eval_shape(trial, cost))
         init = (jnp.ones_like(cost), jnp.array(-1), *untried)
-        gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks + 1,
-                                            kind=loop_kind)
+        gamma, i, traj, c = eqxi.while_loop(cond, body, init, max_steps=self.max_backtracks + 1, kind=loop_kind)
         found = SearchResult(traj, c, gamma, jnp.maximum(i, 0), accepted(gamma, c))
         return found if self.max_step == 1 else self._extrapolated(trial, cost, dh_zeta, found)
 
@@ -142,8 +144,13 @@ class Armijo(AbstractSearch):
         gamma = jnp.where(convex, -dh_zeta / (2 * jnp.where(convex, curvature, 1.0)), self.max_step)
         gamma = jnp.clip(gamma, 1.0, self.max_step)
         # not from an infinite cost (the projection of a guess), nor along a direction of no descent
-        tried = (found.accepted & (found.backtracks == 0) & jnp.isfinite(cost) & (dh_zeta < 0)
-                 & (gamma > 1 + EXTRAPOLATE_ABOVE))
+        tried = (
+            found.accepted
+            & (found.backtracks == 0)
+            & jnp.isfinite(cost)
+            & (dh_zeta < 0)
+            & (gamma > 1 + EXTRAPOLATE_ABOVE)
+        )
         gamma = jnp.where(tried, gamma, 1.0)  # members of a vmapped search that do not try it repeat gamma = 1
 
         def extrapolate():

@@ -15,7 +15,8 @@ S has shape (n, k), S[i, j] = dx_i / dp_j, with p the chosen part of the paramet
 flattened in `jax.flatten_util.ravel_pytree` order, and vec(S) = S.reshape(-1) (row-major).
 """
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -32,13 +33,17 @@ from ._trajectory import Trajectory
 
 def _check_wrt(wrt):
     if wrt is not None and not callable(wrt):
-        raise TypeError(f"`wrt` must be None (all of `params`) or a function selecting parameters from "
-                        f"`params`, e.g. `lambda p: p['b']`; got {type(wrt).__name__} {wrt!r}.")
+        raise TypeError(
+            f"`wrt` must be None (all of `params`) or a function selecting parameters from "
+            f"`params`, e.g. `lambda p: p['b']`; got {type(wrt).__name__} {wrt!r}."
+        )
 
 
-WHOLE_LEAVES = ("`wrt` must select whole leaves of `params` (e.g. `lambda p: p.mu`, `lambda p: (p['a'], "
-                "p['b'])` or a dict of them), each once, not compute new values from them nor index into an "
-                "array (`p['drag'][1]`): to differentiate by one component of an array, make it a leaf of its own.")
+WHOLE_LEAVES = (
+    "`wrt` must select whole leaves of `params` (e.g. `lambda p: p.mu`, `lambda p: (p['a'], "
+    "p['b'])` or a dict of them), each once, not compute new values from them nor index into an "
+    "array (`p['drag'][1]`): to differentiate by one component of an array, make it a leaf of its own."
+)
 
 
 def _selected(params, wrt) -> tuple[int, ...]:
@@ -51,8 +56,9 @@ def _selected(params, wrt) -> tuple[int, ...]:
     try:
         chosen = jax.tree.leaves(wrt(params))
     except Exception as e:
-        e.add_note(f"(jaxsens called `wrt(params)` with the problem's params, a {type(params).__name__}"
-                   f"{keys_of(params)}.)")
+        e.add_note(
+            f"(jaxsens called `wrt(params)` with the problem's params, a {type(params).__name__}{keys_of(params)}.)"
+        )
         raise
     markers = [object() for _ in leaves]
     try:
@@ -64,9 +70,11 @@ def _selected(params, wrt) -> tuple[int, ...]:
         raise ValueError(WHOLE_LEAVES)
     positions = tuple(position[id(leaf)] for leaf in picked)
     if len(chosen) != len(positions) or any(leaf is not leaves[i] for leaf, i in zip(chosen, positions)):
-        raise ValueError("`wrt` must select parameters by where they are, not by their values (as a filter "
-                         "like `eqx.filter(p, eqx.is_inexact_array)` does): name them, e.g. "
-                         "`lambda p: (p['a'], p['b'])`.")
+        raise ValueError(
+            "`wrt` must select parameters by where they are, not by their values (as a filter "
+            "like `eqx.filter(p, eqx.is_inexact_array)` does): name them, e.g. "
+            "`lambda p: (p['a'], p['b'])`."
+        )
     return positions
 
 
@@ -82,9 +90,11 @@ class SelectedLeaves(eqx.Module):
     def __call__(self, params):
         leaves, structure = jax.tree.flatten(params)
         if structure != self.structure:
-            raise ValueError(f"these parameters are not of the structure that the sensitivity's `wrt` selected "
-                             f"from: got {structure}, expected {self.structure}; call `with_sensitivity` "
-                             f"again on the problem with these parameters.")
+            raise ValueError(
+                f"these parameters are not of the structure that the sensitivity's `wrt` selected "
+                f"from: got {structure}, expected {self.structure}; call `with_sensitivity` "
+                f"again on the problem with these parameters."
+            )
         return tuple(leaves[i] for i in self.positions)
 
 
@@ -94,11 +104,15 @@ def _parameter_split(params, wrt):
     leaves, treedef = jax.tree.flatten(params)
     chosen = [leaves[i] for i in positions]
     if not chosen:
-        raise ValueError("the sensitivity has no parameters to differentiate by: `params` (or what `wrt` "
-                         "selects) has no leaves; give the problem `params`, or a `wrt` that selects some.")
+        raise ValueError(
+            "the sensitivity has no parameters to differentiate by: `params` (or what `wrt` "
+            "selects) has no leaves; give the problem `params`, or a `wrt` that selects some."
+        )
     if not all(jnp.issubdtype(jnp.result_type(leaf), jnp.inexact) for leaf in chosen):
-        raise ValueError("the parameters of the sensitivity (all of `params`, or those `wrt` selects) must "
-                         "be floating point, e.g. `2.0` rather than `2`; select the others out with `wrt`.")
+        raise ValueError(
+            "the parameters of the sensitivity (all of `params`, or those `wrt` selects) must "
+            "be floating point, e.g. `2.0` rather than `2`; select the others out with `wrt`."
+        )
     flat, unravel = ravel_pytree(chosen)
     return flat, lambda v: _with_leaves(treedef, leaves, positions, unravel(v))
 
@@ -151,8 +165,11 @@ def _sources(jaxpr, inputs: list[set]) -> list[set]:
 
     for eqn in jaxpr.eqns:
         given = [of(v) for v in eqn.invars]
-        called = [p.jaxpr if isinstance(p, jex.core.ClosedJaxpr) else p for p in eqn.params.values()
-                  if isinstance(p, (jex.core.ClosedJaxpr, jex.core.Jaxpr))]
+        called = [
+            p.jaxpr if isinstance(p, jex.core.ClosedJaxpr) else p
+            for p in eqn.params.values()
+            if isinstance(p, (jex.core.ClosedJaxpr, jex.core.Jaxpr))
+        ]
         called = [c for c in called if len(c.invars) == len(given) and len(c.outvars) == len(eqn.outvars)]
         outputs = _sources(called[0], given) if called else [set().union(*given)] * len(eqn.outvars)
         reach.update(zip(eqn.outvars, outputs))
@@ -183,9 +200,11 @@ def warn_unused_parameters(problem: Problem, m: int):
     if unused:
         kept = ", ".join(f"p{paths[i]}" for i in chosen if used[i])
         fix = f", e.g. `wrt=lambda p: ({kept},)`" if kept else ""
-        warn(f"the dynamics do not depend on {', '.join(unused)}, which the sensitivity differentiates "
-             f"by (`wrt`): the sensitivity to each is zero on every trajectory, so its weight has no "
-             f"effect and its part of S only enlarges the state; pass a `wrt` without it{fix}.")
+        warn(
+            f"the dynamics do not depend on {', '.join(unused)}, which the sensitivity differentiates "
+            f"by (`wrt`): the sensitivity to each is zero on every trajectory, so its weight has no "
+            f"effect and its part of S only enlarges the state; pass a `wrt` without it{fix}."
+        )
 
 
 def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
@@ -231,8 +250,10 @@ class AugmentedDynamics(eqx.Module):
             try:
                 return self.dynamics(t, x, u, full(p))
             except Exception as e:
-                e.add_note(f"(inside `augment_sensitivity`, which called `dynamics` with the nominal state, x "
-                           f"of shape {x.shape}, of the augmented state [x, vec(S)] of shape {xbar.shape}.)")
+                e.add_note(
+                    f"(inside `augment_sensitivity`, which called `dynamics` with the nominal state, x "
+                    f"of shape {x.shape}, of the augmented state [x, vec(S)] of shape {xbar.shape}.)"
+                )
                 raise
 
         tangent = lambda s, e: jax.jvp(f, (x, p), (s, e))
@@ -243,7 +264,7 @@ class AugmentedDynamics(eqx.Module):
 class SensitivityCost(AbstractCost):
     """A cost on the augmented state: the base cost on x plus 1/2 s' W_S s (s = vec(S)).
 
-        lbar(t, xbar, u) = l(t, x, u) + 1/2 s' W_S s,   mbar(xbar) = m(x) + 1/2 s' W_S,T s.
+    lbar(t, xbar, u) = l(t, x, u) + 1/2 s' W_S s,   mbar(xbar) = m(x) + 1/2 s' W_S,T s.
     """
 
     base: AbstractCost
@@ -257,7 +278,7 @@ class SensitivityCost(AbstractCost):
         return self.base.convex
 
     def sensitivity(self, xbar):
-        return xbar[self.n:]
+        return xbar[self.n :]
 
     def running(self, t, xbar, u):
         s = self.sensitivity(xbar)
@@ -275,8 +296,10 @@ def _weight(name, w, size, dtype):
     if w.ndim == 0 and is_concrete(w) and not w >= 0:
         raise ValueError(f"`{name}` as a scalar (times the identity) must be non-negative, got {float(w)}.")
     if w.ndim == 1 and w.shape[0] != size:
-        raise ValueError(f"`{name}` as a vector is the diagonal of W_S on vec(S): it must have n k = {size} "
-                         f"entries, got {w.shape[0]}.")
+        raise ValueError(
+            f"`{name}` as a vector is the diagonal of W_S on vec(S): it must have n k = {size} "
+            f"entries, got {w.shape[0]}."
+        )
     w = w * jnp.eye(size, dtype=dtype) if w.ndim == 0 else jnp.diag(w) if w.ndim == 1 else w
     check_square(name, w, size)
     check_positive_semidefinite(name, w)
@@ -315,9 +338,13 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
         n=n,
     )
     augmented = Problem(
-        augment_sensitivity(problem.dynamics, wrt), cost,
-        jnp.concatenate([problem.x0, jnp.zeros(n * k, dtype)]), problem.ts, problem.params,
-        solver=problem.solver, substeps=problem.substeps,
+        augment_sensitivity(problem.dynamics, wrt),
+        cost,
+        jnp.concatenate([problem.x0, jnp.zeros(n * k, dtype)]),
+        problem.ts,
+        problem.params,
+        solver=problem.solver,
+        substeps=problem.substeps,
     )
     return eqx.tree_at(lambda p: p.params, augmented, problem.params)  # constant ones stay constant
 
@@ -330,8 +357,10 @@ def nominal(problem: Problem, trajectory: Trajectory) -> Trajectory:
     **Raises:** `TypeError` if `problem`'s cost is not a `SensitivityCost`; `ValueError` if
     `trajectory` does not have its states."""
     if not isinstance(problem.cost, SensitivityCost):
-        raise TypeError("`problem` must be a sensitivity-augmented problem (`with_sensitivity(...)`), "
-                        f"whose cost is a `SensitivityCost`; got a cost {type(problem.cost).__name__}.")
+        raise TypeError(
+            "`problem` must be a sensitivity-augmented problem (`with_sensitivity(...)`), "
+            f"whose cost is a `SensitivityCost`; got a cost {type(problem.cost).__name__}."
+        )
     if trajectory.n != problem.n:
         raise ValueError(f"`trajectory` must have the problem's {problem.n} states [x, vec(S)], got {trajectory.n}.")
     return Trajectory(trajectory.ts, trajectory.xs[..., : problem.cost.n], trajectory.us)

@@ -23,13 +23,24 @@ from ._trajectory import Trajectory, same_grid
 def _check_state_mask(*args, state_mask=None, **kwargs):
     """A `state_mask`, where it is concrete, of 0s and 1s only."""
     if state_mask is not None and is_concrete(state_mask) and not np.all(np.isin(np.asarray(state_mask), (0, 1))):
-        raise ValueError(f"`state_mask` must hold only 0s and 1s (or booleans), got {np.asarray(state_mask)}; "
-                         "to scale the gains, scale `gains` itself.")
+        raise ValueError(
+            f"`state_mask` must hold only 0s and 1s (or booleans), got {np.asarray(state_mask)}; "
+            "to scale the gains, scale `gains` itself."
+        )
 
 
 @jit(prepare=_check_state_mask)
-def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_mask=None,
-            solver: diffrax.AbstractSolver = RK4(unroll=True), substeps: int = 1) -> Trajectory:
+def rollout(
+    dynamics,
+    trajectory: Trajectory,
+    gains,
+    params,
+    *,
+    x0=None,
+    state_mask=None,
+    solver: diffrax.AbstractSolver = RK4(unroll=True),
+    substeps: int = 1,
+) -> Trajectory:
     """Simulate the tracking law U = u* + K (x* - x) about `trajectory`.
 
     **Arguments:**
@@ -61,8 +72,9 @@ def rollout(dynamics, trajectory: Trajectory, gains, params, *, x0=None, state_m
     if x0.shape != (n,):
         raise ValueError(f"`x0` must have shape ({n},) like the trajectory's states, got {x0.shape}.")
     check_dynamics(dynamics, trajectory.ts[0], x0, trajectory.us[0], params, TRAJECTORY_STATES)
-    simulated, _ = closed_loop(dynamics, solver, substeps, trajectory.ts, x0,
-                               trajectory.xs, trajectory.us, gains, params, state_as_tuple=True)
+    simulated, _ = closed_loop(
+        dynamics, solver, substeps, trajectory.ts, x0, trajectory.xs, trajectory.us, gains, params, state_as_tuple=True
+    )
     return simulated
 
 
@@ -92,8 +104,7 @@ def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
     if states is not None:
         if is_concrete(states):
             index = np.atleast_1d(np.asarray(states))
-            if (index.ndim != 1 or not np.issubdtype(index.dtype, np.integer)
-                    or np.any((index < -n) | (index >= n))):
+            if index.ndim != 1 or not np.issubdtype(index.dtype, np.integer) or np.any((index < -n) | (index >= n)):
                 raise ValueError(f"`states` must be indices of the {n} states, got {states!r}.")
         err = err[..., jnp.atleast_1d(jnp.asarray(states))]
     squared = jnp.trapezoid(jnp.sum(err**2, axis=-1), trajectory.ts, axis=-1)

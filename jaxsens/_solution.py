@@ -86,8 +86,14 @@ class Stats(eqx.Module):
         (with `max_steps=0` the per-iteration records keep one entry of padding)."""
         slots = max(max_steps, 1)
         zeros = jnp.zeros(slots, dtype)
-        return cls(iterations=jnp.array(0), cost=jnp.full(max_steps + 1, jnp.nan, dtype), dh_zeta=zeros,
-                   step=zeros, backtracks=jnp.zeros(slots, int), curvature=zeros)
+        return cls(
+            iterations=jnp.array(0),
+            cost=jnp.full(max_steps + 1, jnp.nan, dtype),
+            dh_zeta=zeros,
+            step=zeros,
+            backtracks=jnp.zeros(slots, int),
+            curvature=zeros,
+        )
 
     def record(self, i, first_pass, take, cost, dh_zeta, found, curvature) -> "Stats":
         """The history after pass i (the guess's projection where `first_pass`), whose search
@@ -143,8 +149,13 @@ class Solution(eqx.Module):
         N = ts.shape[0]
         trajectory = Trajectory(ts, jnp.zeros((N, n), ts.dtype), jnp.zeros((N, m), ts.dtype))
         result = RESULTS.successful
-        return cls(trajectory, jnp.zeros((N, m, n), ts.dtype), jnp.zeros((), ts.dtype), result,  # pyright: ignore[reportArgumentType] (an inherited member: see RESULTS)
-                   Stats.empty(max_steps, ts.dtype))
+        return cls(
+            trajectory,
+            jnp.zeros((N, m, n), ts.dtype),
+            jnp.zeros((), ts.dtype),
+            result,  # pyright: ignore[reportArgumentType] (an inherited member: see RESULTS)
+            Stats.empty(max_steps, ts.dtype),
+        )
 
     @property
     def converged(self) -> Bool[Array, ""]:
@@ -158,11 +169,21 @@ class Solution(eqx.Module):
         (`jax.vmap(pronto)`) a numpy array of them. Inside jit it raises `TypeError`: compare
         `result` with `RESULTS` members there (or use `converged`)."""
         if not is_concrete(self.result):
-            raise TypeError("`Solution.status` reads a concrete result, outside `jax.jit` and other "
-                            "transformations; inside them compare `solution.result == RESULTS.successful` "
-                            "(or use `solution.converged`).")
+            raise TypeError(
+                "`Solution.status` reads a concrete result, outside `jax.jit` and other "
+                "transformations; inside them compare `solution.result == RESULTS.successful` "
+                "(or use `solution.converged`)."
+            )
         names = np.full(np.shape(np.asarray(self.converged)), "other", dtype=object)
-        for name in ("successful", "line_search_failed", "riccati_failed", "regulator_failed",
-                     "pronto_max_steps_reached", "guess_off_grid", "not_differentiable", "nonfinite"):
+        for name in (
+            "successful",
+            "line_search_failed",
+            "riccati_failed",
+            "regulator_failed",
+            "pronto_max_steps_reached",
+            "guess_off_grid",
+            "not_differentiable",
+            "nonfinite",
+        ):
             names[np.asarray(self.result == getattr(RESULTS, name))] = name
         return str(names[()]) if names.ndim == 0 else names

@@ -55,13 +55,19 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     """
     leaves = jax.tree.leaves(batch)
     if not leaves or any(jnp.ndim(x) == 0 for x in leaves):
-        alike = (isinstance(batch, (list, tuple)) and leaves and all(jnp.ndim(x) == 0 for x in leaves)
-                 and all(jax.tree.structure(b) == jax.tree.structure(batch[0]) for b in batch))
+        alike = (
+            isinstance(batch, (list, tuple))
+            and leaves
+            and all(jnp.ndim(x) == 0 for x in leaves)
+            and all(jax.tree.structure(b) == jax.tree.structure(batch[0]) for b in batch)
+        )
         if alike and len(batch) == len(leaves):
             got = f"a {type(batch).__name__} of {len(leaves)} scalars: `jnp.asarray(batch)` makes it one array"
         elif alike:  # of pytrees, as dicts of parameters
-            got = (f"a {type(batch).__name__} of {len(batch)} {type(batch[0]).__name__}s of scalars: "
-                   f"`jax.tree.map(lambda *v: jnp.stack(v), *batch)` stacks them into one, of arrays")
+            got = (
+                f"a {type(batch).__name__} of {len(batch)} {type(batch[0]).__name__}s of scalars: "
+                f"`jax.tree.map(lambda *v: jnp.stack(v), *batch)` stacks them into one, of arrays"
+            )
         else:
             got = repr(batch)[:80]
         raise ValueError(f"`batch` must be a pytree of arrays with a common leading (batch) axis; got {got}.")
@@ -70,8 +76,10 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
         shapes = [jnp.shape(x) for x in leaves]
         raise ValueError(f"every leaf of `batch` must have the same leading size; got shapes {shapes}.")
     if not isinstance(args, tuple):
-        raise TypeError(f"`args` must be a tuple of the extra arguments of `fn`, got {type(args).__name__}: "
-                        f"pass `args=(x,)` for one.")
+        raise TypeError(
+            f"`args` must be a tuple of the extra arguments of `fn`, got {type(args).__name__}: "
+            f"pass `args=(x,)` for one."
+        )
     try:
         size = operator.index(chunk_size)
     except TypeError:
@@ -98,5 +106,6 @@ def _sharded_map(fn, batch, args, mesh, chunk_size):
     def local(batch, args):
         return jax.lax.map(lambda x: fn(x, *args), batch, batch_size=chunk_size)
 
-    return jax.shard_map(local, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=spec,
-                         check_vma=False)(batch, args)
+    return jax.shard_map(local, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=spec, check_vma=False)(
+        batch, args
+    )

@@ -13,10 +13,9 @@ last control `us[-1]` repeats `us[-2]`. States are interpolated linearly between
 """
 
 import equinox as eqx
-import jax
-from jax.core import Tracer
 import jax.numpy as jnp
 import numpy as np
+from jax.core import Tracer
 from jaxtyping import Array, ArrayLike, Float
 
 from ._misc import floating, is_concrete
@@ -76,9 +75,7 @@ class Trajectory(eqx.Module):
         (N,) = self.ts.shape[-1:]
         for name, arr in (("xs", self.xs), ("us", self.us)):
             if arr.ndim < 2 or arr.shape[-2] != N:
-                raise ValueError(
-                    f"`{name}` must have shape (N, dim) with N = len(ts) = {N}, got {arr.shape}."
-                )
+                raise ValueError(f"`{name}` must have shape (N, dim) with N = len(ts) = {N}, got {arr.shape}.")
 
     @property
     def n(self) -> int:

@@ -39,13 +39,17 @@ def _check_weights(dynamics, trajectory, Q, R, P=None, *args, **kwargs):
         check_square("Q", Q, trajectory.n)
         check_square("R", R, trajectory.m)
     except ValueError as e:  # as a sensitivity solve's trajectory passed with the nominal weights
-        raise ValueError(f"{e} (`trajectory` has {trajectory.n} states and {trajectory.m} controls; a "
-                         f"sensitivity-augmented one holds [x, vec(S)]: {NOMINAL_PART}.)") from None
+        raise ValueError(
+            f"{e} (`trajectory` has {trajectory.n} states and {trajectory.m} controls; a "
+            f"sensitivity-augmented one holds [x, vec(S)]: {NOMINAL_PART}.)"
+        ) from None
     try:
         QuadraticCost(Q, R, P)
     except TypeError as e:  # as params passed in P's place
-        raise TypeError(f"{e} (`tvlqr(dynamics, trajectory, Q, R, P=None, params=None)`: the dynamics' "
-                        f"parameters come after P; pass them as `params=...`.)") from None
+        raise TypeError(
+            f"{e} (`tvlqr(dynamics, trajectory, Q, R, P=None, params=None)`: the dynamics' "
+            f"parameters come after P; pass them as `params=...`.)"
+        ) from None
 
 
 @jit(prepare=_check_weights)
@@ -88,8 +92,7 @@ def tvlqr(
     cost = QuadraticCost(Q, R, P)
     check_dynamics(dynamics, trajectory.ts[0], trajectory.xs[0], trajectory.us[0], params, TRAJECTORY_STATES)
     if method == "discrete":
-        problem = Problem(dynamics, cost, trajectory.xs[0], trajectory.ts, params,
-                          solver=solver, substeps=substeps)
+        problem = Problem(dynamics, cost, trajectory.xs[0], trajectory.ts, params, solver=solver, substeps=substeps)
         lin = linearize(problem, trajectory)
         W, WP = metric_weights(problem, trajectory, "cost")
         K = riccati(lin.A, lin.B, W, WP)
@@ -114,12 +117,16 @@ def _continuous(dynamics, trajectory, cost, params, rtol, atol):
         return 0.5 * (dP + dP.T)
 
     ts = trajectory.ts
-    controller = diffrax.ClipStepSizeController(
-        diffrax.PIDController(rtol=rtol, atol=atol), jump_ts=ts
-    )
+    controller = diffrax.ClipStepSizeController(diffrax.PIDController(rtol=rtol, atol=atol), jump_ts=ts)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(rhs), diffrax.Tsit5(), t0=ts[-1], t1=ts[0], dt0=-(ts[-1] - ts[-2]),
-        y0=P_T, saveat=diffrax.SaveAt(ts=ts[::-1]), stepsize_controller=controller,
+        diffrax.ODETerm(rhs),
+        diffrax.Tsit5(),
+        t0=ts[-1],
+        t1=ts[0],
+        dt0=-(ts[-1] - ts[-2]),
+        y0=P_T,
+        saveat=diffrax.SaveAt(ts=ts[::-1]),
+        stepsize_controller=controller,
         max_steps=100 * ts.shape[0],
     )
     Ps = cast(jax.Array, sol.ys)[::-1]  # saved at the grid, backwards

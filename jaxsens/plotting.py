@@ -48,8 +48,14 @@ def _error_panel(ax, ratios, case, title):
         ax.plot(ratios, E, "o-", ms=3, color=COLORS[method], label=LABELS[method])
         bad = np.asarray(data["diverged"], bool)
         if bad.any():
-            ax.plot(ratios[bad], np.full(bad.sum(), top), "x", color=COLORS[method], ms=7,
-                    label=f"{LABELS[method]}: diverged ({bad.sum()})")
+            ax.plot(
+                ratios[bad],
+                np.full(bad.sum(), top),
+                "x",
+                color=COLORS[method],
+                ms=7,
+                label=f"{LABELS[method]}: diverged ({bad.sum()})",
+            )
     ax.axvline(1.0, color="gray", lw=0.8, ls=":")
     ax.set_yscale("log")
     ax.set_title(title, fontsize=10)
@@ -62,8 +68,10 @@ def figure3(path, ratios, sweeps: dict):
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
     names = {"none": "no feedback", "medium": "medium gain (Q, 50 R)", "high": "high gain (Q, R)"}
-    protocol_names = {"shared": "gains around the standard optimum (paper)",
-                      "own": "gains around each trajectory (footnote 4)"}
+    protocol_names = {
+        "shared": "gains around the standard optimum (paper)",
+        "own": "gains around each trajectory (footnote 4)",
+    }
     for row, protocol in enumerate(("shared", "own")):
         for col, fb in enumerate(("none", "medium", "high")):
             ax = axes[row, col]
@@ -82,8 +90,9 @@ def figure4(path, ratios, sweeps: dict):
     """Position L2 error vs friction under partial-state feedback (no theta, theta')."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
-    for ax, protocol, title in zip(axes, ("shared", "own"),
-                                   ("gains around the standard optimum", "gains around each trajectory")):
+    for ax, protocol, title in zip(
+        axes, ("shared", "own"), ("gains around the standard optimum", "gains around each trajectory")
+    ):
         _error_panel(ax, ratios, sweeps[protocol]["partial"], f"medium gain, no theta / theta' feedback\n{title}")
         ax.legend(fontsize=8)
     axes[0].set_ylabel("position error E(r) [m s^1/2]")
@@ -132,8 +141,11 @@ def descent(path, profile, beta: float = 0.7):
     ok = true <= np.interp(trials, g, profile.armijo)
     ax.plot(trials[ok], true[ok], "go", label="Armijo trials: sufficient decrease")
     ax.plot(trials[~ok], true[~ok], "rx", label="Armijo trials: insufficient")
-    ax.set(xlabel="step gamma", ylabel="cost h",
-           title=f"descent diagnostic (Dh.zeta = {float(profile.dh_zeta):.3g}, tau = {float(profile.curvature):.2f})")
+    ax.set(
+        xlabel="step gamma",
+        ylabel="cost h",
+        title=f"descent diagnostic (Dh.zeta = {float(profile.dh_zeta):.3g}, tau = {float(profile.curvature):.2f})",
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

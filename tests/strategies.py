@@ -1,7 +1,7 @@
 """Strategies written as a user would, outside the package: they wrap jaxsens's own descents and
 searches through their public Module interface, to change or observe what a solve does."""
 
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
@@ -79,8 +79,9 @@ class CountedTrials(js.AbstractSearch):
 def _numpy(fn, x):
     """`fn(x)` computed by numpy, outside JAX's tracing: JAX cannot differentiate it."""
     x = jnp.asarray(x)
-    return jax.pure_callback(lambda a: np.asarray(fn(a), a.dtype), jax.ShapeDtypeStruct(x.shape, x.dtype), x,
-                             vmap_method="broadcast_all")
+    return jax.pure_callback(
+        lambda a: np.asarray(fn(a), a.dtype), jax.ShapeDtypeStruct(x.shape, x.dtype), x, vmap_method="broadcast_all"
+    )
 
 
 @jax.custom_jvp

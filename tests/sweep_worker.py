@@ -11,9 +11,9 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
+from systems import pendulum, pendulum_problem
 
 import jaxsens as js
-from systems import pendulum, pendulum_problem
 
 
 def nominal():

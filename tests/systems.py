@@ -1,6 +1,6 @@
 """Small test systems shared by the tests."""
 
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
@@ -20,8 +20,9 @@ PENDULUM_PARAMS = {"g": 9.81, "c": 0.1}
 
 def pendulum_problem(N=201, T=4.0):
     """Swing-up: x0 = 0, track theta = pi (the problem the CasADi reference also solves)."""
-    cost = js.QuadraticCost(np.diag([1.0, 0.1]), np.array([[0.01]]), np.diag([10.0, 1.0]),
-                            x_ref=lambda t: jnp.array([jnp.pi, 0.0]))
+    cost = js.QuadraticCost(
+        np.diag([1.0, 0.1]), np.array([[0.01]]), np.diag([10.0, 1.0]), x_ref=lambda t: jnp.array([jnp.pi, 0.0])
+    )
     params = {k: jnp.asarray(v) for k, v in PENDULUM_PARAMS.items()}
     return js.Problem(pendulum, cost, jnp.zeros(2), jnp.linspace(0.0, T, N), params)
 
@@ -38,10 +39,14 @@ CART_PENDULUM_PARAMS = {"l": 0.5, "g": 9.81, "c": 0.1}
 
 def unicycle(t, x, u, p):
     """A unicycle with drag: x = [px, py, heading, speed], u = [accel, turn rate]."""
-    return jnp.array([
-        x[3] * jnp.cos(x[2]), x[3] * jnp.sin(x[2]), p["k"] * u[1] * x[3],
-        u[0] - p["drag"]["lin"] * x[3] - p["drag"]["quad"] * x[3] * jnp.abs(x[3]),
-    ])
+    return jnp.array(
+        [
+            x[3] * jnp.cos(x[2]),
+            x[3] * jnp.sin(x[2]),
+            p["k"] * u[1] * x[3],
+            u[0] - p["drag"]["lin"] * x[3] - p["drag"]["quad"] * x[3] * jnp.abs(x[3]),
+        ]
+    )
 
 
 UNICYCLE_PARAMS = {"k": 1.2, "drag": {"lin": 0.3, "quad": 0.05}}

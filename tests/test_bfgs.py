@@ -5,10 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import jaxsens as js
 from strategies import StiffBlocks, once_differentiable_sin
 from systems import pendulum_problem
+
+import jaxsens as js
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def test_bfgs_reaches_the_newton_swing_up_without_second_derivatives(problem):
         sol = solve(once, js.BFGS(**kwargs))
         n = int(sol.stats.iterations)
         np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-9, err_msg=str(kwargs))
-        assert np.all(np.asarray(sol.stats.curvature[kwargs.get("first_order_steps", 0):n]) == 1.0), kwargs
+        assert np.all(np.asarray(sol.stats.curvature[kwargs.get("first_order_steps", 0) : n]) == 1.0), kwargs
         if kwargs == {}:
             assert float(sol.stats.cost[1]) == float(first.stats.cost[1])
             assert float(sol.stats.cost[2]) != float(first.stats.cost[2])
@@ -50,7 +50,7 @@ def test_bfgs_reaches_the_newton_swing_up_without_second_derivatives(problem):
     # tol at once: the first-order test must keep the solve going, to the same optimum.
     stiff = solve(problem, StiffBlocks(js.BFGS()), max_steps=99)
     np.testing.assert_allclose(stiff.cost, newton.cost, rtol=1e-9)
-    assert np.any(np.asarray(stiff.stats.curvature[1:int(stiff.stats.iterations)]) == 0.0)
+    assert np.any(np.asarray(stiff.stats.curvature[1 : int(stiff.stats.iterations)]) == 0.0)
     for bad, match in (({"first_order_steps": -1}, "first_order_steps"), ({"metric": "hessian"}, "metric")):
         with pytest.raises(ValueError, match=match):
             js.BFGS(**bad)
@@ -69,7 +69,8 @@ def test_lagrangian_gradients_from_the_linearization_equal_autodiff(problem):
     lam = jnp.asarray(np.random.default_rng(0).standard_normal((200, 4)))
     lagrangian = discrete_lagrangian(augmented, 4)
     expected = jax.vmap(jax.grad(lambda k, xu, l: lagrangian(k, xu, l)[0], argnums=1))(
-        jnp.arange(200), stacked(xi), lam)
+        jnp.arange(200), stacked(xi), lam
+    )
     np.testing.assert_allclose(lagrangian_gradients(linearize(augmented, xi), lam), expected, rtol=1e-12, atol=1e-12)
 
 

@@ -7,9 +7,9 @@ import casadi as ca
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from systems import obstacle_problem, pendulum_problem
 
 import jaxsens as js
-from systems import obstacle_problem, pendulum_problem
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 import casadi_reference  # noqa: E402
@@ -19,8 +19,9 @@ def _pendulum_ipopt(ts):
     f = lambda x, u: ca.vertcat(x[1], -9.81 * ca.sin(x[0]) - 0.1 * x[1] + u[0])
     l = lambda t, x, u: 0.5 * ((x[0] - np.pi) ** 2 + 0.1 * x[1] ** 2 + 0.01 * u[0] ** 2)
     m = lambda x: 0.5 * (10 * (x[0] - np.pi) ** 2 + x[1] ** 2)
-    return casadi_reference.solve_ms(f, l, m, np.zeros(2), ts, np.zeros((len(ts) - 1, 1)),
-                                     ipopt_options={"print_level": 0})
+    return casadi_reference.solve_ms(
+        f, l, m, np.zeros(2), ts, np.zeros((len(ts) - 1, 1)), ipopt_options={"print_level": 0}
+    )
 
 
 @pytest.mark.parametrize("order", [1, 2])
@@ -74,10 +75,19 @@ def test_a_non_convex_cost_matches_ipopt():
     problem = obstacle_problem()
     sol = js.pronto(problem, jnp.zeros((101, 2)), order=2, tol=1e-12)
     f = lambda x, u: ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])
-    l = lambda t, x, u: 10 * ca.exp(-((x[0] - 2.5) ** 2 + (x[1] - 0.15) ** 2 - 0.64) / 0.1) + 0.1 * (u[0] ** 2 + u[1] ** 2)
+    l = lambda t, x, u: (
+        10 * ca.exp(-((x[0] - 2.5) ** 2 + (x[1] - 0.15) ** 2 - 0.64) / 0.1) + 0.1 * (u[0] ** 2 + u[1] ** 2)
+    )
     m = lambda x: 25 * ((x[0] - 5) ** 2 + x[1] ** 2) + 2.5 * x[2] ** 2
-    ref = casadi_reference.solve_ms(f, l, m, np.zeros(3), np.asarray(problem.ts), np.tile([1.0, 0.0], (100, 1)),
-                                    ipopt_options={"print_level": 0, "tol": 1e-12})
+    ref = casadi_reference.solve_ms(
+        f,
+        l,
+        m,
+        np.zeros(3),
+        np.asarray(problem.ts),
+        np.tile([1.0, 0.0], (100, 1)),
+        ipopt_options={"print_level": 0, "tol": 1e-12},
+    )
     assert ref["status"] == "Solve_Succeeded"
     np.testing.assert_allclose(float(sol.cost), ref["cost"], rtol=1e-9)
     np.testing.assert_allclose(sol.trajectory.us[:-1], ref["us"], atol=1e-5)

@@ -3,9 +3,9 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from systems import CART_PENDULUM_PARAMS, cart_pendulum
 
 import jaxsens as js
-from systems import CART_PENDULUM_PARAMS, cart_pendulum
 
 
 def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_discrete_optimum():
@@ -14,8 +14,12 @@ def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_disc
     it (without the projection's derivative, the z of the z ODE gave a slope 2.5% off here, and
     the solve ended in `line_search_failed`), and the solve ends at the discrete optimum, near
     which the continuous direction is mostly its O(dt) error."""
-    cost = js.QuadraticCost(Q=np.diag([1.0, 0.5, 0.1, 0.1]), R=np.array([[0.05]]), P=np.diag([20.0, 5.0, 2.0, 2.0]),
-                            x_ref=lambda t: jnp.array([1.0, 0.0, 0.0, 0.0]))
+    cost = js.QuadraticCost(
+        Q=np.diag([1.0, 0.5, 0.1, 0.1]),
+        R=np.array([[0.05]]),
+        P=np.diag([20.0, 5.0, 2.0, 2.0]),
+        x_ref=lambda t: jnp.array([1.0, 0.0, 0.0, 0.0]),
+    )
     problem = js.Problem(cart_pendulum, cost, jnp.zeros(4), jnp.linspace(0.0, 2.0, 81), CART_PENDULUM_PARAMS)
     discrete = js.pronto(problem, jnp.zeros((81, 1)), tol=1e-12)
     start = problem.simulate(0.5 * discrete.trajectory.us)

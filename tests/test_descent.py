@@ -8,10 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import jaxsens as js
 from systems import pendulum_problem
 from test_lq import problem as lq_problem
+
+import jaxsens as js
 
 
 @pytest.fixture(scope="module")
@@ -77,18 +77,24 @@ def test_order_is_a_shorthand_and_the_descents_fields_left_pronto(problem):
         a = js.pronto(problem, guess, order=order, max_steps=3, throw=False)
         b = js.pronto(problem, guess, descent=descent, max_steps=3, throw=False)
         np.testing.assert_array_equal(a.stats.cost, b.stats.cost)
-    moved = {"metric": "FirstOrder(metric=", "hessian": "BFGS()", "hessian_every": "Newton(hessian_every=",
-             "first_order_steps": "Newton(first_order_steps="}
+    moved = {
+        "metric": "FirstOrder(metric=",
+        "hessian": "BFGS()",
+        "hessian_every": "Newton(hessian_every=",
+        "first_order_steps": "Newton(first_order_steps=",
+    }
     for name, where in moved.items():
         with pytest.raises(TypeError, match=rf"takes no `{name}`.*{re.escape(where)}"):
             js.pronto(problem, guess, **{name: 2})
         with pytest.raises(TypeError, match=name):
             js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), **{name: 2})
-    cases = [(lambda: js.pronto(problem, guess, descent="continuous"), TypeError, "ContinuousFirstOrder"),
-             (lambda: js.pronto(problem, guess, descent=js.Armijo()), TypeError, "AbstractDescent"),
-             (lambda: js.pronto(problem, guess, order=2, descent=js.Newton()), ValueError, "not both"),
-             (lambda: js.pronto(problem, guess, order=3), ValueError, "order"),
-             (lambda: js.FirstOrder(metric="hessian"), ValueError, "FirstOrder")]
+    cases = [
+        (lambda: js.pronto(problem, guess, descent="continuous"), TypeError, "ContinuousFirstOrder"),
+        (lambda: js.pronto(problem, guess, descent=js.Armijo()), TypeError, "AbstractDescent"),
+        (lambda: js.pronto(problem, guess, order=2, descent=js.Newton()), ValueError, "not both"),
+        (lambda: js.pronto(problem, guess, order=3), ValueError, "order"),
+        (lambda: js.FirstOrder(metric="hessian"), ValueError, "FirstOrder"),
+    ]
     for make, error, match in cases:
         with pytest.raises(error, match=match):
             make()

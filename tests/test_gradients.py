@@ -12,9 +12,14 @@ from test_lq import X0, exact_optimum, problem
 import jaxsens as js
 
 
-@pytest.mark.parametrize("adjoint, mode", [
-    (js.ImplicitAdjoint(), jax.grad), (js.ImplicitAdjoint(), jax.jacfwd), (js.UnrolledAdjoint(), jax.grad),
-])
+@pytest.mark.parametrize(
+    "adjoint, mode",
+    [
+        (js.ImplicitAdjoint(), jax.grad),
+        (js.ImplicitAdjoint(), jax.jacfwd),
+        (js.UnrolledAdjoint(), jax.grad),
+    ],
+)
 def test_gradient_of_lq_optimal_cost_equals_riccati(adjoint, mode):
     """d J*/d x0 = P(0) x0 + s(0), the exact Riccati and affine solutions at t = 0; and the
     derivative in `tol` is zero (not an error)."""
@@ -37,7 +42,8 @@ def _swing_up(theta, guess):
     trajectory and of `Solution.gains` are tested, not only the cost's), and the cost."""
     prob = pendulum_problem(201)
     prob = eqx.tree_at(
-        lambda p: (p.params["g"], p.params["c"], p.cost.Q, p.x0), prob,
+        lambda p: (p.params["g"], p.params["c"], p.cost.Q, p.x0),
+        prob,
         (theta[0], theta[1], prob.cost.Q.at[0, 0].set(theta[2]), prob.x0.at[1].set(theta[3])),
     )
     sol = js.pronto(prob, guess, order=2, tol=1e-22, max_steps=30, throw=False)
@@ -68,8 +74,7 @@ def test_unrolled_gradient_through_damped_newton_steps_equals_finite_differences
     @jax.jit
     def cost(g):
         prob = eqx.tree_at(lambda p: p.params["g"], base, g)
-        sol = js.pronto(prob, jnp.zeros((101, 1)), order=2, max_steps=2, throw=False,
-                        adjoint=js.UnrolledAdjoint())
+        sol = js.pronto(prob, jnp.zeros((101, 1)), order=2, max_steps=2, throw=False, adjoint=js.UnrolledAdjoint())
         return sol.cost, sol.stats.curvature
 
     g, h = 9.81, 1e-5
@@ -89,8 +94,15 @@ def test_unrolled_gradient_through_bfgs_updates_and_extrapolated_steps_equals_fi
     @jax.jit
     def cost(g):
         prob = eqx.tree_at(lambda p: p.params["g"], base, g)
-        sol = js.pronto(prob, jnp.zeros((101, 1)), descent=Scaled(js.BFGS(), 0.25), max_steps=6, throw=False,
-                        search=js.Armijo(max_step=4.0), adjoint=js.UnrolledAdjoint())
+        sol = js.pronto(
+            prob,
+            jnp.zeros((101, 1)),
+            descent=Scaled(js.BFGS(), 0.25),
+            max_steps=6,
+            throw=False,
+            search=js.Armijo(max_step=4.0),
+            adjoint=js.UnrolledAdjoint(),
+        )
         return sol.cost, sol.stats.step
 
     g, h = 9.81, 1e-5
@@ -109,8 +121,9 @@ def test_second_derivatives_equal_differences_of_first_derivatives():
     weights = jnp.linspace(0.0, 1.0, 51)
 
     def outputs(theta):
-        prob = eqx.tree_at(lambda p: (p.params["g"], p.params["c"], p.x0), base,
-                           (theta[0], theta[1], base.x0.at[1].set(theta[2])))
+        prob = eqx.tree_at(
+            lambda p: (p.params["g"], p.params["c"], p.x0), base, (theta[0], theta[1], base.x0.at[1].set(theta[2]))
+        )
         sol = js.pronto(prob, guess, order=2, tol=1e-20, max_steps=40, throw=False)
         return jnp.stack([sol.cost, weights @ sol.trajectory.us[:, 0]])
 
@@ -168,8 +181,7 @@ def test_a_differentiated_solve_traces_its_iterations_once():
     traced = []
     descent = Traced(js.FirstOrder(), lambda: traced.append(1))
     prob = pendulum_problem(51)
-    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1)),
-                                descent=descent).cost
+    solve = lambda g: js.pronto(eqx.tree_at(lambda p: p.params["g"], prob, g), jnp.zeros((51, 1)), descent=descent).cost
     jax.jit(jax.grad(solve)).trace(9.81)
     assert len(traced) == 1
 
@@ -183,8 +195,7 @@ def test_vmap_over_problems_equals_loop_with_one_trace():
     q = jnp.linspace(0.5, 2.0, 8)
 
     def make(g, x0, q):
-        return eqx.tree_at(lambda p: (p.params["g"], p.x0, p.cost.Q), base,
-                           (g, x0, base.cost.Q.at[0, 0].set(q)))
+        return eqx.tree_at(lambda p: (p.params["g"], p.x0, p.cost.Q), base, (g, x0, base.cost.Q.at[0, 0].set(q)))
 
     @eqx.debug.assert_max_traces(max_traces=1)
     def solve(prob):
@@ -211,8 +222,11 @@ def test_values_captured_by_closures_are_differentiated(adjoint):
     # unrolled: the derivative of 6 first-order iterations (both ways alike), which is cheaper to
     # compile (the derivative through Newton's steps has its own tests)
     unrolled = adjoint == "unrolled"
-    options = (dict(adjoint=js.UnrolledAdjoint(), order=1, max_steps=6) if unrolled
-               else dict(adjoint=js.ImplicitAdjoint(), order=2, max_steps=30))
+    options = (
+        dict(adjoint=js.UnrolledAdjoint(), order=1, max_steps=6)
+        if unrolled
+        else dict(adjoint=js.ImplicitAdjoint(), order=2, max_steps=30)
+    )
 
     def solve(problem):
         return js.pronto(problem, jnp.zeros((101, 1)), throw=False, **options).cost
@@ -232,8 +246,11 @@ def test_values_captured_by_closures_are_differentiated(adjoint):
     theta = jnp.array([0.1, jnp.pi])
     expected = jax.grad(as_leaves)(theta)
     assert np.all(np.abs(expected) > 1e-3)
-    derivatives = ({"grad": jax.grad} if unrolled else
-                   {"jit(grad)": lambda f: jax.jit(jax.grad(f)), "grad": jax.grad, "jacfwd": jax.jacfwd})
+    derivatives = (
+        {"grad": jax.grad}
+        if unrolled
+        else {"jit(grad)": lambda f: jax.jit(jax.grad(f)), "grad": jax.grad, "jacfwd": jax.jacfwd}
+    )
     for name, derivative in derivatives.items():
         np.testing.assert_allclose(derivative(captured)(theta), expected, rtol=1e-8, err_msg=name)
 
@@ -256,10 +273,16 @@ def test_a_saddle_is_reported_not_differentiable_instead_of_nan_derivatives():
     ts = jnp.linspace(0.0, 1.0, 51)
 
     def solve(a, throw):
-        problem = js.Problem(lambda t, x, u, p: jnp.array([p["a"] * x[0] + u[0]]), _DoubleWell(), jnp.zeros(1),
-                             ts, {"a": a})
-        return js.pronto(problem, jnp.zeros((51, 1)), descent=js.FirstOrder(metric="identity"),
-                         regulator=js.Regulator(Q=np.eye(1), R=np.eye(1)), throw=throw)
+        problem = js.Problem(
+            lambda t, x, u, p: jnp.array([p["a"] * x[0] + u[0]]), _DoubleWell(), jnp.zeros(1), ts, {"a": a}
+        )
+        return js.pronto(
+            problem,
+            jnp.zeros((51, 1)),
+            descent=js.FirstOrder(metric="identity"),
+            regulator=js.Regulator(Q=np.eye(1), R=np.eye(1)),
+            throw=throw,
+        )
 
     assert solve(0.5, throw=False).status == "successful"
     primal, tangent = jax.jvp(lambda a: solve(a, throw=False), (0.5,), (1.0,))

@@ -37,7 +37,9 @@ def test_fourth_order_convergence_in_diffeqsolve_on_a_pytree_state(unroll):
     exact = np.array([np.exp(-4.0), np.sqrt(np.pi) / 2 * math.erf(2.0)])
 
     def error(dt):
-        sol = diffrax.diffeqsolve(diffrax.ODETerm(vf), RK4(unroll=unroll), 0.0, 2.0, dt, (jnp.array(1.0), jnp.array(0.0)))
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(vf), RK4(unroll=unroll), 0.0, 2.0, dt, (jnp.array(1.0), jnp.array(0.0))
+        )
         return np.abs(np.array([sol.ys[0][-1], sol.ys[1][-1]]) - exact)
 
     ratio = error(0.025) / error(0.0125)
@@ -51,8 +53,7 @@ def test_hessian_through_the_stages_matches_finite_differences_of_the_gradient(u
     y0 = jnp.array([0.4, 1.2])
     H = jax.hessian(value)(y0)
     eps = 1e-6
-    fd = jnp.stack([(jax.grad(value)(y0 + eps * e) - jax.grad(value)(y0 - eps * e)) / (2 * eps)
-                    for e in jnp.eye(2)])
+    fd = jnp.stack([(jax.grad(value)(y0 + eps * e) - jax.grad(value)(y0 - eps * e)) / (2 * eps) for e in jnp.eye(2)])
     assert jnp.max(jnp.abs(H - fd)) < 1e-8
     assert jnp.max(jnp.abs(H - H.T)) < 1e-14
     J_fwd = jax.jacfwd(lambda y: _step(f, 0.1, 0.35, y, unroll))(y0)

@@ -7,11 +7,11 @@ import pydoc
 import jax
 import jax.numpy as jnp
 import pytest
+from systems import pendulum_problem
 
 import jaxsens as js
 from jaxsens import _jit
 from jaxsens.experiments import paper
-from systems import pendulum_problem
 
 FAST = {"xla_cpu_use_fusion_emitters": False}
 
@@ -22,8 +22,9 @@ def _options_of(lowered):
     return dict(lowered.lowered._lowering._compiler_options_kvs)
 
 
-@pytest.mark.parametrize("entry_point", [js.pronto, js.rollout, js.tvlqr, js._sweep._sharded_map,
-                                         paper._solve, paper._tvlqr, paper.sweep])
+@pytest.mark.parametrize(
+    "entry_point", [js.pronto, js.rollout, js.tvlqr, js._sweep._sharded_map, paper._solve, paper._tvlqr, paper.sweep]
+)
 def test_every_entry_point_is_compiled_by_jaxsens_jit(entry_point):
     assert isinstance(entry_point.lower.__self__, _jit._Jit)
     # a plain function to `help`, which shows its signature (a `_Jit` object showed none)

@@ -6,8 +6,21 @@ import pathlib
 import jaxsens as js
 
 PACKAGE = pathlib.Path(js.__file__).parent
-SOLVER_MODULES = ("_pronto", "_descent", "_newton", "_bfgs", "_continuous_descent", "_search", "_regulator",
-                  "_riccati", "_linearize", "_projection", "_adjoint", "_diagnostics", "_solution")
+SOLVER_MODULES = (
+    "_pronto",
+    "_descent",
+    "_newton",
+    "_bfgs",
+    "_continuous_descent",
+    "_search",
+    "_regulator",
+    "_riccati",
+    "_linearize",
+    "_projection",
+    "_adjoint",
+    "_diagnostics",
+    "_solution",
+)
 # The one module that reads JAX's internals: its jaxpr transform needs a primitive that JAX does
 # not export (each such import says why).
 PRIVATE_JAX_ALLOWED = ("_scalarize.py",)
@@ -19,8 +32,11 @@ def _functions(path):
 
 
 def test_no_solver_function_is_longer_than_80_lines():
-    lengths = {f"{module}.{fn.name}": fn.end_lineno - fn.lineno + 1
-               for module in SOLVER_MODULES for fn in _functions(PACKAGE / f"{module}.py")}
+    lengths = {
+        f"{module}.{fn.name}": fn.end_lineno - fn.lineno + 1
+        for module in SOLVER_MODULES
+        for fn in _functions(PACKAGE / f"{module}.py")
+    }
     assert max(lengths.values()) <= 80, sorted(lengths.items(), key=lambda kv: -kv[1])[:3]
 
 

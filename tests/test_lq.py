@@ -157,20 +157,20 @@ def test_discrete_lq_solve_equals_the_dense_kkt_solution():
     C, d = [], []
     at = lambda k: k * (n + m)
     for k in range(K):
-        H[at(k):at(k + 1), at(k):at(k + 1)] = W[k]
-        g[at(k):at(k) + n], g[at(k) + n:at(k + 1)] = q[k], r[k]
+        H[at(k) : at(k + 1), at(k) : at(k + 1)] = W[k]
+        g[at(k) : at(k) + n], g[at(k) + n : at(k + 1)] = q[k], r[k]
         row = np.zeros((n, size))
-        row[:, at(k + 1):at(k + 1) + n] = np.eye(n)
-        row[:, at(k):at(k) + n], row[:, at(k) + n:at(k + 1)] = -A[k], -B[k]
+        row[:, at(k + 1) : at(k + 1) + n] = np.eye(n)
+        row[:, at(k) : at(k) + n], row[:, at(k) + n : at(k + 1)] = -A[k], -B[k]
         C.append(row)
         d.append(e[k])
-    H[at(K):, at(K):], g[at(K):] = WP, p
+    H[at(K) :, at(K) :], g[at(K) :] = WP, p
     start = np.zeros((n, size))
     start[:, :n] = np.eye(n)
     C, d = np.vstack([start] + C), np.concatenate([z0] + d)
     kkt = np.block([[H, C.T], [C, np.zeros((len(d), len(d)))]])
     w = np.linalg.solve(kkt, np.concatenate([-g, d]))[:size]
-    z = np.stack([w[at(k):at(k) + n] for k in range(K + 1)])
-    v = np.stack([w[at(k) + n:at(k + 1)] for k in range(K)])
+    z = np.stack([w[at(k) : at(k) + n] for k in range(K + 1)])
+    v = np.stack([w[at(k) + n : at(k + 1)] for k in range(K)])
     np.testing.assert_allclose(sol.z, z, rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(sol.v, v, rtol=1e-10, atol=1e-10)

@@ -6,10 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import jaxsens as js
 from strategies import Scaled
 from systems import CountedTerminalHessian, pendulum_problem
+
+import jaxsens as js
 
 
 @pytest.fixture(scope="module")
@@ -18,9 +18,13 @@ def problem():
 
 
 def test_newton_checks_its_fields():
-    for bad, match in (({"hessian_every": 0}, "hessian_every"), ({"hessian_every": 1.5}, "hessian_every"),
-                       ({"first_order_steps": -1}, "first_order_steps"), ({"hessian": "bfgs"}, "BFGS"),
-                       ({"metric": "euclid"}, "metric")):
+    for bad, match in (
+        ({"hessian_every": 0}, "hessian_every"),
+        ({"hessian_every": 1.5}, "hessian_every"),
+        ({"first_order_steps": -1}, "first_order_steps"),
+        ({"hessian": "bfgs"}, "BFGS"),
+        ({"metric": "euclid"}, "metric"),
+    ):
         with pytest.raises(ValueError, match=match):
             js.Newton(**bad)
     assert js.Newton(hessian_every=np.int64(2)).hessian_every == 2
@@ -53,6 +57,7 @@ def test_reused_hessians_reach_the_same_swing_up_by_another_path(problem):
     """`hessian_every=k` computes Newton's Hessian at every k-th Newton iteration only: other
     iterates (so the option acts), the same optimum (to the tolerance's 1e-9), also after
     first-order steps and under vmap; bad values are refused."""
+
     def solve(prob, descent=js.Newton()):
         return js.pronto(prob, jnp.zeros((201, 1)), descent=descent, throw=False)
 
@@ -82,8 +87,16 @@ def test_reused_hessians_are_skipped_under_vmap_too(problem):
     for k in (1, 2):
         calls.clear()
         descent = js.Newton(hessian_every=k, metric="identity")
-        sols = jax.vmap(lambda x0: js.pronto(eqx.tree_at(lambda p: p.x0, counted, x0), jnp.zeros((201, 1)),
-                                             descent=descent, regulator=regulator, max_steps=57, throw=False))(x0s)
+        sols = jax.vmap(
+            lambda x0: js.pronto(
+                eqx.tree_at(lambda p: p.x0, counted, x0),
+                jnp.zeros((201, 1)),
+                descent=descent,
+                regulator=regulator,
+                max_steps=57,
+                throw=False,
+            )
+        )(x0s)
         jax.block_until_ready(sols.cost)
         counts[k] = (len(calls), int(jnp.max(sols.stats.iterations)))
     assert counts[1][0] == counts[1][1] + 2, counts  # every pass but the projection, and the converged check
@@ -105,8 +118,10 @@ def test_damped_newton_step_takes_the_largest_convex_fraction(problem):
         direction, _ = js.Newton().step(problem, iterate, None)
         W1, WP1 = metric_weights(problem, xi, "cost")
         W2, WP2 = lagrangian_weights(problem, xi, costate(lin, gains)[1:], "exact")
-        each = [lq_solve(lin.A, lin.B, W1 + c * (W2 - W1), WP1 + c * (WP2 - WP1), lin.q, lin.r, lin.p)
-                for c in NEWTON_DAMPING]
+        each = [
+            lq_solve(lin.A, lin.B, W1 + c * (W2 - W1), WP1 + c * (WP2 - WP1), lin.q, lin.r, lin.p)
+            for c in NEWTON_DAMPING
+        ]
         dh = [jnp.sum(lin.q * d.z[:-1]) + jnp.sum(lin.r * d.v) + lin.p @ d.z[-1] for d in each]
         good = [d.ok & jnp.isfinite(g) & (g < 0) for d, g in zip(each, dh)]
         return direction.curvature, direction.v, jnp.stack(good), jnp.stack([d.v for d in each])
@@ -133,8 +148,9 @@ def test_a_failed_second_order_search_falls_back_to_a_first_order_step(problem, 
     the solve then takes exactly order 1's iterates. Where the first-order step is too long as
     well, the solve ends with `line_search_failed`, at either order."""
     guess = jnp.zeros((problem.ts.shape[0], 1))
-    solve = lambda descent, steps, **kwargs: js.pronto(problem, guess, descent=descent, max_steps=steps,
-                                                       throw=False, **kwargs)
+    solve = lambda descent, steps, **kwargs: js.pronto(
+        problem, guess, descent=descent, max_steps=steps, throw=False, **kwargs
+    )
     too_long = lambda descent: Scaled(descent, 1e6, second_order_only=True)
     capfd.readouterr()
     sabotaged, first = solve(too_long(js.Newton()), 6, verbose=True), solve(js.FirstOrder(), 6)

@@ -1,6 +1,5 @@
 """PRONTO on nonlinear problems: feasibility, Armijo decrease, jit/vmap, bad input."""
 
-import functools
 import os
 
 import diffrax
@@ -10,10 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-
-import jaxsens as js
 from strategies import CountedTrials
 from systems import obstacle_problem, pendulum, pendulum_problem
+
+import jaxsens as js
 
 SEARCH = js.Armijo()
 
@@ -96,8 +95,14 @@ def test_python_numbers_are_traced_so_other_values_do_not_compile_again(problem)
 
     added, sols = [], []
     zeros = jnp.zeros((201, 1))
-    for g, tol, guess in ((9.81, 1e-8, zeros), (4.0, 1e-8, zeros), (4.0, 1e-6, zeros), (4.0, np.float32(1e-6), zeros),
-                          (4.0, 0, zeros), (4.0, 1e-6, jnp.full((201, 1), 0.0))):
+    for g, tol, guess in (
+        (9.81, 1e-8, zeros),
+        (4.0, 1e-8, zeros),
+        (4.0, 1e-6, zeros),
+        (4.0, np.float32(1e-6), zeros),
+        (4.0, 0, zeros),
+        (4.0, 1e-6, jnp.full((201, 1), 0.0)),
+    ):
         floats = js.Problem(counted, problem.cost, problem.x0, problem.ts, {"g": g, "c": 0.1})
         assert all(eqx.is_array(v) for v in floats.params.values())
         before = len(traces)
@@ -154,8 +159,9 @@ def test_a_converged_pass_runs_no_line_search_and_prints_what_stats_record(probl
     assert int(sol.stats.backtracks[n]) == 0 and float(sol.stats.step[n]) == 0.0
     capfd.readouterr()
     js.pronto(problem, jnp.zeros((201, 1)), order=2, verbose=True)
-    printed = [float(line.split("gamma")[1].split()[0]) for line in capfd.readouterr().out.splitlines()
-               if "gamma" in line]
+    printed = [
+        float(line.split("gamma")[1].split()[0]) for line in capfd.readouterr().out.splitlines() if "gamma" in line
+    ]
     np.testing.assert_allclose(printed, np.asarray(sol.stats.step[: n + 1]), rtol=1e-3)
 
 
@@ -163,8 +169,11 @@ def test_bad_shapes_raise_named_errors(problem):
     with pytest.raises(ValueError, match="guess"):
         js.pronto(problem, jnp.zeros((200, 1)))
     # a count that disagrees with the cost's weight: either may be wrong, so both fixes are named
-    with pytest.raises(ValueError, match=r"the guess has 2 controls but the cost's R is \(1, 1\).*"
-                                         r"controls of shape \(N, 1\) or an R of shape \(2, 2\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"the guess has 2 controls but the cost's R is \(1, 1\).*"
+        r"controls of shape \(N, 1\) or an R of shape \(2, 2\)",
+    ):
         js.pronto(problem, jnp.zeros((201, 2)))
     with pytest.raises(ValueError, match=r"`us` has 2 controls"):  # the dynamics had failed on them
         problem.simulate(jnp.zeros((201, 2)))
@@ -223,47 +232,126 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), -np.eye(1), None, problem.params), "R"),
         (lambda: js.pronto(problem, js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "guess.ts"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros(3)), "x_ref"),
-        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(3)),
-                                      problem.x0, problem.ts, problem.params), guess), "x_ref"),
-        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), u_ref=lambda t: jnp.zeros(2)),
-                                      problem.x0, problem.ts, problem.params), guess), "u_ref"),
+        (
+            lambda: js.pronto(
+                js.Problem(
+                    pendulum,
+                    js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(3)),
+                    problem.x0,
+                    problem.ts,
+                    problem.params,
+                ),
+                guess,
+            ),
+            "x_ref",
+        ),
+        (
+            lambda: js.pronto(
+                js.Problem(
+                    pendulum,
+                    js.QuadraticCost(np.eye(2), np.eye(1), u_ref=lambda t: jnp.zeros(2)),
+                    problem.x0,
+                    problem.ts,
+                    problem.params,
+                ),
+                guess,
+            ),
+            "u_ref",
+        ),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref="up"), "x_ref"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), P=np.eye(3)), r"Q is \(2, 2\) and P \(3, 3\)"),
-        (lambda: js.QuadraticCost(np.eye(2), 0.05), r"`R` must be a square matrix, got shape \(\)"
-         r" \(for a scalar weight w write `\[\[w\]\]`"),
+        (
+            lambda: js.QuadraticCost(np.eye(2), 0.05),
+            r"`R` must be a square matrix, got shape \(\)"
+            r" \(for a scalar weight w write `\[\[w\]\]`",
+        ),
         (lambda: js.QuadraticCost(-np.eye(2), np.eye(1)), r"`Q` .* smallest eigenvalue is -1 \(2 of 2 negative\)"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), P=np.triu(np.ones((2, 2)))), r"`P` .* not symmetric"),
-        (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros((201, 2))),  # not its 402 numbers
-         r"^`x_ref` .* got an array of shape \(201, 2\): .* pass a `jaxsens.Trajectory\(ts, xs, us\)`, whose states"),
+        (
+            lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=jnp.zeros((201, 2))),  # not its 402 numbers
+            r"^`x_ref` .* got an array of shape \(201, 2\): .* pass a `jaxsens.Trajectory\(ts, xs, us\)`, whose states",
+        ),
         (lambda: jax.jit(lambda: js.pronto(problem, guess, max_steps=1, throw=False).status)(), "concrete result"),
         (lambda: js.QuadraticCost(np.eye(2), np.eye(1), x_ref=[2.0]), "x_ref"),  # truncated, not broadcast
-        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.ones(1)),
-                                      problem.x0, problem.ts, problem.params), guess), "x_ref"),
+        (
+            lambda: js.pronto(
+                js.Problem(
+                    pendulum,
+                    js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.ones(1)),
+                    problem.x0,
+                    problem.ts,
+                    problem.params,
+                ),
+                guess,
+            ),
+            "x_ref",
+        ),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1), problem.params), "params="),
         (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, x0=jnp.zeros(3)), "x0"),
-        (lambda: js.pronto(js.Problem(lambda t, x, u, p: [x[1], -x[0]], problem.cost, problem.x0, problem.ts,
-                                      problem.params), guess), "one array"),
+        (
+            lambda: js.pronto(
+                js.Problem(lambda t, x, u, p: [x[1], -x[0]], problem.cost, problem.x0, problem.ts, problem.params),
+                guess,
+            ),
+            "one array",
+        ),
         (lambda: js.l2_error(problem.simulate(guess), problem.simulate(guess), states=(5,)), "states"),
-        (lambda: js.l2_error(problem.simulate(guess), js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)), "grid"),
-        (lambda: js.augment_sensitivity(pendulum)(0.0, jnp.zeros(4), jnp.zeros(1), {"g": 9, "c": 0.1}), "floating point"),
+        (
+            lambda: js.l2_error(problem.simulate(guess), js.Trajectory(2 * problem.ts, jnp.zeros((201, 2)), guess)),
+            "grid",
+        ),
+        (
+            lambda: js.augment_sensitivity(pendulum)(0.0, jnp.zeros(4), jnp.zeros(1), {"g": 9, "c": 0.1}),
+            "floating point",
+        ),
         (lambda: js.with_sensitivity(eqx.tree_at(lambda p: p.params, problem, {}), weight=1.0), "no parameters"),
         (lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: 2 * p["c"]), "wrt"),
         (lambda: js.with_sensitivity(problem, weight=1.0, wrt="c"), "wrt"),
-        (lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: eqx.filter(p, eqx.is_inexact_array)),
-         "not by their values"),
-        (lambda: jax.jit(lambda g: js.pronto(problem, g, max_steps=0, throw=False).cost)(
-            js.Trajectory(jnp.linspace(0.0, 4.0, 203), jnp.zeros((203, 2)), jnp.zeros((203, 1)))), "guess.ts"),
+        (
+            lambda: js.with_sensitivity(problem, weight=1.0, wrt=lambda p: eqx.filter(p, eqx.is_inexact_array)),
+            "not by their values",
+        ),
+        (
+            lambda: jax.jit(lambda g: js.pronto(problem, g, max_steps=0, throw=False).cost)(
+                js.Trajectory(jnp.linspace(0.0, 4.0, 203), jnp.zeros((203, 2)), jnp.zeros((203, 1)))
+            ),
+            "guess.ts",
+        ),
         (lambda: js.pronto(problem, guess, tol=jnp.asarray(-1.0)), "tol"),
         (lambda: js.augment_sensitivity(pendulum, wrt="c"), "wrt"),
         (lambda: js.with_sensitivity(problem, weight=jnp.ones(3), wrt=lambda p: p["c"]), "n k = 2 entries"),
-        (lambda: js.tvlqr(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), np.eye(2), np.eye(1),
-                          None, problem.params), "sensitivity-augmented"),
-        (lambda: js.rollout(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
-         r"shape \(4,\) like the trajectory's states"),
-        (lambda: js.rollout(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), jnp.ones((201, 1, 2)),
-                            problem.params), r"\(4 = 2 x 2\), pass its nominal part, `jaxsens.nominal"),
-        (lambda: js.tvlqr(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), np.eye(4), np.eye(1),
-                          None, problem.params), r"shape \(4,\)"),
+        (
+            lambda: js.tvlqr(
+                pendulum,
+                js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess),
+                np.eye(2),
+                np.eye(1),
+                None,
+                problem.params,
+            ),
+            "sensitivity-augmented",
+        ),
+        (
+            lambda: js.rollout(pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
+            r"shape \(4,\) like the trajectory's states",
+        ),
+        (
+            lambda: js.rollout(
+                pendulum, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), jnp.ones((201, 1, 2)), problem.params
+            ),
+            r"\(4 = 2 x 2\), pass its nominal part, `jaxsens.nominal",
+        ),
+        (
+            lambda: js.tvlqr(
+                pendulum,
+                js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess),
+                np.eye(4),
+                np.eye(1),
+                None,
+                problem.params,
+            ),
+            r"shape \(4,\)",
+        ),
         (lambda: js.pronto(problem, guess, tol=float("nan")), "tol"),
         (lambda: js.pronto(problem, guess, tol="1e-8"), "tol"),
         (lambda: js.pronto(problem, guess, search="armijo"), "search"),
@@ -271,23 +359,45 @@ def test_bad_values_raise_named_errors(problem):
         (lambda: js.pronto(problem, guess, adjoint="implicit"), "adjoint"),
         (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), order=3), "order"),
         (lambda: js.descent_profile(problem, problem.simulate(guess), jnp.array([0.5]), search="armijo"), "search"),
-        (lambda: js.descent_profile(problem, js.Trajectory(problem.ts, jnp.zeros((201, 2)), jnp.ones((201, 1))),
-                                    jnp.array([0.5])), "feasible"),
+        (
+            lambda: js.descent_profile(
+                problem, js.Trajectory(problem.ts, jnp.zeros((201, 2)), jnp.ones((201, 1))), jnp.array([0.5])
+            ),
+            "feasible",
+        ),
         (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, substeps=1.5), "substeps"),
         (lambda: js.Problem(pendulum, "cost", problem.x0, problem.ts, problem.params), "cost"),
         (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver="rk4"), "solver"),
-        (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params,
-                            solver=diffrax.LeapfrogMidpoint()), "one-step"),  # its state dropped: Euler's steps
-        (lambda: js.Problem(pendulum, problem.cost, problem.x0, jnp.array([0.0, 1.0, jnp.inf]), problem.params),
-         "finite"),
-        (lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5()),
-         "scan_kind='bounded'"),
-        (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, solver=diffrax.Kvaerno5()),
-         "one-step"),
-        (lambda: js.pronto(js.Problem(pendulum, _VectorTerminalCost(), problem.x0, problem.ts, problem.params), guess),
-         "terminal"),
-        (lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([0.5, 1.0])),
-         "state_mask"),
+        (
+            lambda: js.Problem(
+                pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.LeapfrogMidpoint()
+            ),
+            "one-step",
+        ),  # its state dropped: Euler's steps
+        (
+            lambda: js.Problem(pendulum, problem.cost, problem.x0, jnp.array([0.0, 1.0, jnp.inf]), problem.params),
+            "finite",
+        ),
+        (
+            lambda: js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5()),
+            "scan_kind='bounded'",
+        ),
+        (
+            lambda: js.rollout(pendulum, problem.simulate(guess), None, problem.params, solver=diffrax.Kvaerno5()),
+            "one-step",
+        ),
+        (
+            lambda: js.pronto(
+                js.Problem(pendulum, _VectorTerminalCost(), problem.x0, problem.ts, problem.params), guess
+            ),
+            "terminal",
+        ),
+        (
+            lambda: js.rollout(
+                pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([0.5, 1.0])
+            ),
+            "state_mask",
+        ),
     ]
     for make, match in cases:
         with pytest.raises((ValueError, TypeError), match=match):
@@ -301,23 +411,30 @@ def test_bad_values_raise_named_errors(problem):
     js.Armijo(max_backtracks=np.int64(10))
     js.pronto(problem, guess, regulator=None, search=None, max_steps=2, throw=False)  # DESIGN.md's defaults
     js.Problem(pendulum, _DuckCost(), problem.x0, problem.ts, problem.params, substeps=2.0)  # not an AbstractCost
-    js.Problem(pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5(scan_kind="bounded"))
+    js.Problem(
+        pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5(scan_kind="bounded")
+    )
     js.rollout(pendulum, problem.simulate(guess), None, problem.params, state_mask=jnp.array([True, False]))
     # a mask zeroes the gain's other columns; a traced one is a mask too (nonzero: fed back), not a scale
     curve, gains = problem.simulate(jnp.full((201, 1), 0.5)), jnp.ones((201, 1, 2))
     masked = js.rollout(pendulum, curve, gains, problem.params, x0=jnp.array([0.1, 0.0]), state_mask=jnp.array([1, 0]))
     zeroed = js.rollout(pendulum, curve, gains.at[..., 1].set(0.0), problem.params, x0=jnp.array([0.1, 0.0]))
     np.testing.assert_array_equal(masked.xs, zeroed.xs)
-    traced = jax.jit(lambda mask: js.rollout(pendulum, curve, gains, problem.params, x0=jnp.array([0.1, 0.0]),
-                                             state_mask=mask))(jnp.array([0.5, 0.0]))
+    traced = jax.jit(
+        lambda mask: js.rollout(pendulum, curve, gains, problem.params, x0=jnp.array([0.1, 0.0]), state_mask=mask)
+    )(jnp.array([0.5, 0.0]))
     np.testing.assert_allclose(traced.xs, masked.xs, rtol=1e-12, atol=1e-15)  # (compiled apart: to rounding)
     f32_grid = js.Trajectory(problem.ts.astype(jnp.float32), jnp.zeros((201, 2)), guess)
     loose_refs = js.QuadraticCost(problem.cost.Q, problem.cost.R, x_ref=lambda t: jnp.pi, u_ref=lambda t: [0.0])
-    js.pronto(js.Problem(pendulum, loose_refs, problem.x0, problem.ts, problem.params), f32_grid,
-              max_steps=2, throw=False)
+    js.pronto(
+        js.Problem(pendulum, loose_refs, problem.x0, problem.ts, problem.params), f32_grid, max_steps=2, throw=False
+    )
     sim = problem.simulate(jnp.ones((201, 1)))
-    np.testing.assert_allclose(jax.jit(js.l2_error)(sim, problem.simulate(guess), (0,)),
-                               js.l2_error(sim, problem.simulate(guess), states=0), rtol=1e-14)
+    np.testing.assert_allclose(
+        jax.jit(js.l2_error)(sim, problem.simulate(guess), (0,)),
+        js.l2_error(sim, problem.simulate(guess), states=0),
+        rtol=1e-14,
+    )
 
 
 def test_l2_error_squared_has_the_trapezoid_gradient_even_at_zero(problem):
@@ -327,8 +444,9 @@ def test_l2_error_squared_has_the_trapezoid_gradient_even_at_zero(problem):
     np.testing.assert_array_equal(jax.grad(squared)(sim.xs, sim), np.zeros_like(sim.xs))
     dt = np.diff(problem.ts)
     weights = (np.append(dt, 0.0) + np.insert(dt, 0, 0.0)) / 2  # the trapezoidal rule's
-    np.testing.assert_allclose(jax.grad(squared)(sim.xs, other), 2 * weights[:, None] * (sim.xs - other.xs),
-                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        jax.grad(squared)(sim.xs, other), 2 * weights[:, None] * (sim.xs - other.xs), rtol=1e-12, atol=1e-15
+    )
 
 
 class _PendulumParams(eqx.Module):
@@ -346,45 +464,130 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
         a, b = x
         return jnp.array([b, -a + u[0]])
 
-    branching = js.Problem(lambda t, x, u, p: pendulum(t, x, u, p) if p["g"] > 0 else -x, problem.cost,
-                           problem.x0, problem.ts, {"g": 9.81, "c": 0.1})
+    branching = js.Problem(
+        lambda t, x, u, p: pendulum(t, x, u, p) if p["g"] > 0 else -x,
+        problem.cost,
+        problem.x0,
+        problem.ts,
+        {"g": 9.81, "c": 0.1},
+    )
 
     cases = [
-        (lambda: js.pronto(js.Problem(lambda x, u, p: x, problem.cost, problem.x0, problem.ts, problem.params), guess),
-         TypeError, "x of shape (2,) (`x0`), u of shape (1,)"),
-        (lambda: js.rollout(unpack, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
-         ValueError, "x of shape (4,) (the trajectory's states), u of shape (1,) and params a dict with keys "
-         "['c', 'g'], in this order. "
-         "If the trajectory is a sensitivity-augmented one, [x, vec(S)], pass its nominal part, `jaxsens.nominal("),
+        (
+            lambda: js.pronto(
+                js.Problem(lambda x, u, p: x, problem.cost, problem.x0, problem.ts, problem.params), guess
+            ),
+            TypeError,
+            "x of shape (2,) (`x0`), u of shape (1,)",
+        ),
+        (
+            lambda: js.rollout(unpack, js.Trajectory(problem.ts, jnp.zeros((201, 4)), guess), None, problem.params),
+            ValueError,
+            "x of shape (4,) (the trajectory's states), u of shape (1,) and params a dict with keys "
+            "['c', 'g'], in this order. "
+            "If the trajectory is a sensitivity-augmented one, [x, vec(S)], pass its nominal part, `jaxsens.nominal(",
+        ),
         (lambda: js.tvlqr(pendulum, problem.simulate(guess), np.eye(2), np.eye(1)), TypeError, "params None"),
-        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(2)
-                                                                 if t < 1.0 else jnp.ones(2)),
-                                      problem.x0, problem.ts, problem.params), guess),
-         jax.errors.TracerBoolConversionError, "`jnp.where(t < t_switch, a, b)`, not Python's `if`"),
-        (lambda: js.pronto(js.Problem(pendulum, js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: np.array(
-            [np.clip(t, 0.0, 1.0), 0.0])), problem.x0, problem.ts, problem.params), guess),
-         jax.errors.TracerArrayConversionError, "called with a traced t, inside jaxsens's jit: compute it with "
-         "`jax.numpy` (`jnp.clip`, `jnp.array`), not numpy."),
-        (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -np.sin(x[0]) + u[0]]), problem.cost,
-                                      problem.x0, problem.ts, problem.params), guess),
-         jax.errors.TracerArrayConversionError, "are traced: compute with `jax.numpy`, not numpy."),
-        (lambda: js.pronto(branching, guess), jax.errors.TracerBoolConversionError,
-         "params are traced: branch with `jnp.where`, not Python's `if`, or hold scalar params as constants "
-         "with `Problem.with_constant_params()`."),
-        (lambda: js.pronto(js.Problem(lambda t, x, u, p: jnp.array([x[1], -p.g * x[0] + u[0]]), problem.cost,
-                                      problem.x0, problem.ts, np.array([9.81, 0.1])), guess),
-         AttributeError, "params an array of shape (2,) (a Module or a dict names its fields)"),
-        (lambda: js.pronto(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,
-                                      problem.params), guess), KeyError, "and params a dict with keys ['c', 'g'], in this order."),
-        (lambda: js.with_sensitivity(problem, 1.0, wrt=lambda p: p["drag"]), KeyError, "`wrt(params)` with the "
-         "problem's params, a dict with keys"),
-        (lambda: js.with_sensitivity(js.Problem(lambda t, x, u, p: pendulum(t, x, u, {"g": p.g, "c": p.c}), problem.cost,
-                                                problem.x0, problem.ts, _PendulumParams(9.81, 0.1)), 1.0,
-                                     wrt=lambda p: p["g"]),
-         TypeError, "`wrt(params)` with the problem's params, a _PendulumParams with fields ['g', 'c']."),
-        (lambda: js.with_sensitivity(js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts,
-                                                problem.params), 1.0, wrt=lambda p: p["c"]).simulate(guess),
-         KeyError, "inside `augment_sensitivity`, which called `dynamics` with the nominal state, x of shape (2,)"),
+        (
+            lambda: js.pronto(
+                js.Problem(
+                    pendulum,
+                    js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: jnp.zeros(2) if t < 1.0 else jnp.ones(2)),
+                    problem.x0,
+                    problem.ts,
+                    problem.params,
+                ),
+                guess,
+            ),
+            jax.errors.TracerBoolConversionError,
+            "`jnp.where(t < t_switch, a, b)`, not Python's `if`",
+        ),
+        (
+            lambda: js.pronto(
+                js.Problem(
+                    pendulum,
+                    js.QuadraticCost(np.eye(2), np.eye(1), x_ref=lambda t: np.array([np.clip(t, 0.0, 1.0), 0.0])),
+                    problem.x0,
+                    problem.ts,
+                    problem.params,
+                ),
+                guess,
+            ),
+            jax.errors.TracerArrayConversionError,
+            "called with a traced t, inside jaxsens's jit: compute it with "
+            "`jax.numpy` (`jnp.clip`, `jnp.array`), not numpy.",
+        ),
+        (
+            lambda: js.pronto(
+                js.Problem(
+                    lambda t, x, u, p: jnp.array([x[1], -np.sin(x[0]) + u[0]]),
+                    problem.cost,
+                    problem.x0,
+                    problem.ts,
+                    problem.params,
+                ),
+                guess,
+            ),
+            jax.errors.TracerArrayConversionError,
+            "are traced: compute with `jax.numpy`, not numpy.",
+        ),
+        (
+            lambda: js.pronto(branching, guess),
+            jax.errors.TracerBoolConversionError,
+            "params are traced: branch with `jnp.where`, not Python's `if`, or hold scalar params as constants "
+            "with `Problem.with_constant_params()`.",
+        ),
+        (
+            lambda: js.pronto(
+                js.Problem(
+                    lambda t, x, u, p: jnp.array([x[1], -p.g * x[0] + u[0]]),
+                    problem.cost,
+                    problem.x0,
+                    problem.ts,
+                    np.array([9.81, 0.1]),
+                ),
+                guess,
+            ),
+            AttributeError,
+            "params an array of shape (2,) (a Module or a dict names its fields)",
+        ),
+        (
+            lambda: js.pronto(
+                js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts, problem.params),
+                guess,
+            ),
+            KeyError,
+            "and params a dict with keys ['c', 'g'], in this order.",
+        ),
+        (
+            lambda: js.with_sensitivity(problem, 1.0, wrt=lambda p: p["drag"]),
+            KeyError,
+            "`wrt(params)` with the problem's params, a dict with keys",
+        ),
+        (
+            lambda: js.with_sensitivity(
+                js.Problem(
+                    lambda t, x, u, p: pendulum(t, x, u, {"g": p.g, "c": p.c}),
+                    problem.cost,
+                    problem.x0,
+                    problem.ts,
+                    _PendulumParams(9.81, 0.1),
+                ),
+                1.0,
+                wrt=lambda p: p["g"],
+            ),
+            TypeError,
+            "`wrt(params)` with the problem's params, a _PendulumParams with fields ['g', 'c'].",
+        ),
+        (
+            lambda: js.with_sensitivity(
+                js.Problem(lambda t, x, u, p: x * p["mass"], problem.cost, problem.x0, problem.ts, problem.params),
+                1.0,
+                wrt=lambda p: p["c"],
+            ).simulate(guess),
+            KeyError,
+            "inside `augment_sensitivity`, which called `dynamics` with the nominal state, x of shape (2,)",
+        ),
     ]
     for make, error, note in cases:
         with pytest.raises(error) as info:
@@ -398,43 +601,60 @@ def test_a_failing_dynamics_call_is_told_what_it_was_given(problem):
 def test_inputs_take_the_problem_dtype(problem):
     """Integer x0 and ts make a floating-point problem; float32 guesses and x0 join a float64
     problem (the same optimum); a cost that computes in another dtype is refused by name."""
-    ints = js.Problem(pendulum, problem.cost, np.array([0, 0]), np.arange(201),
-                      problem.params)
+    ints = js.Problem(pendulum, problem.cost, np.array([0, 0]), np.arange(201), problem.params)
     assert ints.x0.dtype == ints.ts.dtype == jnp.float64
     ref = js.pronto(problem, jnp.zeros((201, 1)), order=2)
     f32_x0 = js.Problem(pendulum, problem.cost, np.zeros(2, np.float32), problem.ts, problem.params)
-    for prob, guess in [(problem, np.zeros((201, 1), np.float32)), (f32_x0, jnp.zeros((201, 1))),
-                        (problem, js.Trajectory(problem.ts, jnp.zeros((201, 2), jnp.float32), jnp.zeros((201, 1), jnp.float32)))]:
+    for prob, guess in [
+        (problem, np.zeros((201, 1), np.float32)),
+        (f32_x0, jnp.zeros((201, 1))),
+        (problem, js.Trajectory(problem.ts, jnp.zeros((201, 2), jnp.float32), jnp.zeros((201, 1), jnp.float32))),
+    ]:
         sol = js.pronto(prob, guess, order=2)
         assert sol.trajectory.xs.dtype == jnp.float64
         np.testing.assert_allclose(sol.cost, ref.cost, rtol=1e-12)
-    f32 = js.Problem(pendulum, js.QuadraticCost(np.eye(2, dtype=np.float32), np.eye(1, dtype=np.float32),
-                                                x_ref=lambda t: jnp.array([jnp.pi, 0.0])),
-                     jnp.zeros(2, jnp.float32), problem.ts.astype(jnp.float32), {"g": 9.81, "c": 0.1})
+    f32 = js.Problem(
+        pendulum,
+        js.QuadraticCost(
+            np.eye(2, dtype=np.float32), np.eye(1, dtype=np.float32), x_ref=lambda t: jnp.array([jnp.pi, 0.0])
+        ),
+        jnp.zeros(2, jnp.float32),
+        problem.ts.astype(jnp.float32),
+        {"g": 9.81, "c": 0.1},
+    )
     with pytest.raises(ValueError, match="running"):
         js.pronto(f32, jnp.zeros((201, 1)))
     # an integer x0 of a rollout and integer regulator weights join the problem's dtype (the
     # rollout's state stood still, and the regulator's recursion failed to trace)
     tr = problem.simulate(jnp.zeros((201, 1)))
-    np.testing.assert_array_equal(js.rollout(pendulum, tr, None, problem.params, x0=[1, 0]).xs,
-                                  js.rollout(pendulum, tr, None, problem.params, x0=jnp.array([1.0, 0.0])).xs)
-    solve = lambda Q, R: js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False,
-                                   regulator=js.Regulator(Q, R)).trajectory.xs
+    np.testing.assert_array_equal(
+        js.rollout(pendulum, tr, None, problem.params, x0=[1, 0]).xs,
+        js.rollout(pendulum, tr, None, problem.params, x0=jnp.array([1.0, 0.0])).xs,
+    )
+    solve = lambda Q, R: (
+        js.pronto(problem, jnp.zeros((201, 1)), max_steps=2, throw=False, regulator=js.Regulator(Q, R)).trajectory.xs
+    )
     np.testing.assert_array_equal(solve(np.diag([1, 1]), np.array([[1]])), solve(np.eye(2), np.eye(1)))
     # a trajectory with integer states simulates and compares in floating point
     ints = js.Trajectory(np.arange(201), np.tile([1, 0], (201, 1)), np.zeros((201, 1)))
     floats = js.Trajectory(np.arange(201.0), np.tile([1.0, 0.0], (201, 1)), np.zeros((201, 1)))
-    np.testing.assert_array_equal(js.rollout(pendulum, ints, None, problem.params).xs,
-                                  js.rollout(pendulum, floats, None, problem.params).xs)
+    np.testing.assert_array_equal(
+        js.rollout(pendulum, ints, None, problem.params).xs, js.rollout(pendulum, floats, None, problem.params).xs
+    )
     assert float(js.l2_error(ints, ints)) == 0.0
     # float32 weights that are semidefinite to float32's rounding are accepted
     v = np.random.default_rng(0).normal(size=(4, 2)).astype(np.float32)
     js.QuadraticCost(v @ v.T, np.eye(1, dtype=np.float32), v @ v.T)
     # the final time reaches a QuadraticCost inside a cost too (a SensitivityCost built by hand)
-    hand = js.SensitivityCost(base=js.QuadraticCost(np.eye(2), np.eye(1), np.eye(2)), weight=jnp.eye(2),
-                              terminal_weight=jnp.zeros((2, 2)), n=2)
-    augmented = js.Problem(js.augment_sensitivity(pendulum, wrt=lambda p: p["c"]), hand, jnp.zeros(4), problem.ts,
-                           problem.params)
+    hand = js.SensitivityCost(
+        base=js.QuadraticCost(np.eye(2), np.eye(1), np.eye(2)),
+        weight=jnp.eye(2),
+        terminal_weight=jnp.zeros((2, 2)),
+        n=2,
+    )
+    augmented = js.Problem(
+        js.augment_sensitivity(pendulum, wrt=lambda p: p["c"]), hand, jnp.zeros(4), problem.ts, problem.params
+    )
     assert float(augmented.cost.base.T) == float(problem.ts[-1])
     # and to a cost taken from a problem on another horizon
     assert float(js.Problem(pendulum, problem.cost, problem.x0, 2 * problem.ts, problem.params).cost.T) == 8.0
@@ -445,8 +665,11 @@ def test_constant_reference_and_clamped_evaluation(problem):
     ends outside the grid."""
     constant = js.QuadraticCost(problem.cost.Q, problem.cost.R, problem.cost.P, x_ref=jnp.array([jnp.pi, 0.0]))
     prob = js.Problem(pendulum, constant, problem.x0, problem.ts, problem.params)
-    np.testing.assert_allclose(js.pronto(prob, jnp.zeros((201, 1)), order=2).cost,
-                               js.pronto(problem, jnp.zeros((201, 1)), order=2).cost, rtol=1e-12)
+    np.testing.assert_allclose(
+        js.pronto(prob, jnp.zeros((201, 1)), order=2).cost,
+        js.pronto(problem, jnp.zeros((201, 1)), order=2).cost,
+        rtol=1e-12,
+    )
     tr = problem.simulate(jnp.ones((201, 1)))
     for t, k in ((-1.0, 0), (problem.ts[-1] + 3.0, -1)):
         np.testing.assert_array_equal(tr.evaluate(t)[0], tr.xs[k])
@@ -459,8 +682,9 @@ def test_nan_and_blowup_give_result_codes(problem):
     with pytest.raises(Exception, match="(?i)nonfinite"):
         js.pronto(nan_dyn, jnp.zeros((201, 1)))
     # Finite-time blow-up past some control level: the search must reject those steps, not hang.
-    blow = js.Problem(lambda t, x, u, p: jnp.array([x[1], x[0] ** 3 + u[0]]), problem.cost,
-                      jnp.zeros(2), problem.ts, None)
+    blow = js.Problem(
+        lambda t, x, u, p: jnp.array([x[1], x[0] ** 3 + u[0]]), problem.cost, jnp.zeros(2), problem.ts, None
+    )
     sol = js.pronto(blow, jnp.zeros((201, 1)), max_steps=20, throw=False)
     assert bool(jnp.all(jnp.isfinite(sol.trajectory.xs)))
     assert sol.result != js.RESULTS.successful or bool(jnp.isfinite(sol.cost))
@@ -471,8 +695,13 @@ def test_nan_and_blowup_give_result_codes(problem):
 
     def with_R(r, regulator=None):
         cost = eqx.tree_at(lambda c: c.R, problem.cost, r * jnp.eye(1))
-        return js.pronto(eqx.tree_at(lambda p: p.cost, problem, cost), jnp.zeros((201, 1)), max_steps=3,
-                         throw=False, regulator=regulator)
+        return js.pronto(
+            eqx.tree_at(lambda p: p.cost, problem, cost),
+            jnp.zeros((201, 1)),
+            max_steps=3,
+            throw=False,
+            regulator=regulator,
+        )
 
     # the default regulator takes the cost's R, so its recursion is the one that fails, and the
     # result names it
@@ -483,12 +712,22 @@ def test_nan_and_blowup_give_result_codes(problem):
     statuses = jax.vmap(lambda r: with_R(r, regulator))(jnp.array([0.01, -0.5])).status
     assert list(statuses) == ["pronto_max_steps_reached", "riccati_failed"]
     # and a regulator of its own whose R (traced) is not positive definite, under a good cost
-    traced = jax.vmap(lambda r: js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False,
-                                          regulator=js.Regulator(np.diag([1.0, 0.1]), r * jnp.eye(1))))
+    traced = jax.vmap(
+        lambda r: js.pronto(
+            problem,
+            jnp.zeros((201, 1)),
+            max_steps=3,
+            throw=False,
+            regulator=js.Regulator(np.diag([1.0, 0.1]), r * jnp.eye(1)),
+        )
+    )
     assert list(traced(jnp.array([0.01, -0.5])).status) == ["pronto_max_steps_reached", "regulator_failed"]
     with pytest.raises(Exception, match="projection regulator's Riccati recursion broke down"):
-        jax.jit(lambda r: js.pronto(problem, jnp.zeros((201, 1)), max_steps=3,
-                                    regulator=js.Regulator(np.diag([1.0, 0.1]), r * jnp.eye(1))))(-0.5)
+        jax.jit(
+            lambda r: js.pronto(
+                problem, jnp.zeros((201, 1)), max_steps=3, regulator=js.Regulator(np.diag([1.0, 0.1]), r * jnp.eye(1))
+            )
+        )(-0.5)
 
 
 def test_max_steps_is_reported(problem):
@@ -517,8 +756,11 @@ def test_solution_like_reads_a_saved_solution_back(problem, options, tmp_path):
     sol = js.pronto(problem, guess, max_steps=20, throw=False, **options)
     like = js.Solution.like(problem.ts, problem.n, 1, 20)
     shape = lambda tree: jax.tree.map(lambda a: (a.shape, a.dtype), tree)
-    assert shape(like) == shape(sol) == shape(eqx.filter_eval_shape(
-        lambda: js.pronto(problem, guess, max_steps=20, throw=False, **options)))
+    assert (
+        shape(like)
+        == shape(sol)
+        == shape(eqx.filter_eval_shape(lambda: js.pronto(problem, guess, max_steps=20, throw=False, **options)))
+    )
     eqx.tree_serialise_leaves(tmp_path / "sol.eqx", sol)
     back = eqx.tree_deserialise_leaves(tmp_path / "sol.eqx", like)
     assert back.status == sol.status and int(back.stats.iterations) == int(sol.stats.iterations)

@@ -18,8 +18,20 @@ from jaxsens.models import viv
 @pytest.mark.slow
 def test_reproduce_quick():
     tmp_path = pathlib.Path(os.environ["JAXSENS_TEST_REPRODUCE_OUT"])
-    subprocess.run([sys.executable, "-m", "jaxsens", "reproduce", "--quick", "--out", str(tmp_path),
-                    "--cache", os.environ["JAX_COMPILATION_CACHE_DIR"]], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "jaxsens",
+            "reproduce",
+            "--quick",
+            "--out",
+            str(tmp_path),
+            "--cache",
+            os.environ["JAX_COMPILATION_CACHE_DIR"],
+        ],
+        check=True,
+    )
     for name in ("fig1.png", "fig3.png", "fig4.png", "results.json", "solutions.eqx"):
         assert (tmp_path / name).stat().st_size > 0
     rec = json.loads((tmp_path / "results.json").read_text())
@@ -62,8 +74,10 @@ def test_claims_compare_the_methods_where_both_stay_bounded():
     method's own runs read 0.35 (1.05 against 3.0), but at the one friction where both stay
     bounded the sensitivity trajectory's error is twice the standard one's."""
     E = {"standard": [5.0, 9.0, 1.0, np.nan], "sensitivity": [np.nan, 9.0, 2.0, 0.1]}
-    results = {"ratios": np.array([0.5, 1.0, 1.5, 2.0]),
-               "sweeps": {"shared": {"high": {m: {"E_position": np.array(e)} for m, e in E.items()}}}}
+    results = {
+        "ratios": np.array([0.5, 1.0, 1.5, 2.0]),
+        "sweeps": {"shared": {"high": {m: {"E_position": np.array(e)} for m, e in E.items()}}},
+    }
     c = paper.claims(results)["shared/high"]
     assert c["of"] == 3 and c["both_bounded"] == 1 and c["sensitivity_lower_at"] == 0
     assert c["mean_E_standard"] == 3.0 and c["mean_E_sensitivity"] == 1.05  # r = 1 excluded
@@ -72,8 +86,7 @@ def test_claims_compare_the_methods_where_both_stay_bounded():
     results["sweeps"]["shared"]["high"]["sensitivity"]["E_position"][0] = 1.0
     c = paper.claims(results)["shared/high"]
     assert c["both_bounded"] == 2 and c["sensitivity_lower_at"] == 1 and c["ratio_where_both"] == 0.5
-    assert "| shared | high | 3.0000 | 1.0333 | 0.500 | 1/2 | 1 / 0 |" in paper.summary_table(
-        paper.claims(results))
+    assert "| shared | high | 3.0000 | 1.0333 | 0.500 | 1/2 | 1 / 0 |" in paper.summary_table(paper.claims(results))
 
 
 def test_paper_tools_name_their_misuse(tmp_path):
@@ -87,8 +100,9 @@ def test_paper_tools_name_their_misuse(tmp_path):
     with pytest.raises(ValueError, match=r"has 16 states, the vehicle 8: .* `paper.nominal\(solution\)`"):
         paper.gains(zeros(16), "medium")
     quick = paper._problems(paper.config(True))
-    paper.save_solutions(tmp_path / "s.eqx", {m: (js.Solution.like(quick[m].ts, quick[m].n, 3, 200), None, None)
-                                               for m in paper.METHODS})
+    paper.save_solutions(
+        tmp_path / "s.eqx", {m: (js.Solution.like(quick[m].ts, quick[m].n, 3, 200), None, None) for m in paper.METHODS}
+    )
     with pytest.raises(ValueError, match=r"pass `quick=True` for a `jaxsens reproduce --quick` run's file"):
         paper.load_solutions(tmp_path / "s.eqx")
     assert paper.load_solutions(tmp_path / "s.eqx", quick=True)["standard"][0].trajectory.xs.shape == (N, 8)
@@ -98,8 +112,10 @@ def test_cli_cache_keeps_small_compilations(tmp_path):
     """The CLI's persistent cache keeps every compilation, also one that takes milliseconds
     (JAX's default keeps only those of a second or more): a warm reproduction's dozens of small
     programs load instead of compiling again. In a subprocess, as the cache is process-wide."""
-    code = ("import sys, jax; from jaxsens._cli import enable_persistent_cache; "
-            "enable_persistent_cache(sys.argv[1]); jax.jit(lambda x: 2 * x + 1)(1.0)")
+    code = (
+        "import sys, jax; from jaxsens._cli import enable_persistent_cache; "
+        "enable_persistent_cache(sys.argv[1]); jax.jit(lambda x: 2 * x + 1)(1.0)"
+    )
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     subprocess.run([sys.executable, "-c", code, str(tmp_path)], check=True, env=env)
     assert any(path.is_file() for path in tmp_path.rglob("*"))

@@ -219,8 +219,11 @@ def test_scalarized_rollouts_match_the_plain_ones():
     problem = viv.problem(n_intervals=140)
     us = jnp.tile(jnp.array([0.3, 0.1, 0.01]), (141, 1))
     trajectory = jaxsens.Trajectory(problem.ts, jnp.tile(problem.x0, (141, 1)), us)
-    sweep = lambda dynamics: jax.jit(jax.vmap(lambda mu: jaxsens.rollout(
-        dynamics, trajectory, None, eqx.tree_at(lambda p: p.mu, problem.params, mu)).xs))(jnp.array([0.4, 1.2]))
+    sweep = lambda dynamics: jax.jit(
+        jax.vmap(
+            lambda mu: jaxsens.rollout(dynamics, trajectory, None, eqx.tree_at(lambda p: p.mu, problem.params, mu)).xs
+        )
+    )(jnp.array([0.4, 1.2]))
     plain = sweep(viv.dynamics)
     assert jnp.all(jnp.isfinite(plain)) and jnp.max(jnp.abs(plain[0] - plain[1])) > 0.1
     assert jnp.max(jnp.abs(sweep(jaxsens.scalarize(viv.dynamics)) - plain)) < 1e-12
@@ -230,8 +233,10 @@ def test_polynomial_sine_and_cosine_within_2_ulp_of_numpy():
     from jaxsens._trig import LIMIT, sincos
 
     rng = np.random.default_rng(0)
-    x = np.concatenate([rng.uniform(-s, s, 200_000) for s in (1.0, 10.0, 1e3, LIMIT)]
-                       + [np.pi / 4 * np.arange(-9, 10, 2), [0.0, -0.0, 1e-300, -3e-9]])
+    x = np.concatenate(
+        [rng.uniform(-s, s, 200_000) for s in (1.0, 10.0, 1e3, LIMIT)]
+        + [np.pi / 4 * np.arange(-9, 10, 2), [0.0, -0.0, 1e-300, -3e-9]]
+    )
     sin, cos = (np.asarray(a) for a in jax.jit(sincos)(x))
     for ours, exact in ((sin, np.sin(x)), (cos, np.cos(x))):
         ulps = np.abs(ours - exact) / np.spacing(np.abs(exact))

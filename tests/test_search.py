@@ -4,10 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import jaxsens as js
 from strategies import Scaled
 from systems import pendulum_problem
+
+import jaxsens as js
 
 SEARCH = js.Armijo()
 
@@ -21,6 +21,7 @@ def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
     """`Armijo(max_step=...)`: after a full step is accepted at once, one trial at the
     minimizer of the quadratic through h(0), Dh.zeta and h(1) (clipped to `max_step`), kept
     only if lower; none after a backtrack, and none with the default `max_step=1`."""
+
     def search(a, max_step, blowup_beyond=np.inf):
         # h(gamma) = 10 - gamma + a gamma^2 along a direction with Dh.zeta = -1; the trial's
         # "trajectory" is gamma itself, so the result shows which trial was kept
@@ -37,7 +38,8 @@ def test_extrapolating_search_takes_the_quadratic_fits_minimizer():
     assert search(0.48, 4.0) == (1.0, 0)  # minimizer 1.04: not worth a trial
     assert search(0.9, 4.0)[0] < 1.0  # gamma = 1 fails Armijo: backtracking, no extrapolation
     steps = jax.vmap(lambda a: js.Armijo(max_step=4.0)(lambda g: (g, 10.0 - g + a * g**2), 10.0, -1.0).step)(
-        jnp.array([0.25, 0.48, 0.125]))
+        jnp.array([0.25, 0.48, 0.125])
+    )
     np.testing.assert_array_equal(steps, [2.0, 1.0, 4.0])
     # none from an infinite cost (PRONTO's first pass projects the guess) or along Dh.zeta = 0
     assert float(js.Armijo(max_step=4.0)(lambda g: (g, 5.0 - g), jnp.array(jnp.inf), jnp.array(0.0)).step) == 1.0
@@ -64,12 +66,21 @@ def test_extrapolating_search_makes_up_for_overstated_curvature(problem):
     blocks did on the vehicle's sensitivity problem): with `max_step=4` the solve takes steps
     above 1 and reaches the same swing-up in fewer iterations than backtracking alone."""
     newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
-    sols = {ms: js.pronto(problem, jnp.zeros((201, 1)), descent=Scaled(js.BFGS(), 0.25), max_steps=300, tol=1e-10,
-                          search=js.Armijo(max_step=ms)) for ms in (1.0, 4.0)}
+    sols = {
+        ms: js.pronto(
+            problem,
+            jnp.zeros((201, 1)),
+            descent=Scaled(js.BFGS(), 0.25),
+            max_steps=300,
+            tol=1e-10,
+            search=js.Armijo(max_step=ms),
+        )
+        for ms in (1.0, 4.0)
+    }
     for sol in sols.values():
         np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-8)
         n = int(sol.stats.iterations)
-        c, dh, step = (np.asarray(a) for a in (sol.stats.cost[:n + 1], sol.stats.dh_zeta[:n], sol.stats.step[:n]))
+        c, dh, step = (np.asarray(a) for a in (sol.stats.cost[: n + 1], sol.stats.dh_zeta[:n], sol.stats.step[:n]))
         # every step decreases the cost at least as Armijo asks of the step it extrapolated from
         assert np.all(c[1:] <= c[:-1] + SEARCH.alpha * np.minimum(step, 1.0) * dh)
     assert np.max(np.asarray(sols[1.0].stats.step)) <= 1.0 < np.max(np.asarray(sols[4.0].stats.step))

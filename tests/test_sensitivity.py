@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax.flatten_util import ravel_pytree
+from systems import UNICYCLE_PARAMS, pendulum, unicycle
 
 import jaxsens as js
-from systems import UNICYCLE_PARAMS, pendulum, unicycle
 
 TS = jnp.linspace(0.0, 3.0, 151)
 
@@ -33,16 +33,33 @@ def _fd_sensitivity(dynamics, x0, us, params, wrt, eps=1e-6):
 
 CASES = {
     "pendulum, all parameters (dict)": (
-        pendulum, jnp.array([0.3, 0.0]), {"g": jnp.array(9.81), "c": jnp.array(0.1)}, None, 1),
+        pendulum,
+        jnp.array([0.3, 0.0]),
+        {"g": jnp.array(9.81), "c": jnp.array(0.1)},
+        None,
+        1,
+    ),
     "unicycle, a nested pytree part": (
-        unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
-        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: p["drag"], 2),
+        unicycle,
+        jnp.array([0.0, 0.0, 0.1, 1.0]),
+        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS),
+        lambda p: p["drag"],
+        2,
+    ),
     "unicycle, a dict of leaves (in its keys' order)": (
-        unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
-        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: {"z": p["k"], "a": p["drag"]["quad"]}, 2),
+        unicycle,
+        jnp.array([0.0, 0.0, 0.1, 1.0]),
+        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS),
+        lambda p: {"z": p["k"], "a": p["drag"]["quad"]},
+        2,
+    ),
     "unicycle, one scalar": (
-        unicycle, jnp.array([0.0, 0.0, 0.1, 1.0]),
-        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS), lambda p: p["k"], 2),
+        unicycle,
+        jnp.array([0.0, 0.0, 0.1, 1.0]),
+        jax.tree.map(jnp.asarray, UNICYCLE_PARAMS),
+        lambda p: p["k"],
+        2,
+    ),
 }
 
 
@@ -106,8 +123,12 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
     ts = TS[::5]  # 31 points
 
     params = jax.tree.map(jnp.asarray, UNICYCLE_PARAMS)
-    cost = js.QuadraticCost(np.diag([1.0, 2.0, 0.5, 0.1]), np.diag([0.1, 0.2]), np.eye(4),
-                            x_ref=lambda t: jnp.array([t, jnp.sin(t), 0.0, 1.0]))
+    cost = js.QuadraticCost(
+        np.diag([1.0, 2.0, 0.5, 0.1]),
+        np.diag([0.1, 0.2]),
+        np.eye(4),
+        x_ref=lambda t: jnp.array([t, jnp.sin(t), 0.0, 1.0]),
+    )
     nominal = js.Problem(unicycle, cost, jnp.array([0.0, 0.0, 0.1, 1.0]), ts, params, substeps=2)
     G = jax.random.normal(jax.random.PRNGKey(2), (8, 8))
     problem = js.with_sensitivity(nominal, G @ G.T / 8, terminal_weight=0.5, wrt=lambda p: p["drag"])
@@ -132,8 +153,9 @@ def test_augmented_linearization_equals_the_full_jacobian(scalarized):
 
     # reverse mode transposes the rule, so this checks forward mode's tangents too
     args = (trajectory.xs, problem.params["drag"])
-    got, want = (jit(jax.grad(lambda *a: scalar(fn, *a), argnums=(0, 1)))(*args)
-                 for fn in (linearize, jacobian_linearization))
+    got, want = (
+        jit(jax.grad(lambda *a: scalar(fn, *a), argnums=(0, 1)))(*args) for fn in (linearize, jacobian_linearization)
+    )
     for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
         np.testing.assert_allclose(g, w, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(w))))
 
@@ -175,14 +197,16 @@ def test_pronto_warns_of_parameters_the_dynamics_do_not_use():
     problem = js.Problem(drag_free, cost, jnp.zeros(2), ts, params)
     guess = jnp.zeros((11, 1))
     robust = js.with_sensitivity(problem, 1.0, wrt=lambda p: (p["g"], p["c"]))
-    with pytest.warns(UserWarning, match=r"do not depend on params\['c'\], which.*`wrt=lambda p: \(p\['g'\],\)`"
-                      ) as record:
+    with pytest.warns(
+        UserWarning, match=r"do not depend on params\['c'\], which.*`wrt=lambda p: \(p\['g'\],\)`"
+    ) as record:
         js.pronto(robust, guess, max_steps=0, throw=False)
     assert record[0].filename == __file__  # the warning names the caller's line, not jaxsens's
     for wrapped in (js.scalarize(drag_free), jax.jit(drag_free)):  # found inside the jit they make
         with pytest.warns(UserWarning, match=r"do not depend on params\['c'\]"):
-            robust = js.with_sensitivity(eqx.tree_at(lambda p: p.dynamics, problem, wrapped), 1.0,
-                                         wrt=lambda p: (p["g"], p["c"]))
+            robust = js.with_sensitivity(
+                eqx.tree_at(lambda p: p.dynamics, problem, wrapped), 1.0, wrt=lambda p: (p["g"], p["c"])
+            )
             js.pronto(robust, guess, max_steps=0, throw=False)
     # all of params by default; a constant one (compiled in) is checked too
     with pytest.warns(UserWarning, match=r"params\['c'\], params\['lengths'\], which"):

@@ -20,10 +20,14 @@ HERE = pathlib.Path(__file__).parent
 
 
 def run_worker(B, devices, out):
-    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
-               PYTHONPATH=str(HERE))
-    proc = subprocess.run([sys.executable, str(HERE / "sweep_worker.py"), str(B), str(out)],
-                          env=env, capture_output=True, text=True, check=True)
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", PYTHONPATH=str(HERE))
+    proc = subprocess.run(
+        [sys.executable, str(HERE / "sweep_worker.py"), str(B), str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -71,8 +75,7 @@ def test_sharded_sweep_on_four_devices_matches_and_memory_is_bounded(tmp_path):
     big = run_worker(100_000, 4, tmp_path / "big.npy")
     small = run_worker(10_000, 4, tmp_path / "small.npy")
     assert big["devices"] == 4
-    E = js.sweep(sweep_worker.error, sweep_worker.damping(100_000), sweep_worker.nominal(),
-                 chunk_size=1000)
+    E = js.sweep(sweep_worker.error, sweep_worker.damping(100_000), sweep_worker.nominal(), chunk_size=1000)
     np.testing.assert_allclose(np.load(tmp_path / "big.npy"), E, rtol=1e-12)
     materialized_mb = 90_000 * 201 * 2 * 8 / 2**20
     assert big["peak_rss_mb"] - small["peak_rss_mb"] < 0.2 * materialized_mb, (big, small)

@@ -5,9 +5,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import viv_closed_form
 
 import jaxsens as js
-import viv_closed_form
 from jaxsens.models import viv
 
 FIELDS = ("mu", "m_b", "J_b", "m_m", "a", "b", "g", "c_lat", "c_lon")
@@ -25,8 +25,11 @@ def test_accelerations_match_hand_derived_closed_form():
 
 
 def _integrate(f, x0, T, steps):
-    traj = js.Trajectory(jnp.linspace(0.0, T, steps + 1), jnp.broadcast_to(x0, (steps + 1, x0.shape[0])),
-                         jnp.zeros((steps + 1, 3 if x0.shape[0] == 8 else 1)))
+    traj = js.Trajectory(
+        jnp.linspace(0.0, T, steps + 1),
+        jnp.broadcast_to(x0, (steps + 1, x0.shape[0])),
+        jnp.zeros((steps + 1, 3 if x0.shape[0] == 8 else 1)),
+    )
     return js.rollout(f, traj, None, None, substeps=4).xs
 
 
@@ -60,10 +63,14 @@ def test_double_pendulum_matches_textbook_equations(scalar_coordinates):
         a, b, ad, bd = rng.normal(size=4)
         d = a - b
         den = 2 * m1 + m2 - m2 * np.cos(2 * d)
-        add = (-g * (2 * m1 + m2) * np.sin(a) - m2 * g * np.sin(a - 2 * b)
-               - 2 * np.sin(d) * m2 * (bd**2 * l2 + ad**2 * l1 * np.cos(d))) / (l1 * den)
-        bdd = (2 * np.sin(d) * (ad**2 * l1 * (m1 + m2) + g * (m1 + m2) * np.cos(a)
-               + bd**2 * l2 * m2 * np.cos(d))) / (l2 * den)
+        add = (
+            -g * (2 * m1 + m2) * np.sin(a)
+            - m2 * g * np.sin(a - 2 * b)
+            - 2 * np.sin(d) * m2 * (bd**2 * l2 + ad**2 * l1 * np.cos(d))
+        ) / (l1 * den)
+        bdd = (2 * np.sin(d) * (ad**2 * l1 * (m1 + m2) + g * (m1 + m2) * np.cos(a) + bd**2 * l2 * m2 * np.cos(d))) / (
+            l2 * den
+        )
         x = jnp.array([a, b, ad, bd])
         out = f(0.0, x, jnp.zeros(0), None)
         np.testing.assert_allclose(out[2:], [add, bdd], rtol=1e-11)
@@ -79,21 +86,36 @@ def test_lagrangian_dynamics_refuses_bad_shapes():
     Lagrangian that is not a scalar (a dot_general error from its derivatives) raise by name."""
     L = lambda q, qd, p: 0.5 * qd @ qd - jnp.cos(q[0])
     zeros = lambda t, q, qd, u, p: jnp.zeros(2 - p)
-    cases = [(lambda: js.lagrangian_dynamics(L, lambda t, q, qd, u, p: u[:1])(0.0, jnp.ones(4), jnp.ones(1), None), "force"),
-             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=-1), "n_kinematic"),
-             (lambda: js.lagrangian_dynamics(L, zeros)(0.0, jnp.ones(3), jnp.ones(0), 0), "x"),
-             (lambda: js.lagrangian_dynamics(lambda q, qd, p: 0.5 * qd[0] ** 2 - jnp.cos(q[0]), zeros,
-                                             scalar_coordinates=True)(0.0, jnp.ones(3), jnp.ones(0), 0), "x"),
-             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=2)(0.0, jnp.ones(4), jnp.ones(2), 2), "x"),
-             (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(0), 1), "controls"),
-             *[(lambda s=s: js.lagrangian_dynamics(lambda q, qd, p: jnp.stack([qd[0] ** 2, qd[1] ** 2]), zeros,
-                                                   scalar_coordinates=s)(0.0, jnp.ones(4), jnp.ones(0), 0),
-                r"must return a scalar, the Lagrangian; got shape \(2,\)") for s in (False, True)]]
+    cases = [
+        (lambda: js.lagrangian_dynamics(L, lambda t, q, qd, u, p: u[:1])(0.0, jnp.ones(4), jnp.ones(1), None), "force"),
+        (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=-1), "n_kinematic"),
+        (lambda: js.lagrangian_dynamics(L, zeros)(0.0, jnp.ones(3), jnp.ones(0), 0), "x"),
+        (
+            lambda: js.lagrangian_dynamics(
+                lambda q, qd, p: 0.5 * qd[0] ** 2 - jnp.cos(q[0]), zeros, scalar_coordinates=True
+            )(0.0, jnp.ones(3), jnp.ones(0), 0),
+            "x",
+        ),
+        (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=2)(0.0, jnp.ones(4), jnp.ones(2), 2), "x"),
+        (lambda: js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(0), 1), "controls"),
+        *[
+            (
+                lambda s=s: js.lagrangian_dynamics(
+                    lambda q, qd, p: jnp.stack([qd[0] ** 2, qd[1] ** 2]), zeros, scalar_coordinates=s
+                )(0.0, jnp.ones(4), jnp.ones(0), 0),
+                r"must return a scalar, the Lagrangian; got shape \(2,\)",
+            )
+            for s in (False, True)
+        ],
+    ]
     for make, match in cases:
         with pytest.raises(ValueError, match=match):
             make()
-    np.testing.assert_allclose(js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(1), 1),
-                               [1, 1, np.sin(1), 1], rtol=1e-14)  # q0'' = dL/dq0
+    np.testing.assert_allclose(
+        js.lagrangian_dynamics(L, zeros, n_kinematic=1)(0.0, jnp.ones(4), jnp.ones(1), 1),
+        [1, 1, np.sin(1), 1],
+        rtol=1e-14,
+    )  # q0'' = dL/dq0
     # a list, or integer states, in either form (they raised AttributeError and TypeError)
     indexed = lambda q, qd, p: 0.5 * (qd[0] ** 2 + qd[1] ** 2) - jnp.cos(q[0])  # for both forms
     for scalar_coordinates in (False, True):

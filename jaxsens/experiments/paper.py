@@ -25,9 +25,9 @@ import numpy as np
 
 from .._bfgs import BFGS
 from .._jit import jit
-from .._scalarize import scalarize
 from .._newton import Newton
 from .._pronto import pronto
+from .._scalarize import scalarize
 from .._search import Armijo
 from .._simulate import l2_error, rollout
 from .._solution import RESULTS, Solution
@@ -47,8 +47,12 @@ def config(quick: bool) -> dict:
     """The run's size: `quick` halves the grid, warm-starts the sensitivity problem from the
     standard optimum of the cheapest manoeuvre only instead of all 4, and sweeps 13 frictions
     instead of 49."""
-    return {"n_intervals": 350 if quick else 700, "n_ratios": 13 if quick else 49,
-            "max_steps": 200 if quick else 300, "sensitivity_starts": 1 if quick else len(MANOEUVRES)}
+    return {
+        "n_intervals": 350 if quick else 700,
+        "n_ratios": 13 if quick else 49,
+        "max_steps": 200 if quick else 300,
+        "sensitivity_starts": 1 if quick else len(MANOEUVRES),
+    }
 
 
 def _compile(fn, *args):
@@ -151,8 +155,10 @@ def solve(quick: bool = False, progress=print, descent=SENSITIVITY_DESCENT, sear
     N = standard.ts.shape[0]
     out: dict[str, Any] = {"problems": problems}
     zeros = jnp.zeros((N, 3), standard.x0.dtype)
-    progress(f"standard problem ({N} grid points): Newton solves from zero controls and from "
-             f"{len(MANOEUVRES)} manoeuvres of the mass (guide problem, then the real one)")
+    progress(
+        f"standard problem ({N} grid points): Newton solves from zero controls and from "
+        f"{len(MANOEUVRES)} manoeuvres of the mass (guide problem, then the real one)"
+    )
     t0 = time.perf_counter()
     # The sensitivity solve is built in a thread while the standard one is compiled and run,
     # and independent solves run side by side: XLA compiles and runs outside Python's lock, and
@@ -182,19 +188,24 @@ def solve(quick: bool = False, progress=print, descent=SENSITIVITY_DESCENT, sear
     ranked = [names[i] for i in _cheapest_first([runs[k][0] for k in names])]
     best = ranked[0]
     out["multistart"] = {
-        "starts": names, "costs": _converged_costs([runs[k][0] for k in names]),
+        "starts": names,
+        "costs": _converged_costs([runs[k][0] for k in names]),
         "iterations": [int(runs[k][0].stats.iterations) for k in names],
         "guide_costs": _converged_costs([guides[k] for k in MANOEUVRES]),
         "mass_at_hairpins": [_mass_at_hairpins(runs[k][0]) for k in names],
-        "best": best, "wall_s": time.perf_counter() - t0}
+        "best": best,
+        "wall_s": time.perf_counter() - t0,
+    }
     for k, c, mc in zip(names, out["multistart"]["costs"], out["multistart"]["mass_at_hairpins"]):
         cost = f"{c:.6f}" if np.isfinite(c) else "not converged"
         progress(f"  {k:13s}: {cost}, mass at the hairpins {np.round(mc, 2).tolist()} m")
     sol, run_s = runs[best]
     out["standard"] = (sol, compile_s, run_s)
-    progress(f"  best: {best}, {float(sol.cost):.6f} ({int(sol.stats.iterations)} iterations, "
-             f"{run_s:.2f} s with its guide, compile {compile_s:.1f} s)")
-    starts = [k for k in ranked if k in MANOEUVRES][:cfg["sensitivity_starts"]]
+    progress(
+        f"  best: {best}, {float(sol.cost):.6f} ({int(sol.stats.iterations)} iterations, "
+        f"{run_s:.2f} s with its guide, compile {compile_s:.1f} s)"
+    )
+    starts = [k for k in ranked if k in MANOEUVRES][: cfg["sensitivity_starts"]]
     progress(f"sensitivity problem: warm starts from the standard optima of {starts}")
     # While the sensitivity solve builds, the sweeps compile on the standard optimum (the
     # sensitivity optimum's nominal part has the same shapes, so `evaluate` finds them compiled).
@@ -202,8 +213,9 @@ def solve(quick: bool = False, progress=print, descent=SENSITIVITY_DESCENT, sear
     solve_sensitive, compile_s = building.result()
 
     def warm_start(k):
-        return _run(solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"],
-                    descent, search)
+        return _run(
+            solve_sensitive, sensitive, _sensitivity_guess(sensitive, runs[k][0]), cfg["max_steps"], descent, search
+        )
 
     warm = {k: pool.submit(warm_start, k) for k in starts}
     warm = {k: f.result() for k, f in warm.items()}
@@ -212,13 +224,19 @@ def solve(quick: bool = False, progress=print, descent=SENSITIVITY_DESCENT, sear
     pool.shutdown()
     finals = _converged_costs([warm[k][0] for k in starts])
     best_s = starts[_cheapest_first([warm[k][0] for k in starts])[0]]
-    out["multistart"]["sensitivity"] = {"from": starts, "costs": finals, "best": best_s,
-                                        "mass_at_hairpins": [_mass_at_hairpins(warm[k][0]) for k in starts]}
+    out["multistart"]["sensitivity"] = {
+        "from": starts,
+        "costs": finals,
+        "best": best_s,
+        "mass_at_hairpins": [_mass_at_hairpins(warm[k][0]) for k in starts],
+    }
     sol_s, run_s = warm[best_s]
     out["sensitivity"] = (sol_s, compile_s, run_s)
-    progress(f"  costs {np.round(finals, 4).tolist()}: best {float(sol_s.cost):.6f} (from the {best_s} "
-             f"optimum, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s; built in {compile_s:.1f} s "
-             f"alongside the standard solves)")
+    progress(
+        f"  costs {np.round(finals, 4).tolist()}: best {float(sol_s.cost):.6f} (from the {best_s} "
+        f"optimum, {int(sol_s.stats.iterations)} iterations, {run_s:.2f} s; built in {compile_s:.1f} s "
+        f"alongside the standard solves)"
+    )
     return out
 
 
@@ -242,9 +260,11 @@ def load_solutions(path, quick: bool = False) -> dict:
     except RuntimeError as e:
         if "changed shape" not in str(e):  # equinox's words for a leaf of another shape on disk
             raise
-        raise ValueError(f"{path} holds solutions of another grid than `quick={quick}`'s "
-                         f"({cfg['n_intervals'] + 1} points): pass `quick={not quick}` for a "
-                         f"`jaxsens reproduce{'' if quick else ' --quick'}` run's file.") from e
+        raise ValueError(
+            f"{path} holds solutions of another grid than `quick={quick}`'s "
+            f"({cfg['n_intervals'] + 1} points): pass `quick={not quick}` for a "
+            f"`jaxsens reproduce{'' if quick else ' --quick'}` run's file."
+        ) from e
     return {"problems": problems, **{m: (sol, None, None) for m, sol in zip(METHODS, loaded)}}
 
 
@@ -261,8 +281,10 @@ def gains(trajectory: Trajectory, feedback: str):
     if feedback not in FEEDBACK:
         raise ValueError(f"`feedback` must be one of {list(FEEDBACK)}, got {feedback!r}.")
     if trajectory.n != 8:
-        raise ValueError(f"`trajectory` has {trajectory.n} states, the vehicle 8: for a sensitivity "
-                         f"solution pass `paper.nominal(solution)` (or `jaxsens.nominal(problem, trajectory)`).")
+        raise ValueError(
+            f"`trajectory` has {trajectory.n} states, the vehicle 8: for a sensitivity "
+            f"solution pass `paper.nominal(solution)` (or `jaxsens.nominal(problem, trajectory)`)."
+        )
     scale = FEEDBACK[feedback]
     if scale is None:
         return jnp.zeros((trajectory.ts.shape[0], 3, 8), trajectory.xs.dtype)
@@ -317,12 +339,16 @@ def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
             for method in METHODS:
                 around = trajs["standard"] if protocol == "shared" else trajs[method]
                 E, E_full, diverged, _ = sweep(trajs[method], gains(around, feedback), ratios)
-                case[method] = {"E_position": np.where(diverged, np.nan, E),
-                                "E_state": np.where(diverged, np.nan, E_full),
-                                "diverged": np.asarray(diverged)}
+                case[method] = {
+                    "E_position": np.where(diverged, np.nan, E),
+                    "E_state": np.where(diverged, np.nan, E_full),
+                    "diverged": np.asarray(diverged),
+                }
             results["sweeps"][protocol][feedback] = case
-            progress(f"  sweep {protocol:6s} {feedback:7s}: {len(ratios)} frictions x 2 methods, "
-                     f"{time.perf_counter() - t0:.2f} s")
+            progress(
+                f"  sweep {protocol:6s} {feedback:7s}: {len(ratios)} frictions x 2 methods, "
+                f"{time.perf_counter() - t0:.2f} s"
+            )
     fig1 = jnp.asarray(RATIOS_FIG1)
     for method in METHODS:
         results["paths"][method] = np.asarray(sweep(trajs[method], gains(trajs[method], "none"), fig1)[3])
@@ -331,8 +357,13 @@ def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
 
 def _solve_record(problems, name, entry) -> dict:
     sol, compile_s, run_s = entry
-    record = {"cost": float(sol.cost), "iterations": int(sol.stats.iterations),
-              "result": sol.status, "run_s": run_s, "compile_s": compile_s}
+    record = {
+        "cost": float(sol.cost),
+        "iterations": int(sol.stats.iterations),
+        "result": sol.status,
+        "run_s": run_s,
+        "compile_s": compile_s,
+    }
     if name == "sensitivity":
         tracking = problems["standard"].cost_of(nominal(sol))
         record.update(tracking=float(tracking), sensitivity=float(sol.cost - tracking))
@@ -355,7 +386,8 @@ def claims(results: dict) -> dict:
             Ex = np.asarray(case["sensitivity"]["E_position"])[off]
             both = np.isfinite(Es) & np.isfinite(Ex)
             out[f"{protocol}/{fb}"] = {
-                "sensitivity_lower_at": int(np.sum(Ex[both] < Es[both])), "of": int(off.sum()),
+                "sensitivity_lower_at": int(np.sum(Ex[both] < Es[both])),
+                "of": int(off.sum()),
                 "mean_E_standard": float(np.nanmean(Es)) if np.isfinite(Es).any() else None,
                 "mean_E_sensitivity": float(np.nanmean(Ex)) if np.isfinite(Ex).any() else None,
                 "both_bounded": int(both.sum()),
@@ -367,15 +399,19 @@ def claims(results: dict) -> dict:
 
 
 def summary_table(checked: dict) -> str:
-    lines = ["| gains | feedback | mean E standard | mean E sensitivity | ratio where both bounded | sensitivity lower where both bounded | diverged (std / sens) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "| gains | feedback | mean E standard | mean E sensitivity | ratio where both bounded | sensitivity lower where both bounded | diverged (std / sens) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for key, c in checked.items():
         protocol, fb = key.split("/")
         s, x = c["mean_E_standard"], c["mean_E_sensitivity"]
         ratio = f"{c['ratio_where_both']:.3f}" if c["ratio_where_both"] is not None else "-"
         fmt = lambda v: f"{v:.4f}" if v is not None else "all diverged"
-        lines.append(f"| {protocol} | {fb} | {fmt(s)} | {fmt(x)} | {ratio} | "
-                     f"{c['sensitivity_lower_at']}/{c['both_bounded']} | {c['diverged_standard']} / {c['diverged_sensitivity']} |")
+        lines.append(
+            f"| {protocol} | {fb} | {fmt(s)} | {fmt(x)} | {ratio} | "
+            f"{c['sensitivity_lower_at']}/{c['both_bounded']} | {c['diverged_standard']} / {c['diverged_sensitivity']} |"
+        )
     return "\n".join(lines)
 
 
@@ -411,8 +447,13 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
     problems = solutions["problems"]
     checked = claims(results)
     record = {
-        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                    "cpus": os.cpu_count(), "jax": jax.__version__, "backend": jax.default_backend()},
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(),
+            "jax": jax.__version__,
+            "backend": jax.default_backend(),
+        },
         "config": {**config(quick), "quick": quick},
         "solves": {m: _solve_record(problems, m, solutions[m]) for m in METHODS},
         "multistart": solutions["multistart"],
@@ -426,17 +467,20 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
     plotting.figure1(os.path.join(out_dir, "fig1.png"), desired, nominal_xy, results["paths"], RATIOS_FIG1)
     plotting.figure3(os.path.join(out_dir, "fig3.png"), results["ratios"], results["sweeps"])
     plotting.figure4(os.path.join(out_dir, "fig4.png"), results["ratios"], results["sweeps"])
-    plotting.convergence(os.path.join(out_dir, "convergence.png"),
-                         {m: solutions[m][0] for m in METHODS})
+    plotting.convergence(os.path.join(out_dir, "convergence.png"), {m: solutions[m][0] for m in METHODS})
     record["wall_s"] = time.perf_counter() - t_start
     with open(os.path.join(out_dir, "results.json"), "w") as f:
         json.dump(_jsonable(record), f, indent=1)
     table = summary_table(checked)
     progress("\nsolves:")
     for m, s in record["solves"].items():
-        progress(f"  {m:11s} cost {s['cost']:.6f} (tracking {s['tracking']:.6f}, sensitivity "
-                 f"{s['sensitivity']:.6f}), {s['iterations']} iterations, {s['result']}, {s['run_s']:.2f} s")
+        progress(
+            f"  {m:11s} cost {s['cost']:.6f} (tracking {s['tracking']:.6f}, sensitivity "
+            f"{s['sensitivity']:.6f}), {s['iterations']} iterations, {s['result']}, {s['run_s']:.2f} s"
+        )
     progress("\nposition error E(r), mean over r != 1:\n" + table)
-    progress(f"\ntotal {record['wall_s']:.1f} s; wrote {out_dir}/fig1.png, fig3.png, fig4.png, "
-             f"convergence.png, results.json, {SOLUTIONS_FILE}")
+    progress(
+        f"\ntotal {record['wall_s']:.1f} s; wrote {out_dir}/fig1.png, fig3.png, fig4.png, "
+        f"convergence.png, results.json, {SOLUTIONS_FILE}"
+    )
     return record

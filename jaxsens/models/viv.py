@@ -40,8 +40,18 @@ class Params(eqx.Module):
     c_lat: jnp.ndarray
     c_lon: jnp.ndarray
 
-    def __init__(self, mu=0.7, m_b=2 * np.sqrt(10), J_b=0.04 * np.sqrt(10), m_m=np.sqrt(10),
-                 a=0.15, b=0.10, g=9.81, c_lat=1.0, c_lon=0.1):
+    def __init__(
+        self,
+        mu=0.7,
+        m_b=2 * np.sqrt(10),
+        J_b=0.04 * np.sqrt(10),
+        m_m=np.sqrt(10),
+        a=0.15,
+        b=0.10,
+        g=9.81,
+        c_lat=1.0,
+        c_lon=0.1,
+    ):
         real = lambda v: jnp.asarray(v, jnp.result_type(float))
         self.mu, self.m_b, self.J_b, self.m_m = map(real, (mu, m_b, J_b, m_m))
         self.a, self.b, self.g = map(real, (a, b, g))
@@ -103,9 +113,7 @@ def desired_state(t):
     tau = (t - jnp.asarray(_SEGMENT_START)[i])[..., None]
     position = jnp.asarray(_SEGMENT_ORIGIN)[i] + SPEED * tau * direction
     zero = jnp.zeros_like(t)[..., None]
-    return jnp.concatenate(
-        [position, heading[..., None], zero, SPEED * direction, zero, zero], axis=-1
-    )
+    return jnp.concatenate([position, heading[..., None], zero, SPEED * direction, zero, zero], axis=-1)
 
 
 HAIRPIN_TIMES = ((CORNERS[0] + CORNERS[1]) / 2, (CORNERS[2] + CORNERS[3]) / 2)  # mid-connector
@@ -133,7 +141,7 @@ class Reference(eqx.Module):
 
     def __call__(self, t):
         d = (t - jnp.asarray(HAIRPIN_TIMES)) / MASS_SHIFT_WIDTH
-        bump = self.mass_shift * jnp.exp(-d**2)
+        bump = self.mass_shift * jnp.exp(-(d**2))
         shift = jnp.sum(bump), jnp.sum(-2 * d / MASS_SHIFT_WIDTH * bump)
         return desired_state(t).at[3].add(shift[0]).at[7].add(shift[1])
 
@@ -151,8 +159,15 @@ def grid(n_intervals: int = 700):
     return jnp.asarray(np.concatenate([*pieces, [T_FINAL]]))
 
 
-def problem(*, sensitivity: bool = False, params: Params | None = None, n_intervals: int = 700,
-            substeps: int = 1, sensitivity_weight=1.0, mass_shift=(0.0, 0.0)) -> Problem:
+def problem(
+    *,
+    sensitivity: bool = False,
+    params: Params | None = None,
+    n_intervals: int = 700,
+    substeps: int = 1,
+    sensitivity_weight=1.0,
+    mass_shift=(0.0, 0.0),
+) -> Problem:
     """The paper's tracking problem on the VIV (its equations (14)-(16)).
 
     **Arguments:**
