@@ -19,9 +19,9 @@ agree to rounding, `tests/test_casadi.py`):
   x_{k+1} = Phi_k(x_k, u_k), k = 0..N-1; the interval map is one SX Function, `map`ped over the
   N intervals; IPOPT with the exact Hessian of the Lagrangian unless told otherwise.
 
-The variable-inertia vehicle (VIV) of MODEL.md is written here by hand (`viv_dynamics`, the
+The variable-inertia vehicle (VIV) of `docs/vehicle.md` is written here by hand (`viv_dynamics`, the
 Euler-Lagrange equations solved in closed form) so that it cross-checks the library's
-autodiff-derived model; `solve_viv` poses MODEL.md's standard and sensitivity problems.
+autodiff-derived model; `solve_viv` poses the vehicle model's standard and sensitivity problems.
 
 Run `python benchmarks/casadi_reference.py [--sensitivity]` to solve the VIV problem on the
 default grid from zero controls, or add `--from-solutions out/solutions.eqx` to start IPOPT
@@ -71,7 +71,7 @@ HAIRPIN_TIMES = ((20 / 7 + 25 / 7) / 2, (45 / 7 + 50 / 7) / 2)
 
 
 def viv_grid(n_intervals=700):
-    """MODEL.md's grid on [0, 10] s, uniform; with a multiple of 14 intervals laid out segment by
+    """the vehicle model's grid on [0, 10] s, uniform; with a multiple of 14 intervals laid out segment by
     segment, so that each corner is a grid point to the float."""
     if n_intervals % 14:
         return np.linspace(0.0, 10.0, n_intervals + 1)
@@ -180,7 +180,7 @@ def viv_dynamics(x, u, params):
 
 
 def _desired(t, where):
-    """MODEL.md's desired state built with `where(cond, a, b)` (numpy or CasADi)."""
+    """the vehicle model's desired state built with `where(cond, a, b)` (numpy or CasADi)."""
     out = None
     for t_s, (x_s, y_s), (dx, dy), heading in _SEGMENTS:
         seg = [
@@ -198,7 +198,7 @@ def _desired(t, where):
 
 
 def viv_desired_state(t):
-    """The desired state Xd(t) (8,) of MODEL.md at a float time t."""
+    """The desired state Xd(t) (8,) of `docs/vehicle.md` at a float time t."""
     return np.array(_desired(float(t), lambda cond, a, b: a if cond else b), dtype=float)
 
 
@@ -208,7 +208,7 @@ def viv_desired_state_casadi(t):
 
 
 def viv_problem(ts, sensitivity=False, params=None):
-    """MODEL.md's VIV problem on the grid `ts`, standard or (sensitivity=True) sensitivity-
+    """the vehicle model's VIV problem on the grid `ts`, standard or (sensitivity=True) sensitivity-
     augmented, as `solve_ms`'s `(f, l, m, x0)`.
 
     Standard: l = 1/2 (X - Xd)' Q (X - Xd) + 1/2 U' R U, m = 1/2 (X(T) - Xd(T))' P (X(T) - Xd(T)).

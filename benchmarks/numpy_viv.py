@@ -1,7 +1,7 @@
 """The friction sweep's peers: the vehicle and its sample-and-hold closed loop in plain numpy/scipy.
 
 No JAX here, so that a subprocess running one of these implementations measures numpy's own
-memory. The vehicle is MODEL.md's, written by hand in closed form: the Euler-Lagrange equations
+memory. The vehicle is the vehicle model's, written by hand in closed form: the Euler-Lagrange equations
 M(q) q'' = Q - h solved by eliminating x'', y'' (`viv_equations.rhs`, shared with the CasADi
 reference), with every component taken along the last axis, so one function serves a single
 state (8,) and a batch (B, 8).

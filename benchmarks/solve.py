@@ -1,6 +1,6 @@
 """Benchmark 2, optimization: jaxsens's PRONTO against CasADi + IPOPT on the vehicle's problems.
 
-Both solve MODEL.md's problems on the same 701-point grid (141 with --quick) and discretization
+Both solve the vehicle model's problems on the same 701-point grid (141 with --quick) and discretization
 (jaxsens: `viv.problem(...).with_constant_params()`, the vehicle's parameters compiled in as
 constants, as they are in CasADi's expressions):
 - "solve/standard": the tracking problem, from zero controls;

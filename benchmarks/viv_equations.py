@@ -1,11 +1,11 @@
-"""The VIV's equations of motion in closed form, hand-derived from MODEL.md, for any array library.
+"""The VIV's equations of motion in closed form, hand-derived from `docs/vehicle.md`, for any array library.
 
 `rhs` does arithmetic only, with the library's `sin` and `cos` passed in, so that the CasADi
 reference (`casadi_reference.viv_dynamics`, symbols) and the numpy peers of the sweep
 (`numpy_viv.dynamics`, batched arrays) share one derivation. It imports nothing, so the
 benchmark workers that use it measure only their own library's memory.
 
-With s = Mc, M = m_b + m_m, c = cos(theta), sn = sin(theta), MODEL.md's Lagrangian gives
+With s = Mc, M = m_b + m_m, c = cos(theta), sn = sin(theta), the vehicle model's Lagrangian gives
 M(q) q'' = Q - h, q = (x, y, theta):
 
     M x'' - m_m s sn theta''  = Q_x - m_m (nu c  - 2 s' theta' sn - s theta'^2 c)

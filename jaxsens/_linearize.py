@@ -28,7 +28,7 @@ the same values up to rounding (`benchmarks/README.md`, section 5). Derivatives 
 from outside (through the solver's iterations, `UnrolledAdjoint`) are those of the full
 `jax.jacfwd`, by a custom JVP rule: the quadrature's stop_gradient would stop them too.
 
-The quadratic models of PRONTO's descent LQ problem (DESIGN.md, step 3) are weights W_k on
+The quadratic models of PRONTO's descent LQ problem (`docs/method.md`) are weights W_k on
 (z_k, v_k) and W_P on z_{N-1}:
 - `"identity"`: W_k = dt_k I, W_P = I;
 - `"cost"`: W_k = dt_k d^2 l / d(x, u)^2 at (t_k, x_k, u_k), W_P = d^2 m / dx^2 (for the

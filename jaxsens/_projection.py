@@ -1,4 +1,4 @@
-"""The projection operator of PRONTO (DESIGN.md, step 2).
+"""The projection operator of PRONTO (`docs/method.md`).
 
 Given any curve (alpha, mu) on the grid and regulator gains K_r, the projection is the feasible
 trajectory of the closed loop
@@ -26,7 +26,7 @@ def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, ru
     write strided columns: 1000 rollouts of the vehicle ran 1.2-1.4x faster. Unbatched (PRONTO's
     projections) the array is faster: the vehicle's 16-state projection took 4.8 against 9.6
     ms alone, and the BFGS sensitivity solve 1.03-1.06x less time (`benchmarks/README.md`,
-    section 5, twenty-first and twenty-second sessions).
+    section 5).
 
     **Returns:** `(trajectory, c)`: the feasible `Trajectory` and the running cost of each
     interval (zeros if `running` is None).

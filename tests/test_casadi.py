@@ -52,7 +52,7 @@ def test_casadi_vehicle_equals_the_library_vehicle():
 
 @pytest.mark.parametrize("sensitivity", [False, True])
 def test_casadi_vehicle_cost_equals_the_librarys(sensitivity):
-    """The IPOPT reference's discretization of MODEL.md's problem is the library's: the same
+    """The IPOPT reference's discretization of the vehicle model's problem is the library's: the same
     grid (`viv_grid`, corners on grid points) and, for any controls, the same discrete cost.
     The desired heading jumps at the corners; the cost agrees only because both take RK4's
     last stage just below the interval's end (at the end itself, 3e-6 apart on this grid)."""

@@ -409,7 +409,7 @@ def test_bad_values_raise_named_errors(problem):
     # and what they must still accept: numpy integers, a float32 copy of the grid, references
     # that broadcast or return a list, `l2_error` under jit with its states traced
     js.Armijo(max_backtracks=np.int64(10))
-    js.pronto(problem, guess, regulator=None, search=None, max_steps=2, throw=False)  # DESIGN.md's defaults
+    js.pronto(problem, guess, regulator=None, search=None, max_steps=2, throw=False)  # the documented defaults
     js.Problem(pendulum, _DuckCost(), problem.x0, problem.ts, problem.params, substeps=2.0)  # not an AbstractCost
     js.Problem(
         pendulum, problem.cost, problem.x0, problem.ts, problem.params, solver=diffrax.Tsit5(scan_kind="bounded")

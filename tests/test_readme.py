@@ -1,4 +1,4 @@
-"""The README's example ("Using it") runs as printed and computes what it says."""
+"""The README's example runs as printed and computes what it says; the docs show the reproduction's numbers."""
 
 import re
 from pathlib import Path
@@ -26,12 +26,12 @@ def test_readme_example_runs_and_its_gradient_equals_finite_differences():
     np.testing.assert_allclose(namespace["dJ_dg"], fd, rtol=1e-6)
 
 
-def test_readme_claims_table_is_that_of_docs_results():
-    """The README's table of the reproduction's claims is `summary_table` of the claims in
+def test_vehicle_page_claims_table_is_that_of_docs_results():
+    """The vehicle page's table of the reproduction's claims is `summary_table` of the claims in
     `docs/results.json`, as `jaxsens reproduce` prints it."""
     import json
 
     from jaxsens.experiments import paper
 
     claims = json.loads((README.parent / "docs" / "results.json").read_text())["claims"]
-    assert paper.summary_table(claims) in README.read_text()
+    assert paper.summary_table(claims) in (README.parent / "docs" / "vehicle.md").read_text()

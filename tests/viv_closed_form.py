@@ -1,9 +1,9 @@
-"""Hand-derived equations of motion of the variable-inertia vehicle (VIV) of MODEL.md.
+"""Hand-derived equations of motion of the variable-inertia vehicle (VIV) of `docs/vehicle.md`.
 
 Pure numpy, derived by hand, to cross-check the library's autodiff-derived model.
 
 Generalized coordinates q = (x, y, theta) are dynamic; s = Mc is kinematic with s'' = nu.
-With c = cos(theta), sn = sin(theta) and M = m_b + m_m, expanding the square in MODEL.md's
+With c = cos(theta), sn = sin(theta) and M = m_b + m_m, expanding the square in the vehicle model's
 Lagrangian (the cross term 2 (s' c)(-s theta' sn) + 2 (s' sn)(s theta' c) vanishes):
 
     L = 1/2 M (x'^2 + y'^2) + 1/2 (J_b + m_m s^2) theta'^2 + 1/2 m_m s'^2
@@ -27,7 +27,7 @@ against dL/dtheta). So M(q) q'' = Q - h with the symmetric mass matrix
 
 which is solved numerically here (np.linalg.solve).
 
-Generalized forces (MODEL.md): thrust F along e = (cos(theta+Psi), sin(theta+Psi)), no torque;
+Generalized forces (`docs/vehicle.md`): thrust F along e = (cos(theta+Psi), sin(theta+Psi)), no torque;
 normal loads N_f, N_r = (M g / 4)(1 +- x_cm / a) with x_cm = m_m s / M; at each contact point
 r_i = R(theta) (a_i, b_i), (a_i, b_i) in {(+a,+b), (+a,-b), (-a,+b), (-a,-b)}, the velocity is
 v_i = (x' - theta' r_iy, y' + theta' r_ix) and the friction

@@ -1,4 +1,4 @@
-"""The paper's experiments on the variable-inertia vehicle (MODEL.md): Figures 1, 3 and 4.
+"""The paper's experiments on the variable-inertia vehicle (`docs/vehicle.md`): Figures 1, 3 and 4.
 
 1. Solve the standard tracking problem and the sensitivity-augmented one (state [X, dX/dmu],
    Q_bar = blkdiag(Q, I8)), the latter warm-started from the former.
@@ -276,7 +276,7 @@ def nominal(solution) -> Trajectory:
 
 
 def gains(trajectory: Trajectory, feedback: str):
-    """The evaluation feedback of MODEL.md along the vehicle's trajectory `trajectory` (its 8
+    """The evaluation feedback of `docs/vehicle.md` along the vehicle's trajectory `trajectory` (its 8
     states: `nominal(solution)`): K(t_k), shape (N, 3, 8), for `feedback` one of `FEEDBACK`."""
     if feedback not in FEEDBACK:
         raise ValueError(f"`feedback` must be one of {list(FEEDBACK)}, got {feedback!r}.")

@@ -1,4 +1,4 @@
-"""The variable-inertia vehicle (VIV) of the paper, exactly as ../shared/MODEL.md specifies it.
+"""The variable-inertia vehicle (VIV) of the paper, as `docs/vehicle.md` describes it.
 
 A four-wheeled vehicle with parallel steering and a mass that slides along its body axis.
 Configuration q = (x, y, theta, Mc), state X = [q, q'] (8), controls U = [F, Psi, nu] (thrust,
@@ -26,7 +26,7 @@ from .._sensitivity import with_sensitivity
 
 
 class Params(eqx.Module):
-    """The VIV's physical parameters (MODEL.md's names and defaults); every field is a leaf,
+    """The VIV's physical parameters (the names and defaults of `docs/vehicle.md`); every field is a leaf,
     an array of JAX's default float dtype whatever number it is given (a Python float, a numpy
     or a JAX scalar), so that compiled functions of the parameters serve them all."""
 
@@ -105,7 +105,7 @@ x0 = np.array([0.0, 0, 0, 0, SPEED, 0, 0, 0])
 
 
 def desired_state(t):
-    """The hairpin serpentine at 0.7 m/s (MODEL.md): X_d(t), jit-traceable, theta_d unwrapped."""
+    """The hairpin serpentine at 0.7 m/s (`docs/vehicle.md`): X_d(t), jit-traceable, theta_d unwrapped."""
     t = jnp.asarray(t)
     i = jnp.clip(jnp.searchsorted(jnp.asarray(_SEGMENT_START), t, side="right") - 1, 0, 4)
     heading = jnp.asarray(_SEGMENT_HEADING)[i]
@@ -127,7 +127,7 @@ class Reference(eqx.Module):
         Mc_ref(t) = sum_i mass_shift_i exp(-((t - t_i) / w)^2),  Mc'_ref its derivative,
 
     t_i = `HAIRPIN_TIMES`, w = `MASS_SHIFT_WIDTH`. With `mass_shift = (0, 0)` (the default)
-    this is MODEL.md's desired path exactly. A non-zero shift is a guide: a problem that asks
+    this is the vehicle model's desired path exactly. A non-zero shift is a guide: a problem that asks
     for a given manoeuvre (the mass to the front, > 0, or to the back, < 0, at each hairpin),
     whose optimum starts the solve of the real problem in that manoeuvre's basin.
     """
@@ -176,7 +176,7 @@ def problem(
       parameter, augment the standard problem yourself:
       `jaxsens.with_sensitivity(viv.problem(), W_S, wrt=lambda p: p.m_m)` (a field of `Params`,
       selected by attribute).
-    - `params`: the nominal `Params` (default MODEL.md's, mu0 = 0.7).
+    - `params`: the nominal `Params` (default the vehicle model's, mu0 = 0.7).
     - `n_intervals`: grid intervals on [0, 10] s (default 700: dt = 1/70 s).
     - `substeps`: RK4 steps per interval.
     - `sensitivity_weight`: W_S, the weight on dX/dmu (default 1: the paper's identity).
