@@ -14,9 +14,11 @@ from ._descent import Iterate as Iterate
 from ._diagnostics import DescentProfile as DescentProfile
 from ._diagnostics import descent_profile as descent_profile
 from ._integrate import RK4 as RK4
+from ._integrate import DiscreteMap as DiscreteMap
 from ._jit import compiler_options as compiler_options
 from ._lagrangian import lagrangian_dynamics as lagrangian_dynamics
 from ._newton import Newton as Newton
+from ._problem import DiscreteProblem as DiscreteProblem
 from ._problem import Problem as Problem
 from ._pronto import pronto as pronto
 from ._regulator import Regulator as Regulator

@@ -39,6 +39,7 @@ import jax.tree_util as jtu
 from jax.core import Tracer
 
 from ._cost import AbstractCost
+from ._integrate import DiscreteMap, first_argument
 from ._linearize import costate, discrete_lagrangian, lagrangian_weights, linearize, stacked
 from ._riccati import lq_solve
 from ._solution import RESULTS
@@ -132,7 +133,7 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
     `m` is the number of controls (for the functions' example arguments).
     """
     visible = {id(leaf) for leaf in jtu.tree_leaves(problem)}
-    t, x, u = problem.ts[0], problem.x0, jnp.zeros(m, problem.x0.dtype)
+    t, x, u = first_argument(problem.dynamics, problem.ts), problem.x0, jnp.zeros(m, problem.x0.dtype)
 
     def captures(fn, *args):
         consts = eqx.filter_make_jaxpr(fn)(*args)[0].consts
@@ -140,6 +141,7 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
 
     if captures(problem.dynamics, t, x, u, problem.params):
         dynamics = eqx.filter_closure_convert(problem.dynamics, t, x, u, problem.params)
+        dynamics = DiscreteMap(dynamics) if problem.discrete else dynamics
         problem = eqx.tree_at(lambda p: p.dynamics, problem, dynamics)
     cost = problem.cost
     if captures(cost.running, t, x, u) or captures(cost.terminal, x):

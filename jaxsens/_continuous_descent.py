@@ -60,6 +60,13 @@ class ContinuousFirstOrder(AbstractDescent):
     def __check_init__(self):
         check_metric("ContinuousFirstOrder", self.metric)
 
+    def check(self, problem):
+        if problem.discrete:
+            raise ValueError(
+                "`ContinuousFirstOrder` solves the continuous-time LQ problem, which a discrete-form "
+                "problem (`DiscreteProblem`) does not have: pass `FirstOrder()`."
+            )
+
     def init(self, problem, trajectory):
         return jnp.array(False)  # whether every later step is the discrete one
 

@@ -15,9 +15,10 @@ from typing import Any, ClassVar
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
-from ._misc import as_pytree_callable, check_positive_definite, check_positive_semidefinite, check_square
+from ._misc import as_pytree_callable, check_positive_definite, check_positive_semidefinite, check_square, is_concrete
 from ._trajectory import Trajectory
 
 
@@ -90,15 +91,18 @@ def _matrix(name, M):
 
 
 class QuadraticCost(AbstractCost):
-    """The tracking cost of the paper's equations (6)-(7).
+    """The tracking cost of the paper's equations (6)-(7), with an optional cross term and
+    linear terms: with dx = x - x_ref(t) and du = u - u_ref(t),
 
-        l = 1/2 (x - x_ref(t))' Q (x - x_ref(t)) + 1/2 (u - u_ref(t))' R (u - u_ref(t)),
+        l = 1/2 dx' Q dx + dx' N du + 1/2 du' R du + q' dx + r' du,
         m = 1/2 (x - x_ref(T))' P (x - x_ref(T)).
 
     **Arguments:**
     - `Q`: (n, n) state weight, positive semidefinite.
     - `R`: (m, m) control weight, positive definite.
     - `P`: (n, n) terminal weight, positive semidefinite (default: zero).
+    - `N`: (n, m) cross weight (default: none); [[Q, N], [N', R]] must be positive semidefinite.
+    - `q`: (n,) and `r`: (m,) linear weights (default: none).
     - `x_ref`: the desired state, a jit-traceable callable of t returning (n,) (an array or a
       list of scalars), a `Trajectory` (its interpolated states, held at its first and last
       values outside its grid, as `Trajectory.evaluate` does: one that covers less than the
@@ -112,8 +116,8 @@ class QuadraticCost(AbstractCost):
     - `T`: the final time at which `x_ref` is evaluated in the terminal cost; `Problem` sets it
       to its grid's last time (replacing any other, as of a cost taken from another problem).
 
-    **Raises:** `ValueError` if the weights are not square of matching sizes, R is not
-    positive definite, Q or P not positive semidefinite, or a constant reference neither a
+    **Raises:** `ValueError` if the weights are not square of matching sizes (N (n, m), q (n,),
+    r (m,)), R is not positive definite, Q, P or [[Q, N], [N', R]] not positive semidefinite, or a constant reference neither a
     scalar nor of the size of its weight (a vector of length 1 for n > 1 is refused, not
     broadcast); `TypeError` for a weight that is not array-like (a matrix: an array or
     nested lists), or a reference that is neither a callable, a `Trajectory` nor a vector.
@@ -126,11 +130,15 @@ class QuadraticCost(AbstractCost):
     x_ref: Any = None
     u_ref: Any = None
     T: Float[Array, ""] | None = None
+    N: Float[Array, "n m"] | None = None
+    q: Float[Array, " n"] | None = None
+    r: Float[Array, " m"] | None = None
 
-    def __init__(self, Q, R, P=None, x_ref=None, u_ref=None, T=None):
+    def __init__(self, Q, R, P=None, x_ref=None, u_ref=None, T=None, *, N=None, q=None, r=None):
         self.Q = _matrix("Q", Q)
         self.R = _matrix("R", R)
         self.P = jnp.zeros_like(self.Q) if P is None else _matrix("P", P)
+        self.N, self.q, self.r = (None if w is None else _matrix(name, w) for name, w in (("N", N), ("q", q), ("r", r)))
         self.x_ref = _reference(x_ref, "x_ref")
         self.u_ref = _reference(u_ref, "u_ref")
         self.T = None if T is None else jnp.asarray(T)
@@ -147,11 +155,29 @@ class QuadraticCost(AbstractCost):
         check_positive_semidefinite("Q", self.Q)
         check_positive_definite("R", self.R)
         check_positive_semidefinite("P", self.P)
+        self._check_cross_and_linear()
         for name, ref, dim in (("x_ref", self.x_ref, self.Q.shape[0]), ("u_ref", self.u_ref, self.R.shape[0])):
             if isinstance(ref, _Constant) and ref.value.shape not in ((), (dim,)):
                 raise ValueError(
                     f"`{name}` must be a vector of shape ({dim},) (or a scalar, the same for every "
                     f"component), got shape {ref.value.shape}."
+                )
+
+    def _check_cross_and_linear(self):
+        n, m = self.Q.shape[0], self.R.shape[0]
+        for name, w, shape in (("N", self.N, (n, m)), ("q", self.q, (n,)), ("r", self.r, (m,))):
+            if w is not None and w.shape != shape:
+                raise ValueError(
+                    f"the cost's `{name}` must have shape {shape} for Q {self.Q.shape} and R "
+                    f"{self.R.shape}, got {w.shape}."
+                )
+        if self.N is not None and is_concrete(self.Q, self.N, self.R):
+            joint = np.block([[np.asarray(self.Q), np.asarray(self.N)], [np.asarray(self.N).T, np.asarray(self.R)]])
+            smallest = np.linalg.eigvalsh(0.5 * (joint + joint.T))[0]
+            if smallest < -1e-10 * max(1.0, np.abs(joint).max()):
+                raise ValueError(
+                    f"the cost's cross term `N` makes the joint weight [[Q, N], [N', R]] indefinite (its "
+                    f"smallest eigenvalue is {smallest:.3g}), so the cost is not convex: pass a smaller N."
                 )
 
     def check_references(self, t, n: int, m: int):
@@ -191,7 +217,14 @@ class QuadraticCost(AbstractCost):
     def running(self, t, x, u):
         dx = x - self.desired_state(t)
         du = u - self.desired_control(t)
-        return 0.5 * (dx @ self.Q @ dx + du @ self.R @ du)
+        cost = 0.5 * (dx @ self.Q @ dx + du @ self.R @ du)
+        if self.N is not None:
+            cost = cost + dx @ self.N @ du
+        if self.q is not None:
+            cost = cost + self.q @ dx
+        if self.r is not None:
+            cost = cost + self.r @ du
+        return cost
 
     def terminal(self, x):
         if self.T is None:

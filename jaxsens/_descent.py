@@ -90,6 +90,9 @@ class AbstractDescent(eqx.Module):
     def step(self, problem, iterate: Iterate, state) -> tuple[Direction, object]:
         """The direction at `iterate`, and the state after it (of the structure `init` made)."""
 
+    def check(self, problem):
+        """Raise `ValueError` where the descent cannot apply to `problem` (by default, none)."""
+
     def max_retries(self, max_steps: int) -> int:
         """The most passes of a solve of `max_steps` steps that can follow a failed line search
         without a step (those of directions that are not `first_order`): the bound of the

@@ -20,6 +20,7 @@ its starting step.
 """
 
 import operator
+from collections.abc import Callable
 from typing import ClassVar
 
 import diffrax
@@ -120,12 +121,33 @@ def check_solver(solver):
         )
 
 
-def interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running=None):
-    """Integrate x' = f(t, x, u, params) (and c' = running(t, x, u)) from t0 to t1, u held.
+class DiscreteMap(eqx.Module):
+    """A discrete-time system x_{k+1} = step(k, x, u, params), k the step index, in the place of
+    continuous dynamics (`DiscreteProblem`, `rollout`, `tvlqr`): each interval of the grid is
+    one step of the map, and its running cost is the stage cost l(t_k, x_k, u_k), summed, not
+    integrated."""
+
+    step: Callable
+
+    def __call__(self, k, x, u, params):
+        return self.step(k, x, u, params)
+
+
+def first_argument(dynamics, ts):
+    """What `dynamics`' first argument is at the grid's start: t_0, or step 0 of a `DiscreteMap`."""
+    return jnp.zeros((), int) if isinstance(dynamics, DiscreteMap) else ts[0]
+
+
+def interval_flow(dynamics, solver, substeps, k, t0, t1, x, u, params, running=None):
+    """Integrate x' = f(t, x, u, params) (and c' = running(t, x, u)) from t0 to t1, u held, over
+    interval k; for a `DiscreteMap`, take its step k (and the stage cost at t0).
 
     **Returns:** `(x1, c)`: the state at t1 and the integral of `running` (0 if it is None),
     which may return a scalar or an array (integrated element by element).
     """
+    if isinstance(dynamics, DiscreteMap):
+        c = jnp.zeros((), x.dtype) if running is None else running(t0, x, u)
+        return dynamics.step(k, x, u, params), jnp.asarray(c, x.dtype)
 
     # The last stage's time is the float just below t1 (with t1's derivative), not t1: a time
     # dependence that jumps at t1 takes its value on [t0, t1), the interval's own.

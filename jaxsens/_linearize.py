@@ -131,6 +131,7 @@ def _augmented_linearization(problem: Problem, trajectory: Trajectory, *, k: int
             problem.dynamics,
             problem.solver,
             problem.substeps,
+            i,
             problem.ts[i],
             problem.ts[i + 1],
             jnp.concatenate([x, s]),
@@ -218,7 +219,7 @@ def terminal_metric(problem: Problem, metric: str, xT):
 def metric_weights(problem: Problem, trajectory: Trajectory, metric: str):
     """The first-order model's weights (W_k stacked on (x, u), and W_P); see the module docstring."""
     W = jax.vmap(running_metric(problem, metric, trajectory.n, trajectory.m))(trajectory.ts[:-1], stacked(trajectory))
-    dt = jnp.diff(trajectory.ts)[:, None, None]
+    dt = problem.stage_weights[:, None, None]
     return dt * W, terminal_metric(problem, metric, trajectory.xs[-1])
 
 

@@ -14,6 +14,8 @@ import jax.tree_util as jtu
 import numpy as np
 from jax.core import Tracer
 
+from ._integrate import DiscreteMap
+
 
 def as_pytree_callable(fn) -> Any:
     """Wrap a plain function so that it is static in a pytree (`jax.jit` then accepts it).
@@ -122,6 +124,7 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
     """The shape and dtype of `dynamics(t, x, u, params)`; `ValueError` unless it is one array of
     x's shape (`state` names where x comes from). A call that fails raises its own error, with
     a note of the shapes jaxsens called it with."""
+    t = jnp.zeros((), int) if isinstance(dynamics, DiscreteMap) else t  # a map's first argument is the step
     # traced as `pronto`'s filter_jit traces them: the arrays of params, not its numbers
     arrays, numbers = eqx.partition(params, eqx.is_array)
     try:

@@ -125,6 +125,13 @@ class Newton(AbstractDescent):
         check_count("Newton(first_order_steps=...)", self.first_order_steps, 0)
         check_metric("Newton", self.metric)
 
+    def check(self, problem):
+        if self.hessian == "sampled" and problem.discrete:
+            raise ValueError(
+                "`Newton(hessian='sampled')` samples the continuous-time Hessian of l + lambda' f, which "
+                "a discrete-form problem (`DiscreteProblem`) does not have: pass `Newton()` (the exact one)."
+            )
+
     def init(self, problem, trajectory):
         if self.hessian_every == 1:
             return None

@@ -1,5 +1,6 @@
 """The optimal control problem: minimize h(xi) subject to x' = f(t, x, u, p), x(T0) = x0."""
 
+import numbers
 from collections.abc import Callable
 
 import diffrax
@@ -10,7 +11,7 @@ import numpy as np
 from jaxtyping import Array, Float, PyTree
 
 from ._cost import AbstractCost, QuadraticCost
-from ._integrate import RK4, check_solver, interval_flow
+from ._integrate import RK4, DiscreteMap, check_solver, interval_flow
 from ._jit import jit
 from ._misc import as_pytree_callable, check_dynamics, floating, is_concrete
 from ._simulate import rollout
@@ -109,6 +110,19 @@ class Problem(eqx.Module):
     def n(self) -> int:
         return self.x0.shape[0]
 
+    @property
+    def discrete(self) -> bool:
+        """Whether the problem is in discrete form: its dynamics a `DiscreteMap` (`DiscreteProblem`)."""
+        return isinstance(self.dynamics, DiscreteMap)
+
+    @property
+    def stage_weights(self) -> Float[Array, " N-1"]:
+        """The weight of each interval's running cost per unit of l: dt_k for a continuous problem
+        (the integral of l), 1 for a discrete one (the sum of the stage costs). The first-order
+        model and the regulator weigh their Q and R by it."""
+        dt = jnp.diff(self.ts)
+        return jnp.ones_like(dt) if self.discrete else dt
+
     def _check_controls(self, m: int, given: str):
         """Raise `ValueError` unless a `QuadraticCost`'s R is (m, m) for the m controls `given`."""
         if isinstance(self.cost, QuadraticCost) and self.cost.R.shape[0] != m:
@@ -153,6 +167,7 @@ class Problem(eqx.Module):
             self.dynamics,
             self.solver,
             self.substeps,
+            k,
             self.ts[k],
             self.ts[k + 1],
             x,
@@ -221,3 +236,42 @@ def _cost_of(problem: Problem, trajectory: Trajectory):
     k = jnp.arange(problem.ts.shape[0] - 1)
     _, c = jax.vmap(problem.interval)(k, trajectory.xs[:-1], trajectory.us[:-1])
     return jnp.sum(c) + problem.cost.terminal(trajectory.xs[-1])
+
+
+def DiscreteProblem(step, cost, x0, n_steps: int, params=None, *, ts=None) -> Problem:
+    """A problem in discrete form, as a `Problem` whose dynamics are a `DiscreteMap`:
+
+        minimize   h = sum_{k=0}^{N-1} l(t_k, x_k, u_k) + m(x_N)
+        subject to x_{k+1} = step(k, x_k, u_k, params),  x_0 = x0,
+
+    with N = `n_steps`. Every solver, tool and strategy that applies to the discrete form takes
+    it as it takes a continuous problem (`pronto` with `FirstOrder`, `Newton(hessian="exact")`,
+    `BFGS`; `with_sensitivity`, whose S_{k+1} = F_x S_k + F_p; `tvlqr`, `rollout`, `sweep` and
+    the implicit derivatives); those that need continuous time say so (`Newton(hessian="sampled")`,
+    `ContinuousFirstOrder`, `Regulator(method="continuous")`). The running cost's weights act per
+    step (`Problem.stage_weights` is 1), so a `QuadraticCost` is the summed stage cost
+    1/2 dx' Q dx + dx' N du + 1/2 du' R du + q' dx + r' du.
+
+    **Arguments:**
+    - `step`: `step(k, x, u, params) -> x_next`, a plain JAX function; k is the step index (an
+      integer array).
+    - `cost`: as for `Problem` (its `running(t, x, u)` is the stage cost at t = ts[k]).
+    - `x0`: the initial state, shape (n,).
+    - `n_steps`: the number of steps N >= 1; trajectories have N + 1 points.
+    - `params`: the parameters of `step` (a pytree of arrays; vmappable, differentiable).
+    - `ts`: the times of the N + 1 points, for plotting and for time-varying references
+      (default 0, 1, ..., N).
+
+    **Raises:** `ValueError` for an `n_steps` that is not a positive int, or a `ts` that is not
+    of its N + 1 points; as `Problem` does for the rest. `pronto` raises `ValueError` where `step`
+    returns another shape than the state's.
+    """
+    if isinstance(n_steps, bool) or not isinstance(n_steps, numbers.Integral) or n_steps < 1:
+        raise ValueError(f"`n_steps` must be a positive int (the number of steps of the map), got {n_steps!r}.")
+    if ts is None:
+        ts = jnp.arange(n_steps + 1)
+    elif jnp.shape(ts) != (n_steps + 1,):
+        raise ValueError(
+            f"`ts` must hold the n_steps + 1 = {n_steps + 1} times of the points, got shape {jnp.shape(ts)}."
+        )
+    return Problem(DiscreteMap(as_pytree_callable(step)), cost, x0, ts, params)

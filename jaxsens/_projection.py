@@ -34,13 +34,13 @@ def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, ru
     split, join = (tuple, jnp.stack) if state_as_tuple else (lambda x: x, lambda x: x)
 
     def step(x, stage):
-        t0, t1, a, m, K = stage
+        k, t0, t1, a, m, K = stage
         x = join(x)
         u = m + K @ (a - x)
-        x_next, c = interval_flow(dynamics, solver, substeps, t0, t1, x, u, params, running)
+        x_next, c = interval_flow(dynamics, solver, substeps, k, t0, t1, x, u, params, running)
         return split(x_next), (x, u, c)
 
-    stages = (ts[:-1], ts[1:], alpha[:-1], mu[:-1], gains[:-1])
+    stages = (jnp.arange(ts.shape[0] - 1), ts[:-1], ts[1:], alpha[:-1], mu[:-1], gains[:-1])
     x_last, (xs, us, c) = jax.lax.scan(step, split(x0), stages)
     xs = jnp.concatenate([xs, join(x_last)[None]])
     us = jnp.concatenate([us, us[-1:]])

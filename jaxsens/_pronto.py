@@ -121,6 +121,24 @@ def _check_tol(tol):
         raise ValueError(f"`tol` must be >= 0 (0 iterates until `max_steps` or the line search stops), got {tol}.")
 
 
+def _check_first_step(problem, guess):
+    """Raise `ValueError` where a discrete problem's map, concrete, gives a non-finite state at its
+    first step from x0 under the guess's first control (the first step the guess's projection takes)."""
+    u0 = (guess.us if isinstance(guess, Trajectory) else jnp.asarray(guess))[0]
+    arrays = eqx.filter((problem.x0, problem.params, u0), eqx.is_array)
+    if not is_concrete(arrays) or jnp.shape(u0) == ():
+        return
+    try:
+        x1 = problem.dynamics(jnp.zeros((), int), problem.x0, jnp.asarray(u0, problem.x0.dtype), problem.params)
+    except Exception:  # a call that fails is reported, with its shapes, by the solve's own checks
+        return
+    if not np.all(np.isfinite(np.asarray(x1))):
+        raise ValueError(
+            "`step` returned a non-finite state at k = 0, from x0 under the guess's first control: "
+            "check the map there, or start from other controls."
+        )
+
+
 def _prepare(problem, guess, *, tol=TOL, **options):
     """`pronto`'s arguments as it compiles them (see `_jit.jit`), checked: a `Trajectory` guess,
     where it is concrete, on the problem's grid (to rounding; a traced one is compared at run
@@ -136,6 +154,8 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     if is_concrete(*arrays) and not all(np.all(np.isfinite(np.asarray(a))) for a in arrays):
         raise ValueError("`guess` holds nan or inf values: pass finite controls (or a finite Trajectory).")
     _check_tol(tol)
+    if problem.discrete:
+        _check_first_step(problem, guess)
     as_array = lambda a: jnp.asarray(a, problem.x0.dtype)
     if isinstance(guess, Trajectory):
         guess = eqx.tree_at(lambda g: (g.xs, g.us), guess, (as_array(guess.xs), as_array(guess.us)))
@@ -144,7 +164,7 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     return (problem, guess), dict(options, tol=as_array(tol))
 
 
-def _checked(problem, guess, regulator):
+def _checked(problem, guess, descent, regulator):
     """The problem (its closed-over tracers made leaves), the guess as a curve on its grid, and
     whether a traced guess is off the grid; raising or warning for what is wrong at trace time."""
     # traced grids are compared here, in the solve (no host callback, which would keep the solve
@@ -159,7 +179,8 @@ def _checked(problem, guess, regulator):
             "digits (a sensitivity solve can end in `line_search_failed`); enable float64 at startup, "
             "`jax.config.update('jax_enable_x64', True)`, or filter this warning if float32 is meant."
         )
-    regulator.check_shapes(problem.n, guess.m)
+    regulator.check(problem, guess.m)
+    descent.check(problem)
     return with_closed_over_tracers_as_leaves(problem, guess.m), guess, off
 
 
@@ -354,7 +375,7 @@ def pronto(
             f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
             f"got {type(adjoint).__name__}."
         )
-    problem, guess, off = _checked(problem, guess, regulator)
+    problem, guess, off = _checked(problem, guess, descent, regulator)
     final = adjoint.apply(_Solver(descent, search, regulator, jnp.asarray(tol), max_steps, verbose), problem, guess)
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
     result = RESULTS.where(off, RESULTS.guess_off_grid, result)

@@ -67,8 +67,15 @@ class Regulator(eqx.Module):
                 check_square("Regulator(P=...)", self.P, jnp.shape(self.Q)[0])
                 check_positive_semidefinite("Regulator(P=...)", self.P)
 
-    def check_shapes(self, n: int, m: int):
-        """Raise `ValueError` unless the weights fit n states and m controls."""
+    def check(self, problem, m: int):
+        """Raise `ValueError` unless the weights fit the problem's states and m controls, and the
+        method its form."""
+        if self.method == "continuous" and problem.discrete:
+            raise ValueError(
+                "`Regulator(method='continuous')` integrates the differential Riccati equation, which "
+                "a discrete-form problem does not have: pass `Regulator(Q, R)` (the discrete recursion)."
+            )
+        n = problem.n
         if self.Q is not None:
             for name, w, dim in (("Q", self.Q, n), ("R", self.R, m), ("P", self.P, n)):
                 if w is not None:
@@ -81,7 +88,7 @@ class Regulator(eqx.Module):
         dtype = trajectory.xs.dtype  # integer or other-precision weights join the problem's dtype
         Q, R = jnp.asarray(self.Q, dtype), jnp.asarray(self.R, dtype)
         P = jnp.zeros_like(Q) if self.P is None else jnp.asarray(self.P, dtype)
-        dt = jnp.diff(trajectory.ts)[:, None, None]
+        dt = problem.stage_weights[:, None, None]
         return dt * jsl.block_diag(Q, R), P
 
     def gains(self, problem, trajectory, linearization):

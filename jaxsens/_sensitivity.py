@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from ._cost import AbstractCost
+from ._integrate import DiscreteMap, first_argument
 from ._misc import check_positive_semidefinite, check_square, is_concrete, keys_of, warn
 from ._problem import Problem
 from ._scalarize import Scalarized
@@ -133,8 +134,8 @@ def sensitivity_size(params, wrt=None) -> int:
 def _augmented(dynamics) -> "AugmentedDynamics | None":
     """`dynamics` if it is `augment_sensitivity`'s, or what a `scalarize` of it (which computes
     the same values) wraps; None otherwise."""
-    while isinstance(dynamics, Scalarized):
-        dynamics = dynamics.fn
+    while isinstance(dynamics, Scalarized | DiscreteMap):
+        dynamics = dynamics.fn if isinstance(dynamics, Scalarized) else dynamics.step
     return dynamics if isinstance(dynamics, AugmentedDynamics) else None
 
 
@@ -192,7 +193,7 @@ def warn_unused_parameters(problem: Problem, m: int):
 
     n = problem.n // (sensitivity_size(problem.params, augmented.wrt) + 1)
     spec = lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))
-    t, x = spec(problem.ts[0]), spec(problem.x0[:n])
+    t, x = spec(first_argument(problem.dynamics, problem.ts)), spec(problem.x0[:n])
     u = jax.ShapeDtypeStruct((m,), x.dtype)
     used = dict(zip(traced, _depends_on(dynamics, t, x, u, *(spec(leaves[i]) for i in traced))[3:]))
     paths = [jax.tree_util.keystr(path) for path, _ in jax.tree_util.tree_flatten_with_path(problem.params)[0]]
@@ -207,7 +208,7 @@ def warn_unused_parameters(problem: Problem, m: int):
         )
 
 
-def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
+def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics | DiscreteMap":
     """The sensitivity-augmented dynamics fbar(t, xbar, u, params) (see the module docstring).
 
     **Arguments:**
@@ -224,10 +225,15 @@ def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics":
     f_x, so a kink in f (as |v| in a drag v |v|) is a jump in fbar, and PRONTO's steps on it can
     stall; smooth it (v sqrt(v^2 + eps)).
 
+    For a `DiscreteMap` x_{k+1} = F(k, x, u, params) the augmentation is the map's own,
+    S_{k+1} = F_x S_k + F_p (the same form), returned as a `DiscreteMap`.
+
     **Returns:** `fbar(t, xbar, u, params)`, with xbar = concatenate([x, S.reshape(-1)]).
     Each column of f_x S + f_p is one forward-mode product (`jax.jvp`), so f_x is never formed.
     """
     _check_wrt(wrt)
+    if isinstance(dynamics, DiscreteMap):  # S_{k+1} = F_x S_k + F_p: the same form
+        return DiscreteMap(AugmentedDynamics(dynamics.step, wrt))
     return AugmentedDynamics(dynamics, wrt)
 
 

@@ -24,7 +24,7 @@ import jax.scipy.linalg as jsl
 from jaxtyping import Array, Float
 
 from ._cost import QuadraticCost
-from ._integrate import RK4
+from ._integrate import RK4, DiscreteMap
 from ._jit import jit
 from ._linearize import linearize, metric_weights
 from ._misc import NOMINAL_PART, TRAJECTORY_STATES, check_dynamics, check_square
@@ -97,6 +97,11 @@ def tvlqr(
         W, WP = metric_weights(problem, trajectory, "cost")
         K = riccati(lin.A, lin.B, W, WP)
         return -jnp.concatenate([K, K[-1:]])
+    if method == "continuous" and isinstance(dynamics, DiscreteMap):
+        raise ValueError(
+            "`tvlqr(method='continuous')` integrates the differential Riccati equation, which a "
+            "`DiscreteMap` does not have: pass `method='discrete'`."
+        )
     if method == "continuous":
         return _continuous(dynamics, trajectory, cost, params, rtol, atol)
     raise ValueError(f"`method` must be 'discrete' or 'continuous', got {method!r}.")
