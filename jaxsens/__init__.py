@@ -1,5 +1,7 @@
 """jaxsens: sensitivity-aware trajectory optimization (PRONTO) in JAX."""
 
+import importlib.metadata
+
 from ._adjoint import AbstractAdjoint as AbstractAdjoint
 from ._adjoint import ImplicitAdjoint as ImplicitAdjoint
 from ._adjoint import UnrolledAdjoint as UnrolledAdjoint
@@ -39,4 +41,7 @@ from ._sweep import sweep as sweep
 from ._trajectory import Trajectory as Trajectory
 from ._tvlqr import tvlqr as tvlqr
 
-__version__ = "0.1.0"
+try:
+    __version__ = importlib.metadata.version("jaxsens")
+except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+    __version__ = "0.0.0+unknown"
