@@ -1,6 +1,6 @@
 """jaxsens: sensitivity-aware trajectory optimization (PRONTO) in JAX."""
 
-import importlib.metadata
+import importlib.metadata as _metadata
 
 from ._adjoint import AbstractAdjoint as AbstractAdjoint
 from ._adjoint import ImplicitAdjoint as ImplicitAdjoint
@@ -42,6 +42,6 @@ from ._trajectory import Trajectory as Trajectory
 from ._tvlqr import tvlqr as tvlqr
 
 try:
-    __version__ = importlib.metadata.version("jaxsens")
-except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+    __version__ = _metadata.version("jaxsens")
+except _metadata.PackageNotFoundError:  # run from a source tree that is not installed
     __version__ = "0.0.0+unknown"

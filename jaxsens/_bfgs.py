@@ -81,6 +81,7 @@ class BFGS(AbstractDescent):
     `Armijo(max_step=...)`.
 
     **Arguments:**
+
     - `first_order_steps`: take this many first-order steps before the quasi-Newton ones.
     - `metric`: the first blocks and the first-order step (`FirstOrder(metric=...)`).
     """

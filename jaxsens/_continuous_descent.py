@@ -49,6 +49,7 @@ class ContinuousFirstOrder(AbstractDescent):
     solve stops on the discrete decrement, at the discrete problem's optimum.
 
     **Arguments:**
+
     - `metric`: `"cost"` or `"identity"`, as for `FirstOrder`.
     - `rtol`, `atol`: the ODE solves' tolerances.
     """

@@ -98,6 +98,7 @@ class QuadraticCost(AbstractCost):
         m = 1/2 (x - x_ref(T))' P (x - x_ref(T)).
 
     **Arguments:**
+
     - `Q`: (n, n) state weight, positive semidefinite.
     - `R`: (m, m) control weight, positive definite.
     - `P`: (n, n) terminal weight, positive semidefinite (default: zero).

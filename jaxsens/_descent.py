@@ -33,6 +33,7 @@ class Iterate(eqx.Module):
     """What a descent sees at one iteration of `pronto`.
 
     **Fields:**
+
     - `trajectory`: the feasible iterate xi_i.
     - `linearization`: its discrete linearization (A_k, B_k, q_k, r_k, p; `_linearize`).
     - `gains`: the projection regulator K_r along it, shape (N, m, n).
@@ -59,6 +60,7 @@ class Direction(eqx.Module):
     """A descent direction zeta = (z, v) on the grid, as a descent returns it.
 
     **Fields:**
+
     - `z`: (N, n), the states' perturbation, z_0 = 0.
     - `v`: (N - 1, m), the controls' perturbation on each interval.
     - `ok`: whether its Riccati recursion succeeded (where not, the solve ends with
@@ -131,6 +133,7 @@ class FirstOrder(AbstractDescent):
     """The first-order step (the paper's, `pronto(order=1)`): the LQ problem with a fixed metric.
 
     **Arguments:**
+
     - `metric`: `"cost"` (the default: the cost's curvature d^2 l / d(x, u)^2 dt_k and
       d^2 m / dx^2, for `QuadraticCost` its Q dt_k, R dt_k and P; for a cost that is not
       `convex`, shifted to semidefinite where it is not, see `AbstractCost`) or `"identity"`

@@ -31,6 +31,7 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
     """First-order dynamics f(t, x, u, params), x = [q, q'], of a forced Lagrangian system.
 
     **Arguments:**
+
     - `lagrangian`: `L(q, qdot, params) -> scalar`.
     - `force`: `Q(t, q, qdot, u, params) -> (n_q - n_kinematic,)`, the generalized forces on
       the dynamic coordinates.

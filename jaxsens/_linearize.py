@@ -30,6 +30,7 @@ from outside (through the solver's iterations, `UnrolledAdjoint`) are those of t
 
 The quadratic models of PRONTO's descent LQ problem (`docs/method.md`) are weights W_k on
 (z_k, v_k) and W_P on z_{N-1}:
+
 - `"identity"`: W_k = dt_k I, W_P = I;
 - `"cost"`: W_k = dt_k d^2 l / d(x, u)^2 at (t_k, x_k, u_k), W_P = d^2 m / dx^2 (for the
   paper's quadratic cost, (Q dt_k, R dt_k) and P: the model of its equation (3)), each

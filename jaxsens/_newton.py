@@ -98,6 +98,7 @@ class Newton(AbstractDescent):
     the same iterate, and the solve ends with `line_search_failed` only where that one fails too.
 
     **Arguments:**
+
     - `hessian`: `"exact"` (the default: the discrete problem's own Hessian, so exact Newton
       steps and quadratic convergence) or `"sampled"` (continuous PRONTO's Hessian of
       l + lambda' f at the grid points, dt_k d^2/d(x, u)^2 [l + lambda_{k+1}' f]: no second

@@ -38,6 +38,7 @@ class Problem(eqx.Module):
     with the controls held constant over each interval of `ts` (see `Trajectory`).
 
     **Arguments:**
+
     - `dynamics`: `f(t, x, u, params) -> x'`, a plain (jit-traceable) JAX function.
     - `cost`: an `AbstractCost` (e.g. `QuadraticCost`) or any object with `running(t, x, u)` and
       `terminal(x)`.
@@ -253,6 +254,7 @@ def DiscreteProblem(step, cost, x0, n_steps: int, params=None, *, ts=None) -> Pr
     1/2 dx' Q dx + dx' N du + 1/2 du' R du + q' dx + r' du.
 
     **Arguments:**
+
     - `step`: `step(k, x, u, params) -> x_next`, a plain JAX function; k is the step index (an
       integer array).
     - `cost`: as for `Problem` (its `running(t, x, u)` is the stage cost at t = ts[k]).

@@ -1,6 +1,7 @@
 """PRONTO: the projection-operator-based Newton method for trajectory optimization (Hauser).
 
 Each iteration, from the feasible trajectory xi_i:
+
 1. linearize the discretized problem along xi_i (`_linearize`);
 2. the projection regulator K_r(t): time-varying LQR along xi_i (`Regulator`);
 3. the descent direction zeta = (z, v) (`AbstractDescent`: the LQ problem
@@ -325,6 +326,7 @@ def pronto(
     """Solve `problem` with PRONTO from `guess`; every iterate is a feasible trajectory.
 
     **Arguments:**
+
     - `problem`: a `Problem`.
     - `guess`: a `Trajectory` on the problem's grid (any curve: it is projected first; a
       feasible one is its own projection) or a control sequence of shape (N, m), which is the

@@ -29,6 +29,7 @@ class Regulator(eqx.Module):
     By default (`Q = R = None`) the cost's curvature: d^2 l / d(x, u)^2 along the trajectory
     (for the paper's quadratic cost, its Q and R) and d^2 m / dx^2 (its P), shifted to
     semidefinite where a cost that is not `convex` has it indefinite (`AbstractCost`). Or give both:
+
     - `Q`: (n, n), `R`: (m, m), and optionally `P`: (n, n) (default zero).
     - `method`: `"discrete"` (the exact discretization's Riccati recursion) or `"continuous"`
       (the differential Riccati equation integrated by diffrax, `tvlqr(method="continuous")`;

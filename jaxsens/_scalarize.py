@@ -129,6 +129,7 @@ def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
     - The program grows with the arrays: an (n, n) matrix product becomes n^3 multiplications.
 
     **Arguments:**
+
     - `fn`: a JAX-traceable function of pytrees of arrays.
     - `max_size`: the largest array (in elements) that `fn` may create or take; a larger one
       raises, since scalarizing it would make a very large program.

@@ -49,6 +49,7 @@ class SearchResult(eqx.Module):
     """What a line search returns.
 
     **Fields:**
+
     - `trajectory`, `cost`: the last trial's, `trial(step)` (the iterate if `accepted`).
     - `step`: the step gamma of that trial.
     - `backtracks`: how many trials after the first it took (`Stats.backtracks`).
@@ -84,6 +85,7 @@ class Armijo(AbstractSearch):
     """Armijo backtracking (PRONTO's usual alpha = 0.4, beta = 0.7).
 
     **Arguments:**
+
     - `alpha`: the sufficient-decrease fraction, in (0, 1/2).
     - `beta`: the reduction factor of gamma, in (0, 1).
     - `max_backtracks`: how many reductions to try before giving up.

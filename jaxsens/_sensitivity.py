@@ -212,6 +212,7 @@ def augment_sensitivity(dynamics, wrt=None) -> "AugmentedDynamics | DiscreteMap"
     """The sensitivity-augmented dynamics fbar(t, xbar, u, params) (see the module docstring).
 
     **Arguments:**
+
     - `dynamics`: `f(t, x, u, params) -> x'`.
     - `wrt`: which parameters: `None` for all leaves of `params`, or a function selecting part
       of the pytree (e.g. `lambda p: p.mu`, or a tuple or dict of parts): whole leaves, so one
@@ -316,6 +317,7 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
     """The sensitivity-augmented problem (the paper's equation (16)).
 
     **Arguments:**
+
     - `problem`: the nominal `Problem`.
     - `weight`: W_S on vec(S): a scalar (times the identity), a vector of n k (its diagonal:
       entry i k + j weighs dx_i / dp_j) or an (n k, n k) matrix. It may be traced (a value

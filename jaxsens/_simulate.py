@@ -44,6 +44,7 @@ def rollout(
     """Simulate the tracking law U = u* + K (x* - x) about `trajectory`.
 
     **Arguments:**
+
     - `dynamics`: `f(t, x, u, params)`.
     - `trajectory`: the nominal (x*, u*) and its grid.
     - `gains`: K(t_k), shape (N, m, n); `None` is open loop (the feedforward u* alone).
@@ -82,6 +83,7 @@ def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
     """E = sqrt( integral ||x_states(t) - x*_states(t)||^2 dt ), by the trapezoidal rule.
 
     **Arguments:**
+
     - `trajectory`, `reference`: on the same grid (a batch of trajectories may lead with more
       axes).
     - `states`: the index or indices of the states to compare (default all), e.g. `(0, 1)` for

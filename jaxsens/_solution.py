@@ -59,6 +59,7 @@ class Stats(eqx.Module):
     its -Dh.zeta below `tol`, step 0, no trial); the entries after it are padding.
 
     **Fields:**
+
     - `iterations`: the number of accepted descent steps.
     - `cost`: `cost[i]` is h(xi_i), the cost of the i-th feasible iterate (`cost[0]` is the
       projected guess); nan after entry `iterations` (compare with `equal_nan=True`).
@@ -113,6 +114,7 @@ class Solution(eqx.Module):
     """What `jaxsens.pronto` returns.
 
     **Fields:**
+
     - `trajectory`: the final iterate, a feasible `Trajectory` of the problem's dynamics;
       except where the guess's own projection failed (`stats.iterations` 0 and `cost` inf,
       with `regulator_failed` or `nonfinite`): then there is no iterate, and it is the guess as

@@ -26,6 +26,7 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
     """Map `fn` over the leading axis of `batch`, sharded across devices and chunked.
 
     **Arguments:**
+
     - `fn`: `fn(element, *args) -> pytree of arrays`, a JAX-traceable function of one batch
       element (reduce each element to what you need: a rollout's L2 error, not its trajectory,
       keeps the output small).

@@ -54,6 +54,7 @@ class Trajectory(eqx.Module):
     """States and controls on a time grid (controls held constant over each interval).
 
     **Arguments:**
+
     - `ts`: the grid, shape (N,), strictly increasing.
     - `xs`: the states at the grid points, shape (N, n).
     - `us`: the controls, shape (N, m); `us[k]` acts on [t_k, t_{k+1}).

@@ -70,6 +70,7 @@ def tvlqr(
     """Time-varying LQR gains K(t_k) along `trajectory` (see the module docstring).
 
     **Arguments:**
+
     - `dynamics`: `f(t, x, u, params)`.
     - `trajectory`: the `Trajectory` to linearize about.
     - `Q`, `R`, `P`: state, control and terminal weights ((n, n), (m, m), (n, n); P default 0).

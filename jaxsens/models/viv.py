@@ -171,6 +171,7 @@ def problem(
     """The paper's tracking problem on the VIV (its equations (14)-(16)).
 
     **Arguments:**
+
     - `sensitivity`: False for the standard problem; True for the state [X, dX/dmu] with
       Q_bar = blkdiag(Q, W_S I8), P_bar = blkdiag(P, 0). For the sensitivity to another
       parameter, augment the standard problem yourself:

@@ -1,0 +1,22 @@
+"""The documentation site: every public name of jaxsens on its API page (`mkdocs build --strict`,
+which `.ci/run` runs, then renders each one's signature and docstring)."""
+
+import re
+from pathlib import Path
+
+import jaxsens as js
+
+DOCS = Path(__file__).parents[1] / "docs"
+
+
+def test_every_public_name_has_an_entry_on_the_api_page():
+    public = {name for name in dir(js) if not name.startswith("_")}
+    listed = set(re.findall(r"^::: jaxsens\.(\w+)$", (DOCS / "api.md").read_text(), re.M))
+    assert public - listed == set(), "names missing from docs/api.md"
+    assert listed - public <= {"models", "experiments"}, "entries of names jaxsens does not export"
+
+
+def test_the_site_names_every_page_it_has():
+    nav = (DOCS.parent / "mkdocs.yml").read_text()
+    pages = {p.name for p in DOCS.glob("*.md")}
+    assert all(page in nav for page in pages), pages
