@@ -59,8 +59,9 @@ def test_a_discrete_lq_problem_with_cross_and_linear_terms_is_solved_exactly_in_
     assert sol.converged and int(sol.stats.iterations) == 1
     np.testing.assert_allclose(float(sol.cost), cost, rtol=1e-10)
     np.testing.assert_allclose(sol.trajectory.us[:-1], us, rtol=1e-10, atol=1e-10)
-    first = js.pronto(lq_problem(), jnp.zeros((N + 1, m)), tol=1e-16, max_steps=500)  # the first-order step
-    np.testing.assert_allclose(float(first.cost), cost, rtol=1e-10)
+    for descent in (js.FirstOrder(), js.BFGS(), js.Newton(hessian_every=2)):
+        other = js.pronto(lq_problem(), jnp.zeros((N + 1, m)), descent=descent, tol=1e-16, max_steps=500)
+        np.testing.assert_allclose(float(other.cost), cost, rtol=1e-10, err_msg=str(descent))
 
 
 def _pendulum_map(k, x, u, p):
@@ -164,6 +165,19 @@ def test_tvlqr_rollout_and_vmap_take_the_discrete_form():
     for k in range(N):
         x = A @ x + B @ (-np.asarray(gains[k]) @ x) + DRIFT
     np.testing.assert_allclose(closed.xs[-1], x, rtol=1e-10)
+    # a sweep of closed-loop rollouts over the drift, sharded and chunked, as for a continuous problem
+    drifts = jnp.linspace(-1.0, 1.0, 8)[:, None] * jnp.asarray(DRIFT)
+    final = js.sweep(
+        lambda d, tr, K: js.rollout(js.DiscreteMap(linear_map), tr, K, {"drift": d}, x0=x0).xs[-1],
+        drifts,
+        (trajectory, gains),
+        chunk_size=4,
+    )
+    for d, x_final in zip(drifts, final):
+        x = x0
+        for k in range(N):
+            x = A @ x + B @ (-np.asarray(gains[k]) @ x) + np.asarray(d)
+        np.testing.assert_allclose(x_final, x, rtol=1e-10)
     x0s = jnp.asarray(RNG.standard_normal((3, n)))
     batched = jax.vmap(lambda x0: js.pronto(lq_problem(x0), jnp.zeros((N + 1, m)), order=2).cost)(x0s)
     for x0, cost in zip(x0s, batched):
