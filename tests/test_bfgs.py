@@ -21,18 +21,19 @@ def _pendulum_once_differentiable(t, x, u, p):
     return jnp.array([x[1], -p["g"] * once_differentiable_sin(x[0]) - p["c"] * x[1] + u[0]])
 
 
-def test_bfgs_reaches_the_newton_swing_up_without_second_derivatives(problem):
+def test_bfgs_reaches_the_newton_swing_up_without_second_derivatives():
     """`BFGS()`: the exact Newton optimum (to the tolerance's 1e-9) with no second derivative of
     the dynamics taken (its sin, computed by numpy, raises on one), a convex model (tau = 1) at every iteration; its
     first step is order 1's (the blocks start as the first-order metric), its second is not (they
     were updated), also after first-order steps and under vmap; where its blocks overstate the
     curvature, the first-order decrement decides when to stop; `descent_profile` of it is refused."""
-    newton = js.pronto(problem, jnp.zeros((201, 1)), order=2)
-    first = js.pronto(problem, jnp.zeros((201, 1)), order=1)
-    once = eqx.tree_at(lambda p: p.dynamics, problem, jax.tree_util.Partial(_pendulum_once_differentiable))
+    small = pendulum_problem(101)
+    newton = js.pronto(small, jnp.zeros((101, 1)), order=2)
+    first = js.pronto(small, jnp.zeros((101, 1)), order=1)
+    once = eqx.tree_at(lambda p: p.dynamics, small, jax.tree_util.Partial(_pendulum_once_differentiable))
     with pytest.raises(ValueError, match="Pure callbacks do not support JVP"):  # Newton's Hessian
-        js.pronto(once, jnp.zeros((201, 1)), order=2)
-    solve = lambda prob, descent=js.BFGS(), **kwargs: js.pronto(prob, jnp.zeros((201, 1)), descent=descent, **kwargs)
+        js.pronto(once, jnp.zeros((101, 1)), order=2)
+    solve = lambda prob, descent=js.BFGS(), **kwargs: js.pronto(prob, jnp.zeros((101, 1)), descent=descent, **kwargs)
     for kwargs in ({}, {"first_order_steps": 2}, {"metric": "identity"}):
         sol = solve(once, js.BFGS(**kwargs))
         n = int(sol.stats.iterations)
@@ -43,19 +44,19 @@ def test_bfgs_reaches_the_newton_swing_up_without_second_derivatives(problem):
             assert float(sol.stats.cost[2]) != float(first.stats.cost[2])
         assert not np.array_equal(sol.stats.cost, first.stats.cost, equal_nan=True), kwargs
     x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
-    batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, problem, x0), throw=False))(x0s)
+    batched = jax.vmap(lambda x0: solve(eqx.tree_at(lambda p: p.x0, small, x0), throw=False))(x0s)
     for x0, cost in zip(x0s, batched.cost):
-        np.testing.assert_allclose(cost, solve(eqx.tree_at(lambda p: p.x0, problem, x0)).cost, rtol=1e-12)
+        np.testing.assert_allclose(cost, solve(eqx.tree_at(lambda p: p.x0, small, x0)).cost, rtol=1e-12)
     # Blocks that overstate the curvature a millionfold make tiny steps whose decrement is below
     # tol at once: the first-order test must keep the solve going, to the same optimum.
-    stiff = solve(problem, StiffBlocks(js.BFGS()), max_steps=99)
+    stiff = solve(small, StiffBlocks(js.BFGS()), max_steps=99)
     np.testing.assert_allclose(stiff.cost, newton.cost, rtol=1e-9)
     assert np.any(np.asarray(stiff.stats.curvature[1 : int(stiff.stats.iterations)]) == 0.0)
     for bad, match in (({"first_order_steps": -1}, "first_order_steps"), ({"metric": "hessian"}, "metric")):
         with pytest.raises(ValueError, match=match):
             js.BFGS(**bad)
     with pytest.raises(ValueError, match="BFGS"):
-        js.descent_profile(problem, newton.trajectory, jnp.array([0.1]), descent=js.BFGS())
+        js.descent_profile(small, newton.trajectory, jnp.array([0.1]), descent=js.BFGS())
 
 
 def test_lagrangian_gradients_from_the_linearization_equal_autodiff(problem):
