@@ -70,9 +70,14 @@ def _jaxsens_solver(problem, m):
     return compiled, time.perf_counter() - t0
 
 
-def _crocoddyl_solve(problem):
+def _crocoddyl_solver(problem):
+    """FDDP on `problem`, made once (its data allocated); each `solve` starts again from zero controls."""
     fddp = crocoddyl.SolverFDDP(problem)
     fddp.th_stop = TH_STOP
+    return fddp
+
+
+def _crocoddyl_solve(fddp):
     fddp.solve([], [], 200)
     return fddp
 
@@ -85,11 +90,12 @@ def _timed(fn):
 
 def single(name, ours, theirs, m, rounds):
     compiled, compile_s = _jaxsens_solver(ours, m)
+    solver = _crocoddyl_solver(theirs)
     times = {"jaxsens": [], "crocoddyl": []}
     for _ in range(rounds):
         sol, t = _timed(lambda: jax.block_until_ready(compiled(ours)))
         times["jaxsens"].append(t)
-        fddp, t = _timed(lambda: _crocoddyl_solve(theirs))
+        fddp, t = _timed(lambda: _crocoddyl_solve(solver))
         times["crocoddyl"].append(t)
     gap = abs(float(sol.cost) - fddp.cost) / abs(fddp.cost)
     assert sol.status == "successful" and gap < 1e-9, (name, sol.status, float(sol.cost), fddp.cost)
@@ -116,7 +122,7 @@ def batch(n_problems, n_steps, rounds):
     t0 = time.perf_counter()
     compiled = solve.lower(problems).compile()
     compile_s = time.perf_counter() - t0
-    theirs = [crocoddyl_problem(crocoddyl.ActionModelUnicycle(), n_steps, x0) for x0 in x0s]
+    theirs = [_crocoddyl_solver(crocoddyl_problem(crocoddyl.ActionModelUnicycle(), n_steps, x0)) for x0 in x0s]
     times = {"jaxsens": [], "crocoddyl": []}
     for _ in range(rounds):
         sols, t = _timed(lambda: jax.block_until_ready(compiled(problems)))

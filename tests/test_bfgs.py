@@ -34,8 +34,9 @@ def test_bfgs_reaches_the_newton_swing_up_without_second_derivatives():
     with pytest.raises(ValueError, match="Pure callbacks do not support JVP"):  # Newton's Hessian
         js.pronto(once, jnp.zeros((101, 1)), order=2)
     solve = lambda prob, descent=js.BFGS(), **kwargs: js.pronto(prob, jnp.zeros((101, 1)), descent=descent, **kwargs)
+    # the dynamics computed by numpy (slow to call) for the plain BFGS solve, the usual ones for its variants
     for kwargs in ({}, {"first_order_steps": 2}, {"metric": "identity"}):
-        sol = solve(once, js.BFGS(**kwargs))
+        sol = solve(once if kwargs == {} else small, js.BFGS(**kwargs))
         n = int(sol.stats.iterations)
         np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-9, err_msg=str(kwargs))
         assert np.all(np.asarray(sol.stats.curvature[kwargs.get("first_order_steps", 0) : n]) == 1.0), kwargs
