@@ -133,7 +133,7 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
     `m` is the number of controls (for the functions' example arguments).
     """
     visible = {id(leaf) for leaf in jtu.tree_leaves(problem)}
-    t, x, u = first_argument(problem.dynamics, problem.ts), problem.x0, jnp.zeros(m, problem.x0.dtype)
+    t, x, u = first_argument(problem.dynamics, problem.ts[0]), problem.x0, jnp.zeros(m, problem.x0.dtype)
 
     def captures(fn, *args):
         consts = eqx.filter_make_jaxpr(fn)(*args)[0].consts

@@ -102,11 +102,11 @@ class BFGS(AbstractDescent):
         return _Blocks(zeros(N - 1, n + m, n + m), zeros(N - 1, n + m), before)
 
     def step(self, problem, iterate, state):
-        W1 = metric_weights(problem, iterate.trajectory, self.metric)[0]
+        first = metric_weights(problem, iterate.trajectory, self.metric)
+        W1 = first[0]
         W, WP = self._update(problem, iterate, state, W1)
 
         def blocks_step():
-            first = metric_weights(problem, iterate.trajectory, self.metric)
             direction = damped_newton(iterate, first, (W, WP), iterate.fallback)
             # the first step, with the first blocks, is the first-order one
             return eqx.tree_at(lambda d: d.first_order, direction, direction.first_order | (iterate.step == 0))

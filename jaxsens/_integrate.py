@@ -133,9 +133,9 @@ class DiscreteMap(eqx.Module):
         return self.step(k, x, u, params)
 
 
-def first_argument(dynamics, ts):
-    """What `dynamics`' first argument is at the grid's start: t_0, or step 0 of a `DiscreteMap`."""
-    return jnp.zeros((), int) if isinstance(dynamics, DiscreteMap) else ts[0]
+def first_argument(dynamics, t0):
+    """What `dynamics`' first argument is at the grid's start t0: t0, or step 0 of a `DiscreteMap`."""
+    return jnp.zeros((), int) if isinstance(dynamics, DiscreteMap) else t0
 
 
 def interval_flow(dynamics, solver, substeps, k, t0, t1, x, u, params, running=None):

@@ -14,7 +14,7 @@ import jax.tree_util as jtu
 import numpy as np
 from jax.core import Tracer
 
-from ._integrate import DiscreteMap
+from ._integrate import first_argument
 
 
 def as_pytree_callable(fn) -> Any:
@@ -124,7 +124,7 @@ def check_dynamics(dynamics, t, x, u, params, state: str) -> jax.ShapeDtypeStruc
     """The shape and dtype of `dynamics(t, x, u, params)`; `ValueError` unless it is one array of
     x's shape (`state` names where x comes from). A call that fails raises its own error, with
     a note of the shapes jaxsens called it with."""
-    t = jnp.zeros((), int) if isinstance(dynamics, DiscreteMap) else t  # a map's first argument is the step
+    t = first_argument(dynamics, t)  # a map's first argument is the step
     # traced as `pronto`'s filter_jit traces them: the arrays of params, not its numbers
     arrays, numbers = eqx.partition(params, eqx.is_array)
     try:

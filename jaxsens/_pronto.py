@@ -27,6 +27,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._descent import AbstractDescent, FirstOrder, Iterate, dh_zeta, zero_direction
+from ._integrate import first_argument
 from ._jit import jit
 from ._linearize import linearize
 from ._misc import is_concrete, warn
@@ -130,7 +131,12 @@ def _check_first_step(problem, guess):
     if not is_concrete(arrays) or jnp.shape(u0) == ():
         return
     try:
-        x1 = problem.dynamics(jnp.zeros((), int), problem.x0, jnp.asarray(u0, problem.x0.dtype), problem.params)
+        x1 = problem.dynamics(
+            first_argument(problem.dynamics, problem.ts[0]),
+            problem.x0,
+            jnp.asarray(u0, problem.x0.dtype),
+            problem.params,
+        )
     except Exception:  # a call that fails is reported, with its shapes, by the solve's own checks
         return
     if not np.all(np.isfinite(np.asarray(x1))):

@@ -193,7 +193,7 @@ def warn_unused_parameters(problem: Problem, m: int):
 
     n = problem.n // (sensitivity_size(problem.params, augmented.wrt) + 1)
     spec = lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a))
-    t, x = spec(first_argument(problem.dynamics, problem.ts)), spec(problem.x0[:n])
+    t, x = spec(first_argument(problem.dynamics, problem.ts[0])), spec(problem.x0[:n])
     u = jax.ShapeDtypeStruct((m,), x.dtype)
     used = dict(zip(traced, _depends_on(dynamics, t, x, u, *(spec(leaves[i]) for i in traced))[3:]))
     paths = [jax.tree_util.keystr(path) for path, _ in jax.tree_util.tree_flatten_with_path(problem.params)[0]]
