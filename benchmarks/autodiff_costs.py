@@ -1,6 +1,6 @@
 """What the vehicle's automatic derivatives cost (run on its own, not by `run_all.py`).
 
-    python benchmarks/autodiff_costs.py [STEP ...]   # steps 1-7 below, default all
+    python benchmarks/autodiff_costs.py [STEP ...]   # steps 1-8 below, default all
 
 1. One batched evaluation of the vehicle's dynamics, of its Jacobian and of the Hessian of
    lambda' f (1000 random states, controls and frictions): `viv.dynamics` (Euler-Lagrange

@@ -19,7 +19,7 @@ stopped at the loose tolerance -Dh.zeta < `START_TOL` (exact Newton steps). From
 
 Each record has the cost, iterations, `compile_s`, `run_s` (median of `repeats`), `peak_mem_mb`
 and, for the second-order variants, `rel_cost_gap` = |cost / order 1's cost - 1| and
-`iteration_ratio` = order 1's iterations / this one's. `report.targets` checks issue 6's claim
+`iteration_ratio` = order 1's iterations / this one's. `report.targets` checks the orders claim
 for exact Newton: the gap <= 1e-6 and several (>= 3) times fewer iterations.
 
     python benchmarks/orders.py [--quick]    (this benchmark alone; run_all.py runs it too)

@@ -1,14 +1,14 @@
-"""The results as markdown: one table per benchmark, and the issue's targets, met or missed.
+"""The results as markdown: one table per benchmark, and the targets, met or missed.
 
-Targets (from the issue; 1 GB is read as 1024 MiB, the unit of `peak_mem_mb`):
+Targets (1 GB is read as 1024 MiB, the unit of `peak_mem_mb`):
 - the sweep of 1000 rollouts at dt = 0.01 s (RK4, 1 step per interval) in <= 0.2 s, and
   >= 5x faster than numpy batched on the same integrator;
 - the standard solve >= 20x faster than IPOPT, at a cost at most 1% above IPOPT's;
 - the sensitivity solve >= 20x faster than IPOPT, in <= 1 GB peak memory;
 - compilation <= 20 s for any solve, cold, and "much less" with JAX's persistent compilation
   cache (read here as at most a fifth of the cold compile);
-- issue 6: from a common start, exact Newton PRONTO reaches first order's optimum (cost within
-  1e-6 relative) in several (>= 3) times fewer iterations, on both problems.
+- the orders claim: from a common start, exact Newton PRONTO reaches first order's optimum
+  (cost within 1e-6 relative) in several (>= 3) times fewer iterations, on both problems.
 Every jaxsens solver variant (order 2 and order 1) and sweep path is checked on its own.
 """
 
@@ -49,7 +49,7 @@ def _target(name, value, limit, at_most, unit):
 
 
 def targets(records):
-    """The issue's targets, each with its measured value, met or not, and the margin."""
+    """The targets, each with its measured value, met or not, and the margin."""
     npb = _find(records, "sweep", "numpy batched", integrator=SWEEP_TARGET_INTEGRATOR)
     rows = []
     for jx in (

@@ -4,7 +4,7 @@ Runs `solve.py`, `sweep.py`, `scaling.py` and `orders.py` (in that order: the sw
 standard optimum that the solve benchmark computes), writes the records to `benchmarks/results.json`,
 prints the tables of `report.py` and writes them into `benchmarks/README.md` between the
 results markers. `--quick` (a 141-point grid, fewer sizes and repeats: a smoke test, not timed;
-the full run took 16 minutes on the 2-core Intel machine, 24-38 on the AMD ones) writes
+the full run takes 25-40 minutes on the 2-core AMD EPYC machine) writes
 `benchmarks/results_quick.json` and leaves the README alone, so that it never overwrites the
 full results.
 """

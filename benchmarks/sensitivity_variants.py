@@ -7,8 +7,9 @@ with the sensitivity problem's four warm starts solved three ways: BFGS blocks w
 extrapolating line search (the reproduction's choice, `paper.SENSITIVITY_DESCENT` and
 `paper.SENSITIVITY_SEARCH`), BFGS blocks with backtracking only, and exact Newton steps with
 backtracking only. It prints each way's four minima and the claims that sit near a stability
-boundary (the high-gain sweeps), so that the README's statements about the neighbouring minima
-can be rerun. Run on its own, not by `run_all.py`: it measures the problem, not the speed.
+boundary (the high-gain sweeps), so that the statements of `docs/vehicle.md` about the
+neighbouring minima can be rerun. Run on its own, not by `run_all.py`: it measures the
+problem, not the speed.
 """
 
 import argparse

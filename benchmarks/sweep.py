@@ -1,7 +1,7 @@
 """Benchmark 1, the friction sweep: 1000 closed-loop rollouts of the vehicle, mu = r mu0.
 
 The nominal is the standard problem's optimum (10 s on a 1001-point grid, so that one RK4 step
-per interval is the issue's dt = 0.01 s; Newton PRONTO from zero controls) and the feedback the
+per interval is the targets' dt = 0.01 s; Newton PRONTO from zero controls) and the feedback the
 medium-gain time-varying LQR around it (`jaxsens.tvlqr` with Q, 50 R, P). Every implementation
 simulates the same sample-and-hold law U = u*_k + K_k (x*_k - x_k) for r in
 linspace(0.55, 1.75, 1000) and returns all the states (1000, 1001, 8):
@@ -16,12 +16,12 @@ linspace(0.55, 1.75, 1000) and returns all the states (1000, 1001, 8):
   element;
 - `jaxsens.sweep, 2 devices`: the same rollouts through `jaxsens.sweep`, sharded over two host
   devices (`--xla_force_host_platform_device_count=2`: one per core of this machine; a single
-  vmapped call gains little from the second core, `benchmarks/README.md` section 7;
+  vmapped call gains little from the second core, `benchmarks/README.md`, 'Friction sweep';
   `compile_s` is its first call's time less `run_s`);
 - `numpy batched`, `numpy loop`, `scipy solve_ivp`: see `numpy_viv.py` (the per-rollout ones
   time the 5 reference rollouts and extrapolate to 1000: `extrapolated_from`).
 
-The RK4 implementations run twice: one step per interval (dt = 0.01 s, the issue's "RK4 with
+The RK4 implementations run twice: one step per interval (dt = 0.01 s, the targets' "RK4 with
 dt = 0.01 or better", and the library's default of one step per interval) and `substeps=2`
 (dt = 0.005 s).
 Accuracy (`max_state_error`): the largest absolute state error, over every grid point and state

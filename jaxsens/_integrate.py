@@ -38,12 +38,12 @@ class RK4(diffrax.AbstractSolver):
     c = (0, 1/2, 1/2, 1), a_21 = a_32 = 1/2, a_43 = 1, b = (1, 2, 2, 1) / 6. By default its four
     stages run in one `jax.lax.scan` over the stage index, which JAX differentiates in both
     modes: on the vehicle's sensitivity problem the exact Newton Hessian traces in under half
-    the time it took through diffrax's `AbstractERK` stage loop (a bounded `while_loop`), to a
+    the time it takes through diffrax's `AbstractERK` stage loop (a bounded `while_loop`), to a
     program of about the same size and the same values. With `unroll=True` the stages are
     written out one after the other (the dynamics traced four times, no loop): the faster
-    choice for simulation (`rollout`'s default; 1000 rollouts of the scalarized vehicle took
-    0.65 instead of 0.95 s, `benchmarks/README.md` section 5), where the program stays small;
-    in PRONTO's derivatives it tripled the compile of the sensitivity Hessian. Other diffrax
+    choice for simulation (`rollout`'s default; 1000 rollouts of the scalarized vehicle take
+    0.65 instead of 0.95 s), where the program stays small; in PRONTO's derivatives it triples
+    the compile of the sensitivity Hessian. Other diffrax
     Runge-Kutta solvers work with jaxsens too when built with `scan_kind="bounded"` (forward-
     and reverse-mode autodiff). Dense output is linear between the step's ends.
     """
@@ -73,8 +73,8 @@ class RK4(diffrax.AbstractSolver):
         )
         # Classical RK4's a is zero but for a_{i,i-1} = c_i, so each stage needs only the one
         # before it, y_i = y0 + c_i k_{i-1}: the stages carry k_{i-1} and the running sum of
-        # b_j k_j, not a buffer of all the k_j (which made the vehicle's exact Hessians about
-        # 1.3x slower to run, `benchmarks/README.md`, section 5).
+        # b_j k_j, not a buffer of all the k_j (with which the vehicle's exact Hessians run
+        # about 1.3x slower).
         assert np.array_equal(self.a, np.diag(self.c[1:], -1)), "a_{i,i-1} = c_i must be a's only entries"
         scale = lambda w, i, x: jnp.asarray(w, x.dtype)[i] * x
 

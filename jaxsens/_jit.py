@@ -5,10 +5,11 @@ XLA's CPU backend emits its elementwise fusions through MLIR fusion emitters by 
 they spend most of the compile on the large fusions of the vehicle's third derivatives (the
 exact Hessian of the sensitivity problem). Its older emitters compile the same program to the
 same values (to rounding) in a fraction of the time. Measured (`python
-benchmarks/autodiff_costs.py 3`, the reproduction's Newton solves on 351 points; numbers in
-`benchmarks/README.md`, section 5): the sensitivity solve's XLA compile 108 -> 34 s and the
-memory it adds 1.28 -> 0.46 GB, to the same optimum, at about 5% more run time (9.5-10.0
-against 8.9-9.8 s); the standard one's 14 -> 9 s at the same run time.
+benchmarks/autodiff_costs.py 3`, the reproduction's Newton solves on 351 points;
+`benchmarks/README.md`, 'What the automatic differentiation costs'): XLA compiles the
+sensitivity solve in 34 instead of 108 s, adding 0.46 instead of 1.28 GB, to the same
+optimum, at about 5% more run time (9.5-10.0 against 8.9-9.8 s), and the standard one in 9
+instead of 14 s at the same run time.
 The option is an XLA debug option, which XLA may drop in a later version; `compiler_options`
 only returns it where the running XLA accepts it.
 

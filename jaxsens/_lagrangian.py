@@ -44,8 +44,10 @@ def lagrangian_dynamics(lagrangian, force, *, n_kinematic: int = 0, scalar_coord
       does not appear in. The values still come from the array form (a `jax.custom_jvp`
       whose rule is the scalar form's derivative, at every order), which evaluates faster on
       its own. On the vehicle this makes the dynamics' Jacobian and Hessian, and with them
-      PRONTO's iterations, faster (`benchmarks/autodiff_costs.py 1` times the forms), but
-      the lowered programs larger (`benchmarks/README.md`, section 5).
+      PRONTO's iterations, faster (8449 instead of 14,297 floating-point operations per state
+      for the Jacobian, 33,281 instead of 52,686 for the Hessian of lambda' f; measured by
+      `benchmarks/autodiff_costs.py 1`, `benchmarks/README.md`, 'What the automatic
+      differentiation costs'), but the lowered programs larger.
 
     **Returns:** `f(t, x, u, params) -> x' = [q', q_d'', a_k]`.
 

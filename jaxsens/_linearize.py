@@ -23,8 +23,8 @@ d s_{k+1}/d x_k as in general. The s-part of q_k is dc_k/ds_k = sum_i w_i (X_i (
 quadrature's stage weights (the step included): the x-derivative of the quadrature of
 stop_gradient(L_S)' x, which the same Jacobian carries as k more outputs. So `jax.jacfwd`
 runs along the n + m directions of (x_k, u_k) instead of n (k + 1) + m: on the vehicle's
-sensitivity problem 11 instead of 19, and a linearization took 19.1 instead of 23.7 ms, to
-the same values up to rounding (`benchmarks/README.md`, section 5). Derivatives of it taken
+sensitivity problem 11 instead of 19, and a linearization takes 19.1 instead of 23.7 ms, to
+the same values up to rounding. Derivatives of it taken
 from outside (through the solver's iterations, `UnrolledAdjoint`) are those of the full
 `jax.jacfwd`, by a custom JVP rule: the quadrature's stop_gradient would stop them too.
 

@@ -24,8 +24,8 @@ from ._misc import check_count, python_int
 
 # The curvature fractions tau tried, largest first. A blended step converges only linearly,
 # at a rate that grows with 1 - tau: on the vehicle's sensitivity problem (701 points, from the
-# standard optimum's rollout) Newton's model stayed indefinite for over 100 iterations, which
-# took 164 iterations with 0.9 as the largest tau below 1, and 39 with 0.99 and 0.97 added.
+# standard optimum's rollout), with 0.9 as the largest tau below 1, Newton's model stays
+# indefinite for over 100 iterations and the solve takes 164; with 0.99 and 0.97 it takes 39.
 NEWTON_DAMPING = (1.0, 0.99, 0.97, 0.9, 0.75, 0.5, 0.25, 0.1, 0.03, 0.0)
 
 

@@ -203,8 +203,8 @@ class Problem(eqx.Module):
         done once, while tracing or by XLA's constant folding (`scalarize` traces its
         arguments, numbers too, so it does not fold them itself), instead of at every
         evaluation of the dynamics. On the vehicle's sensitivity problem (701
-        points) a linearization took 36 instead of 45 ms and the BFGS solve 1.2x less time,
-        to the same iterates (`benchmarks/README.md`, section 5). The price: a solve compiles
+        points) a linearization takes 36 instead of 45 ms and the BFGS solve 1.2x less time,
+        to the same iterates. The price: a solve compiles
         again for other parameter values (they are part of the program, as under
         `filter_jit` any Python number is), and there are no derivatives with respect to
         them (differentiate the problem as it was). Leaves of other shapes stay arrays, and

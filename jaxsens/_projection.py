@@ -22,11 +22,10 @@ def closed_loop(dynamics, solver, substeps, ts, x0, alpha, mu, gains, params, ru
 
     `state_as_tuple`: carry the state through the loop as a tuple of its n components instead
     of one array. Under `jax.vmap` (a sweep of rollouts, `rollout`) each component is then a
-    contiguous batch, where an (B, n) array made every evaluation of the dynamics read and
-    write strided columns: 1000 rollouts of the vehicle ran 1.2-1.4x faster. Unbatched (PRONTO's
-    projections) the array is faster: the vehicle's 16-state projection took 4.8 against 9.6
-    ms alone, and the BFGS sensitivity solve 1.03-1.06x less time (`benchmarks/README.md`,
-    section 5).
+    contiguous batch, where a (B, n) array makes every evaluation of the dynamics read and
+    write strided columns: 1000 rollouts of the vehicle run 1.2-1.4x faster. Unbatched (PRONTO's
+    projections) the array is faster: the vehicle's 16-state projection takes 4.8 against 9.6
+    ms alone, and the BFGS sensitivity solve 1.03-1.06x less time.
 
     **Returns:** `(trajectory, c)`: the feasible `Trajectory` and the running cost of each
     interval (zeros if `running` is None).

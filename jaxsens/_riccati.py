@@ -24,8 +24,8 @@ alone for gains). The affine recursion's operations are linear in the data and u
 recursion's values, so JAX's partial evaluation separates the two and transposes the affine part
 for reverse-mode implicit differentiation, as long as the gain and the feedforward are solved
 apart (one solve of the joint [H_ux, h_u] defeats that separation). One pass instead of two
-(the second reusing the first's K and H_uu) made the vehicle's 16-state LQ solve 8.7-8.9 ->
-7.2 ms (`benchmarks/README.md`, section 5).
+(the second reusing the first's K and H_uu) takes the vehicle's 16-state LQ solve 7.2 instead
+of 8.7-8.9 ms.
 H_uu is factored by Cholesky (positive definite exactly when the LQ problem is convex in v along
 the recursion; a failed factor is reported, not hidden). With q = r = p = 0 and
 W = blkdiag(Q dt, R dt), W_P = P this is the time-varying LQR of `tvlqr`.

@@ -136,9 +136,10 @@ def scalarize(fn, *, max_size: int = 1024, trig: str = "jax") -> "Scalarized":
     - `trig`: how float64 sin and cos are computed: `"jax"` (JAX's own) or `"polynomial"`
       (one argument reduction and fdlibm's polynomials, arithmetic that XLA vectorizes under
       `jax.vmap`, where its own are a scalar call per element: the vehicle's friction sweep runs
-      1.3-1.5x faster, while the vehicle's Newton solves ran slower, the standard one about
-      1.4x, so `viv.problem` keeps JAX's; within 2 ulp of numpy's away from their zeros, nan
-      beyond |x| = 2^19 pi/2, see `_trig`; JAX's `accuracy` parameter is not honoured). Other
+      2.3x faster (`benchmarks/README.md`, 'Friction sweep'), while the vehicle's Newton solves
+      run slower, the standard one about 1.4x, so `viv.problem` keeps JAX's; within 2 ulp of
+      numpy's away from their zeros, nan beyond |x| = 2^19 pi/2, see `_trig`; JAX's `accuracy`
+      parameter is not honoured). Other
       dtypes keep JAX's, and so do the sin and cos inside the operations that run whole
       (loops, conditionals, `custom_vjp` calls).
 
@@ -194,9 +195,8 @@ def _program(fn, max_size, trig, treedef, avals, mesh):
     is, since compiling a large scalarized program can take far longer than running it once)
     so that JAX transforms the scalarized jaxpr as one call, once for each transformation,
     instead of binding its operations again at every trace: the
-    vehicle's solves (701 points) traced and lowered in 5.7 instead of 7.0 s (sensitivity) and
-    2.5 instead of 3.0 s (standard), to the same program and run time (`benchmarks/README.md`,
-    section 5)."""
+    vehicle's solves (701 points) trace and lower in 5.7 instead of 7.0 s (sensitivity) and
+    2.5 instead of 3.0 s (standard), to the same program and run time."""
     key = (_callable_key(fn), max_size, trig, treedef, avals, mesh)
     try:
         with _LOCK:

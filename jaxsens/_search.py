@@ -8,9 +8,9 @@ cost h a step gamma along the descent direction, and returns the step it accepts
 
 trying gamma = 1, beta, beta^2, ... at most `max_backtracks` times. A trial whose cost is not
 finite (the closed loop blew up) is rejected like any other. The decrease is taken first: as
-h(xi) + alpha gamma Dh.zeta, a predicted decrease below the cost's rounding added nothing, so
-a trial that did not lower the cost passed (a float32 solve then took the same step, of no
-decrease, until `max_steps`).
+h(xi) + alpha gamma Dh.zeta, a predicted decrease below the cost's rounding would add nothing,
+so a trial that does not lower the cost would pass (a float32 solve would then take the same
+step, of no decrease, until `max_steps`).
 
 With `max_step` > 1, where gamma = 1 is accepted at once, one more trial extrapolates: the
 minimizer of the quadratic through h(0), its slope Dh(xi).zeta and h(1),
@@ -20,8 +20,8 @@ minimizer of the quadratic through h(0), its slope Dh(xi).zeta and h(1),
 clipped to `max_step`, is tried where it exceeds 1 by more than `EXTRAPOLATE_ABOVE`, and taken
 if its cost is lower. It is for steps whose model overstates the curvature along them, such as
 the quasi-Newton blocks of `BFGS` on the vehicle's sensitivity problem: there
-full steps decreased the cost 1.3-1.5 times as much as the model predicted (quartiles), and
-with `max_step=4` its solve took fewer iterations. A trial whose cost is lower is taken
+full steps decrease the cost 1.3-1.5 times as much as the model predicts (quartiles), and
+with `max_step=4` its solve takes fewer iterations. A trial whose cost is lower is taken
 without Armijo's test at its step: the accepted gamma = 1 already gave a sufficient decrease.
 """
 

@@ -51,8 +51,7 @@ def sweep(fn, batch, args=(), *, chunk_size: int = 1024, mesh: Mesh | None = Non
 
     With `jaxsens.scalarize(viv.dynamics, trig="polynomial")` in place of `viv.dynamics`,
     rollouts run about 5x faster (1000 of 10 s at dt = 0.01 s, closed loop, one vmapped call:
-    0.28 against 1.44 s, `jaxsens.scalarize(viv.dynamics)` 0.55 s, in one process;
-    `benchmarks/README.md`, sections 1 and 5).
+    0.28 against 1.44 s, `jaxsens.scalarize(viv.dynamics)` 0.55 s, in one process).
     """
     leaves = jax.tree.leaves(batch)
     if not leaves or any(jnp.ndim(x) == 0 for x in leaves):

@@ -2,9 +2,9 @@
 
 XLA's CPU backend computes a float64 sin or cos by calling a scalar routine once per element,
 so in a vmapped sweep, whose every other operation runs on vectors over the batch, they are a
-large part of its time (the vehicle's friction sweep runs about 1.3-1.5x faster without them:
-`benchmarks/README.md`, section 1). Here both come from one argument reduction and two
-polynomials, all elementwise arithmetic (fdlibm's method and coefficients):
+large part of its time (the vehicle's friction sweep runs 2.3x faster with these: 0.24 against
+0.56 s, `benchmarks/README.md`, 'Friction sweep'). Here both come from one argument reduction
+and two polynomials, all elementwise arithmetic (fdlibm's method and coefficients):
 
     k = round(x 2/pi),   r = ((x - k c_1) - k c_2) - k c_3   (|r| <= pi/4),
 

@@ -77,12 +77,12 @@ VEHICLE = scalarize(viv.dynamics)
 
 
 # The sensitivity solves' second-order model: damped BFGS blocks instead of Newton's exact
-# Hessian, which needs third derivatives of the vehicle and was most of each iteration. The
+# Hessian, which needs third derivatives of the vehicle and is most of each iteration. The
 # four warm starts end in neighbouring minima of the same manoeuvres as exact Newton's
 # (`benchmarks/sensitivity_variants.py` compares them).
 SENSITIVITY_DESCENT = BFGS()
 # Their line search extrapolates after a full step (`Armijo(max_step=...)`): along BFGS's steps
-# the cost fell 1.3-1.5 times as much as the blocks predicted.
+# the cost falls 1.3-1.5 times as much as the blocks predict.
 SENSITIVITY_SEARCH = Armijo(max_step=4.0)
 
 
@@ -109,7 +109,7 @@ def _converged_costs(solutions) -> list[float]:
 
 def _problem(cfg, **kwargs):
     """`viv.problem` on the run's grid, its parameters compiled into the solves as constants
-    (`Problem.with_constant_params`: the BFGS sensitivity solve took 1.2x less time)."""
+    (`Problem.with_constant_params`: the BFGS sensitivity solve takes 1.2x less time)."""
     return viv.problem(n_intervals=cfg["n_intervals"], **kwargs).with_constant_params()
 
 
