@@ -15,6 +15,7 @@ from ._descent import FirstOrder as FirstOrder
 from ._descent import Iterate as Iterate
 from ._diagnostics import DescentProfile as DescentProfile
 from ._diagnostics import descent_profile as descent_profile
+from ._ensemble import ensemble as ensemble
 from ._integrate import RK4 as RK4
 from ._integrate import DiscreteMap as DiscreteMap
 from ._jit import compiler_options as compiler_options

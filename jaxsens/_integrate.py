@@ -19,6 +19,7 @@ integrated by fresh steps, so a multistep or otherwise stateful method would sil
 its starting step.
 """
 
+import abc
 import operator
 from collections.abc import Callable
 from typing import ClassVar
@@ -133,6 +134,21 @@ class DiscreteMap(eqx.Module):
         return self.step(k, x, u, params)
 
 
+class SampledData(eqx.Module):
+    """Continuous dynamics whose input over each grid interval is computed once, at the
+    interval's start, from the state and the control there, as a sampled-data law computes
+    it: over interval k `interval_flow` integrates `self(t, x, self.hold(k, x_k, u_k), params)`.
+    Called with a plain control u, `self(t, x, u, params)` is the law sampled continuously."""
+
+    @abc.abstractmethod
+    def hold(self, k, x, u):
+        """The input held over interval k, from the state x_k and the control u_k at its start."""
+
+    @abc.abstractmethod
+    def __call__(self, t, x, u, params):
+        """x' at (t, x), with u held (`hold`'s) or a plain control."""
+
+
 def first_argument(dynamics, t0):
     """What `dynamics`' first argument is at the grid's start t0: t0, or step 0 of a `DiscreteMap`."""
     return jnp.zeros((), int) if isinstance(dynamics, DiscreteMap) else t0
@@ -140,7 +156,8 @@ def first_argument(dynamics, t0):
 
 def interval_flow(dynamics, solver, substeps, k, t0, t1, x, u, params, running=None):
     """Integrate x' = f(t, x, u, params) (and c' = running(t, x, u)) from t0 to t1, u held, over
-    interval k; for a `DiscreteMap`, take its step k (and the stage cost at t0).
+    interval k; for a `DiscreteMap`, take its step k (and the stage cost at t0). `SampledData`
+    dynamics take what their `hold(k, x, u)` computes at t0 in u's place (the cost still u).
 
     **Returns:** `(x1, c)`: the state at t1 and the integral of `running` (0 if it is None),
     which may return a scalar or an array (integrated element by element).
@@ -153,12 +170,13 @@ def interval_flow(dynamics, solver, substeps, k, t0, t1, x, u, params, running=N
     # dependence that jumps at t1 takes its value on [t0, t1), the interval's own.
     s0, s1 = jax.lax.stop_gradient((t0, t1))  # nextafter has no derivative rule
     t_end = t1 + (jnp.nextafter(s1, s0) - s1)
+    held = dynamics.hold(k, x, u) if isinstance(dynamics, SampledData) else u
 
     def rhs(t, y, args):
         t = jnp.minimum(t, t_end)
         x, c = y
         dc = jnp.zeros_like(c) if running is None else running(t, x, u)
-        return dynamics(t, x, u, params), dc
+        return dynamics(t, x, held, params), dc
 
     term = diffrax.ODETerm(rhs)
     h = (t1 - t0) / substeps

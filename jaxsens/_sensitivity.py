@@ -11,6 +11,12 @@ blocks, `_linearize`), so PRONTO runs unchanged on the augmented problem with th
 Qbar = blkdiag(Q, W_S), Pbar = blkdiag(P, W_S,T): it trades tracking for a trajectory whose
 sensitivity to p is small.
 
+Under a tracking law u = u* + K_k (x*_k - x_k), held over each interval of the grid, the
+trajectory's response to p is the closed loop's (`with_sensitivity(..., feedback=K)`): the law
+moves the input by V_k = dU/dp = -K_k S(t_k) over interval k, and
+
+    S' = f_x S + f_u V_k + f_p   (a map: S_{k+1} = (F_x - F_u K_k) S_k + F_p).
+
 S has shape (n, k), S[i, j] = dx_i / dp_j, with p the chosen part of the parameter pytree
 flattened in `jax.flatten_util.ravel_pytree` order, and vec(S) = S.reshape(-1) (row-major).
 """
@@ -22,10 +28,11 @@ import equinox as eqx
 import jax
 import jax.extend as jex
 import jax.numpy as jnp
+import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ._cost import AbstractCost
-from ._integrate import DiscreteMap, first_argument
+from ._cost import AbstractCost, QuadraticCost
+from ._integrate import DiscreteMap, SampledData, first_argument
 from ._misc import check_positive_semidefinite, check_square, is_concrete, keys_of, warn
 from ._problem import Problem
 from ._scalarize import Scalarized
@@ -131,19 +138,20 @@ def sensitivity_size(params, wrt=None) -> int:
     return _parameter_split(params, wrt)[0].shape[0]
 
 
-def _augmented(dynamics) -> "AugmentedDynamics | None":
-    """`dynamics` if it is `augment_sensitivity`'s, or what a `scalarize` of it (which computes
-    the same values) wraps; None otherwise."""
+def _augmented(dynamics) -> "AugmentedDynamics | ClosedLoopSensitivity | None":
+    """`dynamics` if it is a sensitivity augmentation (`augment_sensitivity`'s or the closed
+    loop's), or what a `scalarize` of it (which computes the same values) wraps; None otherwise."""
     while isinstance(dynamics, Scalarized | DiscreteMap):
         dynamics = dynamics.fn if isinstance(dynamics, Scalarized) else dynamics.step
-    return dynamics if isinstance(dynamics, AugmentedDynamics) else None
+    return dynamics if isinstance(dynamics, AugmentedDynamics | ClosedLoopSensitivity) else None
 
 
 def augmented_parameter_count(dynamics, params) -> int | None:
     """k, if `dynamics` is `augment_sensitivity`'s (`_augmented`): the linearization then knows
-    its blocks (`_linearize`). None otherwise."""
+    its blocks (`_linearize`). None otherwise, the closed loop's included (its S-columns hold
+    the gains)."""
     augmented = _augmented(dynamics)
-    return None if augmented is None else sensitivity_size(params, augmented.wrt)
+    return sensitivity_size(params, augmented.wrt) if isinstance(augmented, AugmentedDynamics) else None
 
 
 def _depends_on(fn, *args) -> list[bool]:
@@ -248,36 +256,104 @@ class AugmentedDynamics(eqx.Module):
     wrt: Callable | None
 
     def __call__(self, t, xbar, u, params):
-        p, full = _parameter_split(params, self.wrt)
-        k = p.shape[0]
-        n = xbar.shape[0] // (k + 1)
-        x, S = xbar[:n], xbar[n:].reshape(n, k)
+        return _sensitivity_rhs(self.dynamics, self.wrt, t, xbar, u, None, params)
 
-        def f(x, p):
-            try:
-                return self.dynamics(t, x, u, full(p))
-            except Exception as e:
-                e.add_note(
-                    f"(inside `augment_sensitivity`, which called `dynamics` with the nominal state, x "
-                    f"of shape {x.shape}, of the augmented state [x, vec(S)] of shape {xbar.shape}.)"
-                )
-                raise
 
-        tangent = lambda s, e: jax.jvp(f, (x, p), (s, e))
-        dx, dS = jax.vmap(tangent, in_axes=(1, 0), out_axes=(None, 1))(S, jnp.eye(k, dtype=p.dtype))
-        return jnp.concatenate([dx, dS.reshape(-1)])
+def _split(xbar, k):
+    """x and S (n, k) from the augmented state [x, vec(S)]."""
+    n = xbar.shape[0] // (k + 1)
+    return xbar[:n], xbar[n:].reshape(n, k)
+
+
+def _sensitivity_rhs(dynamics, wrt, t, xbar, u, V, params):
+    """[f; f_x S + f_u V + f_p] at xbar = [x, vec(S)] (V, dU/dp of shape (m, k), None for the
+    open loop's zero): each column one forward-mode product (`jax.jvp`), f_x never formed."""
+    p, full = _parameter_split(params, wrt)
+    k = p.shape[0]
+    x, S = _split(xbar, k)
+
+    def f(x, u, p):
+        try:
+            return dynamics(t, x, u, full(p))
+        except Exception as e:
+            e.add_note(
+                f"(inside `augment_sensitivity`, which called `dynamics` with the nominal state, x "
+                f"of shape {x.shape}, of the augmented state [x, vec(S)] of shape {xbar.shape}.)"
+            )
+            raise
+
+    E = jnp.eye(k, dtype=p.dtype)
+    if V is None:
+        tangent = lambda s, e: jax.jvp(lambda x, p: f(x, u, p), (x, p), (s, e))
+        dx, dS = jax.vmap(tangent, in_axes=(1, 0), out_axes=(None, 1))(S, E)
+    else:
+        tangent = lambda s, v, e: jax.jvp(f, (x, u, p), (s, v, e))
+        dx, dS = jax.vmap(tangent, in_axes=(1, 1, 0), out_axes=(None, 1))(S, V, E)
+    return jnp.concatenate([dx, dS.reshape(-1)])
+
+
+def interval_index(ts, t):
+    """The grid interval [ts[i], ts[i+1]) that holds t (the first or last one beyond the grid)."""
+    return jnp.clip(jnp.searchsorted(ts, t, side="right") - 1, 0, ts.shape[0] - 2)
+
+
+class TrackingGains(eqx.Module):
+    """The gains K_k, shape (N, m, n), of a tracking law u = u* + K_k (x*_k - x_k) on the grid ts."""
+
+    gains: jax.Array
+    ts: jax.Array
+
+    def input_sensitivity(self, i, xbar):
+        """V = dU/dp = -K_i S, shape (m, k), at the augmented state xbar = [x, vec(S)]."""
+        n = self.gains.shape[2]
+        return -self.gains[i] @ _split(xbar, xbar.shape[0] // n - 1)[1]
+
+
+class ClosedLoopSensitivity(SampledData):
+    """fbar under the tracking law u = u* + K_k (x*_k - x_k) held over each interval (see the
+    module docstring): over interval k the law moves the input by V_k = -K_k S(t_k), so
+
+        S' = f_x S + f_u V_k + f_p;  for a map (`discrete`), S_{k+1} = (F_x - F_u K_k) S_k + F_p.
+
+    `interval_flow` holds V_k at the interval's start (`hold`); a direct call with a control u
+    takes V = -K_i S(t), i the interval of t: the law sampled continuously (what
+    `Newton(hessian="sampled")` and `ContinuousFirstOrder` see of it, to O(dt))."""
+
+    dynamics: Callable
+    wrt: Callable | None
+    feedback: TrackingGains
+    discrete: bool = eqx.field(static=True)
+
+    def hold(self, k, x, u):
+        return u, k, x  # the control, and the interval and state whose S the law holds
+
+    def __call__(self, t, xbar, u, params):
+        if isinstance(u, tuple):  # held by `interval_flow`: V_k from S(t_k)
+            u, i, xbar_i = u
+        else:
+            i, xbar_i = (t if self.discrete else interval_index(self.feedback.ts, t)), xbar
+        V = self.feedback.input_sensitivity(i, xbar_i)
+        return _sensitivity_rhs(self.dynamics, self.wrt, t, xbar, u, V, params)
 
 
 class SensitivityCost(AbstractCost):
-    """A cost on the augmented state: the base cost on x plus 1/2 s' W_S s (s = vec(S)).
+    """A cost on the augmented state: the base cost on x plus 1/2 s' W_S s (s = vec(S)), and
+    under a tracking law (`feedback`, its `TrackingGains`) 1/2 v' W_U v on the input
+    sensitivity v = vec(V), V = dU/dp = -K_i S:
 
-    lbar(t, xbar, u) = l(t, x, u) + 1/2 s' W_S s,   mbar(xbar) = m(x) + 1/2 s' W_S,T s.
+        lbar(t, xbar, u) = l(t, x, u) + 1/2 s' W_S s + 1/2 v' W_U v,   mbar(xbar) = m(x) + 1/2 s' W_S,T s.
+
+    V is taken at the state where the running cost is evaluated, with the gain K_i of its
+    interval: in a discrete problem at x_k, exactly the input the law applies; in a continuous
+    one along the interval, where the held law applies -K_i S(t_i) (the two differ by O(dt)).
     """
 
     base: AbstractCost
     weight: jax.Array
     terminal_weight: jax.Array
     n: int = eqx.field(static=True)
+    feedback: TrackingGains | None = None
+    input_weight: jax.Array | None = None
 
     @property
     def convex(self):
@@ -289,7 +365,11 @@ class SensitivityCost(AbstractCost):
 
     def running(self, t, xbar, u):
         s = self.sensitivity(xbar)
-        return self.base.running(t, xbar[: self.n], u) + 0.5 * s @ self.weight @ s
+        cost = self.base.running(t, xbar[: self.n], u) + 0.5 * s @ self.weight @ s
+        if self.input_weight is None or self.feedback is None:
+            return cost
+        v = self.feedback.input_sensitivity(interval_index(self.feedback.ts, t), xbar).reshape(-1)
+        return cost + 0.5 * v @ self.input_weight @ v
 
     def terminal(self, xbar):
         s = self.sensitivity(xbar)
@@ -313,12 +393,41 @@ def _weight(name, w, size, dtype):
     return w
 
 
-def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -> Problem:
-    """The sensitivity-augmented problem (the paper's equation (16)).
+def _tracking_gains(problem: Problem, feedback) -> TrackingGains:
+    """`feedback` (gains, or an object with `.gains`) as the `TrackingGains` on `problem`'s grid."""
+    try:
+        gains = jnp.asarray(getattr(feedback, "gains", feedback))
+    except TypeError as e:
+        raise TypeError(
+            f"`feedback` must be the gains K of shape (N, m, n) that the tracking law will use, "
+            f"fixed during the optimization (for example `tvlqr(problem.dynamics, trajectory, Q, R, "
+            f"problem.params)` along a nominal trajectory), got {type(feedback).__name__}."
+        ) from e
+    N, n = problem.ts.shape[0], problem.n
+    if gains.ndim != 3 or gains.shape[0] != N or gains.shape[2] != n:
+        raise ValueError(
+            f"`feedback` must be the tracking law's gains, shape (N, m, n) = ({N}, m, {n}) on the "
+            f"problem's grid and nominal state, got shape {gains.shape}."
+        )
+    if isinstance(problem.cost, QuadraticCost) and problem.cost.R.shape[0] != gains.shape[1]:
+        raise ValueError(
+            f"`feedback` has gains for {gains.shape[1]} controls but the cost's R is "
+            f"{problem.cost.R.shape}: give gains of shape ({N}, {problem.cost.R.shape[0]}, {n})."
+        )
+    if is_concrete(gains) and not np.all(np.isfinite(np.asarray(gains))):
+        raise ValueError("`feedback` holds non-finite gains.")
+    return TrackingGains(gains.astype(problem.x0.dtype), problem.ts)
+
+
+def with_sensitivity(
+    problem: Problem, weight, terminal_weight=None, wrt=None, *, feedback=None, input_weight=None
+) -> Problem:
+    """The sensitivity-augmented problem (the paper's equation (16)), open loop or under the
+    tracking law that will run.
 
     **Arguments:**
 
-    - `problem`: the nominal `Problem`.
+    - `problem`: the nominal `Problem` (continuous or discrete form).
     - `weight`: W_S on vec(S): a scalar (times the identity), a vector of n k (its diagonal:
       entry i k + j weighs dx_i / dp_j) or an (n k, n k) matrix. It may be traced (a value
       of your `jax.grad`, to tune it through `pronto`).
@@ -326,27 +435,54 @@ def with_sensitivity(problem: Problem, weight, terminal_weight=None, wrt=None) -
     - `wrt`: which parameters (see `augment_sensitivity`), kept as the positions of the leaves
       it selects (`SelectedLeaves`): another function selecting the same ones, as the same
       lambda written in a function called again, reuses the compiled solve.
+    - `feedback`: the gains K_k, shape (N, m, n), of the law u = u*_k + K_k (x*_k - x_k)
+      held over each interval (as `rollout` applies it), fixed during the optimization: for
+      example `tvlqr(...)` along a nominal trajectory. S is then the closed loop's,
+      S' = f_x S - f_u K_k S(t_k) + f_p (a map: S_{k+1} = (F_x - F_u K_k) S_k + F_p), the
+      response to p of the trajectory as it will be tracked. Default: the open loop's,
+      S' = f_x S + f_p (the controls replayed).
+    - `input_weight`: W_U on vec(V), the input sensitivity V = dU/dp = -K S (m k entries:
+      the actuator effort the law spends on a parameter error), as `weight`; it needs
+      `feedback` (without feedback dU/dp = 0).
 
     **Returns:** a `Problem` on xbar = [x, vec(S)] with x0 padded by S(T0) = 0, the dynamics
-    `augment_sensitivity(problem.dynamics, wrt)` and a `SensitivityCost`.
+    `augment_sensitivity(problem.dynamics, wrt)` (under `feedback`, the closed loop's) and a
+    `SensitivityCost`.
 
-    **Raises:** `ValueError` if the problem has no parameters, or a concrete weight is negative
-    (a scalar), of the wrong size or not positive semidefinite; `TypeError` for a `wrt` that
-    is not a function selecting leaves of the parameters.
+    **Raises:** `ValueError` if the problem has no parameters, a concrete weight is negative
+    (a scalar), of the wrong size or not positive semidefinite, `feedback` is not of shape
+    (N, m, n) on the problem's grid, or `input_weight` comes without `feedback`; `TypeError`
+    for a `wrt` that is not a function selecting leaves of the parameters, or a `feedback`
+    that is not an array of gains.
     """
     k = sensitivity_size(problem.params, wrt)
     wrt = SelectedLeaves(_selected(problem.params, wrt), jax.tree.structure(problem.params))
     n = problem.n
     dtype = problem.x0.dtype
     terminal_weight = 0.0 if terminal_weight is None else terminal_weight
+    if input_weight is not None and feedback is None:
+        raise ValueError(
+            "`input_weight` weighs the input sensitivity dU/dp = -K S of a tracking law: pass the "
+            "law's gains as `feedback` (open loop, dU/dp = 0)."
+        )
+    gains = None if feedback is None else _tracking_gains(problem, feedback)
+    m = 0 if gains is None else gains.gains.shape[1]
+    if gains is None:
+        dynamics = augment_sensitivity(problem.dynamics, wrt)
+    elif problem.discrete:
+        dynamics = DiscreteMap(ClosedLoopSensitivity(problem.dynamics.step, wrt, gains, discrete=True))
+    else:
+        dynamics = ClosedLoopSensitivity(problem.dynamics, wrt, gains, discrete=False)
     cost = SensitivityCost(
         base=problem.cost,
         weight=_weight("weight", weight, n * k, dtype),
         terminal_weight=_weight("terminal_weight", terminal_weight, n * k, dtype),
         n=n,
+        feedback=gains,
+        input_weight=None if input_weight is None else _weight("input_weight", input_weight, m * k, dtype),
     )
     augmented = Problem(
-        augment_sensitivity(problem.dynamics, wrt),
+        dynamics,
         cost,
         jnp.concatenate([problem.x0, jnp.zeros(n * k, dtype)]),
         problem.ts,
