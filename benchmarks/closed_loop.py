@@ -28,16 +28,16 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxsens import nominal, with_sensitivity  # noqa: E402
+from jaxsens import RESULTS, nominal, with_sensitivity  # noqa: E402
 from jaxsens.experiments import paper  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 GAINS = ("medium", "high")
 
 
-def closed_loop_problem(cfg, K):
-    """The vehicle's sensitivity problem to mu under the tracking gains K (W_S = 1)."""
-    return with_sensitivity(paper._problem(cfg), 1.0, wrt=lambda p: p.mu, feedback=K)
+def closed_loop_problem(cfg, K, weight):
+    """The vehicle's sensitivity problem to mu under the tracking gains K, W_S = `weight` I8."""
+    return with_sensitivity(paper._problem(cfg), weight, wrt=lambda p: p.mu, feedback=K)
 
 
 def objective(problem, trajectory):
@@ -48,6 +48,7 @@ def objective(problem, trajectory):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="the reproduction's quick grid (351 points, 13 frictions)")
+    parser.add_argument("--weight", type=float, default=1.0, help="W_S of the closed-loop problem (default 1)")
     parser.add_argument("--solutions", help="a `jaxsens reproduce` run's solutions.eqx (default: solve anew)")
     args = parser.parse_args()
     cfg = paper.config(args.quick)
@@ -56,12 +57,12 @@ def main():
     else:
         solutions = paper.solve(quick=args.quick)
     standard_problem = solutions["problems"]["standard"]
-    optima = {m: nominal(solutions["problems"][m], solutions[m][0].trajectory) for m in paper.METHODS}
+    optima = {m: paper.nominal(solutions[m][0]) for m in paper.METHODS}
     ratios = jnp.linspace(0.55, 1.75, cfg["n_ratios"])
-    record = {"ratios": np.asarray(ratios).tolist(), "config": cfg, "gains": {}}
+    record = {"ratios": np.asarray(ratios).tolist(), "config": cfg, "weight": args.weight, "gains": {}}
     for level in GAINS:
         K = paper.gains(optima["standard"], level)
-        problem = closed_loop_problem(cfg, K)
+        problem = closed_loop_problem(cfg, K, args.weight)
         guess = problem.simulate(solutions["sensitivity"][0].trajectory.us)
         t0 = time.perf_counter()
         sol = paper._solve(
@@ -87,7 +88,7 @@ def main():
             }
         record["gains"][level] = {
             "solve": {
-                "result": str(sol.result),
+                "converged": bool(sol.result == RESULTS.successful),
                 "iterations": int(sol.stats.iterations),
                 "cost": float(sol.cost),
                 "seconds_with_compile": solve_s,
@@ -96,7 +97,8 @@ def main():
             "optima": rows,
         }
         print(
-            f"\n{level} gain: closed-loop solve {sol.result}, {int(sol.stats.iterations)} iterations, "
+            f"\n{level} gain: closed-loop solve {'converged' if sol.result == RESULTS.successful else 'not converged'}, "
+            f"{int(sol.stats.iterations)} iterations, "
             f"{solve_s:.1f} s with its compile; {int(bounded_all.sum())} of {len(ratios)} frictions bounded for all three"
         )
         print("| optimum | bounded | mean E where all bounded | closed-loop objective | tracking cost |")
@@ -106,7 +108,8 @@ def main():
                 f"| {name} | {row['bounded']}/{len(ratios)} | {row['mean_E_where_all_bounded']:.4f} | "
                 f"{row['closed_loop_objective']:.3f} | {row['standard_cost']:.3f} |"
             )
-    out = os.path.join(HERE, "closed_loop_quick.json" if args.quick else "closed_loop.json")
+    name = "closed_loop" + ("_quick" if args.quick else "") + ("" if args.weight == 1.0 else f"_w{args.weight:g}")
+    out = os.path.join(HERE, name + ".json")
     with open(out, "w") as f:
         json.dump(record, f, indent=1)
     print(f"\nwrote {out}")

@@ -2,8 +2,14 @@ import os
 import shutil
 import tempfile
 
-import jax
-import pytest
+# The tests check values, not speed: XLA compiles their programs with most optimizations off
+# (about a third less compile time, which is most of the suite's), in this process and in the
+# notebook kernels and `jaxsens reproduce` runs it starts. Set it to "false" to test the
+# optimized programs.
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "true")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

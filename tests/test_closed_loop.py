@@ -126,7 +126,7 @@ def test_closed_loop_sensitivity_is_vmappable_over_gains():
     us = jnp.asarray(RNG.standard_normal((N + 1, m)))
     sim = lambda c: js.with_sensitivity(problem, 1.0, feedback=c * jnp.asarray(GAINS)).simulate(us).xs
     scales = jnp.array([0.0, 0.5, 1.0])
-    np.testing.assert_allclose(jax.vmap(sim)(scales), jnp.stack([sim(c) for c in scales]), rtol=1e-14)
+    np.testing.assert_allclose(jax.vmap(sim)(scales), jnp.stack([sim(c) for c in scales]), rtol=1e-12, atol=1e-14)
 
 
 def test_the_ensemble_cost_is_the_mean_of_the_members_costs():

@@ -214,9 +214,9 @@ def test_vmap_over_problems_equals_loop_with_one_trace():
 def test_values_captured_by_closures_are_differentiated(adjoint):
     """A value of the caller's transformation captured by a Python closure (the dynamics'
     damping c, the reference's target angle a) is differentiated like a leaf of the problem:
-    the same derivatives as the same values passed as parameters and as a `Trajectory` (under
-    an outer jit they had come out zero; without it JAX had raised). The implicit derivative
-    under jit(grad), grad and jacfwd, the unrolled one under grad."""
+    the same derivatives as the same values passed as parameters and as a `Trajectory`, with
+    and without an outer jit. The implicit derivative under jit(grad) and grad (its forward
+    mode is the LQ gradient test's `jacfwd`), the unrolled one under grad."""
     base = pendulum_problem(101)
     Q, R, P = base.cost.Q, base.cost.R, base.cost.P
     # unrolled: the derivative of 6 first-order iterations (both ways alike), which is cheaper to
@@ -246,11 +246,7 @@ def test_values_captured_by_closures_are_differentiated(adjoint):
     theta = jnp.array([0.1, jnp.pi])
     expected = jax.grad(as_leaves)(theta)
     assert np.all(np.abs(expected) > 1e-3)
-    derivatives = (
-        {"grad": jax.grad}
-        if unrolled
-        else {"jit(grad)": lambda f: jax.jit(jax.grad(f)), "grad": jax.grad, "jacfwd": jax.jacfwd}
-    )
+    derivatives = {"grad": jax.grad} if unrolled else {"jit(grad)": lambda f: jax.jit(jax.grad(f)), "grad": jax.grad}
     for name, derivative in derivatives.items():
         np.testing.assert_allclose(derivative(captured)(theta), expected, rtol=1e-8, err_msg=name)
 
