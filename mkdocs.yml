@@ -33,6 +33,7 @@ plugins:
   - search
   - mkdocs-jupyter:
       execute: false
+      ignore_h1_titles: true
   - mkdocstrings:
       handlers:
         python:

@@ -50,7 +50,13 @@ class EnsembleCost(AbstractCost):
 
 
 def ensemble(problem: Problem, params) -> Problem:
-    """The sample-average problem of `problem` over parameter samples (see the module docstring).
+    """The sample-average problem of `problem` over parameter samples p_1, ..., p_M: one control
+    sequence for M copies of the system and the mean of their costs,
+
+        minimize  1/M sum_i h(xi_i)   subject to  x_i' = f(t, x_i, u, p_i),  x_i(T0) = x0,
+
+    robust over the samples rather than to first order about the nominal parameters
+    (`with_sensitivity`), at M times the states.
 
     **Arguments:**
 

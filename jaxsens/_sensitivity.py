@@ -339,13 +339,13 @@ class ClosedLoopSensitivity(SampledData):
 class SensitivityCost(AbstractCost):
     """A cost on the augmented state: the base cost on x plus 1/2 s' W_S s (s = vec(S)), and
     under a tracking law (`feedback`, its `TrackingGains`) 1/2 v' W_U v on the input
-    sensitivity v = vec(V), V = dU/dp = -K_i S:
+    sensitivity v = vec(V), `V = dU/dp = -K_i S`:
 
         lbar(t, xbar, u) = l(t, x, u) + 1/2 s' W_S s + 1/2 v' W_U v,   mbar(xbar) = m(x) + 1/2 s' W_S,T s.
 
     V is taken at the state where the running cost is evaluated, with the gain K_i of its
     interval: in a discrete problem at x_k, exactly the input the law applies; in a continuous
-    one along the interval, where the held law applies -K_i S(t_i) (the two differ by O(dt)).
+    one along the interval, where the held law applies `-K_i S(t_i)` (the two differ by O(dt)).
     """
 
     base: AbstractCost
@@ -435,13 +435,13 @@ def with_sensitivity(
     - `wrt`: which parameters (see `augment_sensitivity`), kept as the positions of the leaves
       it selects (`SelectedLeaves`): another function selecting the same ones, as the same
       lambda written in a function called again, reuses the compiled solve.
-    - `feedback`: the gains K_k, shape (N, m, n), of the law u = u*_k + K_k (x*_k - x_k)
+    - `feedback`: the gains K_k, shape (N, m, n), of the law `u_k = u*_k + K_k (x*_k - x_k)`
       held over each interval (as `rollout` applies it), fixed during the optimization: for
       example `tvlqr(...)` along a nominal trajectory. S is then the closed loop's,
-      S' = f_x S - f_u K_k S(t_k) + f_p (a map: S_{k+1} = (F_x - F_u K_k) S_k + F_p), the
+      `S' = f_x S - f_u K_k S(t_k) + f_p` (a map: `S_{k+1} = (F_x - F_u K_k) S_k + F_p`), the
       response to p of the trajectory as it will be tracked. Default: the open loop's,
-      S' = f_x S + f_p (the controls replayed).
-    - `input_weight`: W_U on vec(V), the input sensitivity V = dU/dp = -K S (m k entries:
+      `S' = f_x S + f_p` (the controls replayed).
+    - `input_weight`: W_U on vec(V), the input sensitivity `V = dU/dp = -K S` (m k entries:
       the actuator effort the law spends on a parameter error), as `weight`; it needs
       `feedback` (without feedback dU/dp = 0).
 

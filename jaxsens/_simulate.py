@@ -41,15 +41,15 @@ def rollout(
     solver: diffrax.AbstractSolver = RK4(unroll=True),
     substeps: int = 1,
 ) -> Trajectory:
-    """Simulate the tracking law U = u* + K (x* - x) about `trajectory`.
+    """Simulate the tracking law `U = u* + K (x* - x)` about `trajectory`.
 
     **Arguments:**
 
     - `dynamics`: `f(t, x, u, params)`.
-    - `trajectory`: the nominal (x*, u*) and its grid.
-    - `gains`: K(t_k), shape (N, m, n); `None` is open loop (the feedforward u* alone).
+    - `trajectory`: the nominal `(x*, u*)` and its grid.
+    - `gains`: K(t_k), shape (N, m, n); `None` is open loop (the feedforward `u*` alone).
     - `params`: the parameters to simulate with.
-    - `x0`: the initial state (default x*(t_0)), in the trajectory's floating-point dtype.
+    - `x0`: the initial state (default `x*(t_0)`), in the trajectory's floating-point dtype.
     - `state_mask`: a boolean or 0/1 vector (n,) of the states that are fed back (partial-state
       feedback: the gain's other columns are zeroed); a traced one feeds back its nonzero
       entries (a concrete one must hold 0s and 1s only: to scale gains, scale `gains`).
@@ -80,7 +80,7 @@ def rollout(
 
 
 def l2_error(trajectory: Trajectory, reference: Trajectory, states=None):
-    """E = sqrt( integral ||x_states(t) - x*_states(t)||^2 dt ), by the trapezoidal rule.
+    """`E = sqrt( integral ||x_states(t) - x*_states(t)||^2 dt )`, by the trapezoidal rule.
 
     **Arguments:**
 

@@ -79,7 +79,7 @@ def tvlqr(
     - `solver`, `substeps`: the integration of each interval (discrete method).
     - `rtol`, `atol`: the tolerances of the continuous Riccati integration.
 
-    **Returns:** gains of shape (N, m, n), for the feedback u = u*(t) + K(t) (x*(t) - x).
+    **Returns:** gains of shape (N, m, n), for the feedback `u = u*(t) + K(t) (x*(t) - x)`.
 
     **Raises:** `TypeError` for a weight that is not an array (as `params` passed in P's
     place); `ValueError` for weights of the wrong shape, dynamics that do not return the

@@ -117,9 +117,9 @@ def test_continuous_regulator_projection_reaches_the_same_optimum():
 def test_continuous_descent_step_is_accurate_to_dt2_and_the_solve_ends_at_the_discrete_optimum():
     """`ContinuousFirstOrder()` (diffrax's Riccati, affine and z ODEs): its first step from zero
     controls lands within O(dt^2) of the exact continuous optimum, below 1e-5 on fine grids.
-    Its direction is the discrete one's to O(dt) only, so the next one no longer decreased the
-    discrete cost (Dh.zeta > 0), where the solve used to stop, 4e-7 above the discrete optimum
-    on 2001 points; the discrete step then takes over, and the solve ends at that optimum."""
+    Its direction is the discrete one's to O(dt) only, so near the optimum it stops decreasing
+    the discrete cost (Dh.zeta > 0), 4e-7 above the discrete optimum on 2001 points; the
+    discrete step then takes over, and the solve ends at that optimum."""
     J_exact, _ = exact_optimum()
     errors = []
     for N in (1001, 2001):

@@ -7,8 +7,8 @@
    protocols: "shared" (the paper's: gains around the standard optimum, used with both
    feedforwards) and "own" (its footnote 4: each trajectory with gains around itself).
 3. Sweep friction mu = r mu0 over r in [0.55, 1.75] with the tracking law
-   U = U*(t) + K(t) (X*(t) - X(t)), one vmapped call per case, and measure
-   E(r) = sqrt( integral ||(x, y) - (x*, y*)||^2 dt ) (and the same over the full state).
+   `U = U*(t) + K(t) (X*(t) - X(t))`, one vmapped call per case, and measure
+   `E(r) = sqrt( integral ||(x, y) - (x*, y*)||^2 dt )` (and the same over the full state).
 A rollout that goes non-finite or leaves the path by more than `DIVERGED_M` is flagged as
 diverged: reported as such, never plotted as a number.
 """
