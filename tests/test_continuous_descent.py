@@ -11,8 +11,8 @@ import jaxsens as js
 def test_continuous_descent_slope_is_the_projected_costs_and_it_ends_at_the_discrete_optimum():
     """`ContinuousFirstOrder()` on a nonlinear system (a pendulum on a cart whose acceleration is
     the control, 81 points): the direction's Dh.zeta is the slope of the projected cost along
-    it (without the projection's derivative, the z of the z ODE gave a slope 2.5% off here, and
-    the solve ended in `line_search_failed`), and the solve ends at the discrete optimum, near
+    it (the z ODE without the projection's derivative gives a slope 2.5% off here, on which
+    the solve ends in `line_search_failed`), and the solve ends at the discrete optimum, near
     which the continuous direction is mostly its O(dt) error."""
     cost = js.QuadraticCost(
         Q=np.diag([1.0, 0.5, 0.1, 0.1]),
