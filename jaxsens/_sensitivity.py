@@ -401,7 +401,7 @@ def _tracking_gains(problem: Problem, feedback) -> TrackingGains:
         raise TypeError(
             f"`feedback` must be the gains K of shape (N, m, n) that the tracking law will use, "
             f"fixed during the optimization (for example `tvlqr(problem.dynamics, trajectory, Q, R, "
-            f"problem.params)` along a nominal trajectory), got {type(feedback).__name__}."
+            f"params=problem.params)` along a nominal trajectory), got {type(feedback).__name__}."
         ) from e
     N, n = problem.ts.shape[0], problem.n
     if gains.ndim != 3 or gains.shape[0] != N or gains.shape[2] != n:
