@@ -24,6 +24,8 @@ from ._newton import Newton as Newton
 from ._problem import DiscreteProblem as DiscreteProblem
 from ._problem import Problem as Problem
 from ._pronto import pronto as pronto
+from ._redesign import Redesigned as Redesigned
+from ._redesign import redesign as redesign
 from ._regulator import Regulator as Regulator
 from ._scalarize import scalarize as scalarize
 from ._search import AbstractSearch as AbstractSearch

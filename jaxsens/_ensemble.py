@@ -1,11 +1,5 @@
-"""The ensemble (sample-average) problem: one control sequence for M copies of the system, each
-under its own parameters p_1, ..., p_M, and the mean of their costs,
-
-    minimize  1/M sum_i h(xi_i)   subject to  x_i' = f(t, x_i, u, p_i),  x_i(T0) = x0,
-
-the brute-force alternative to the sensitivity penalty (`with_sensitivity`): robust over the
-sampled parameters rather than to first order about the nominal ones, at M times the states.
-"""
+"""The ensemble (sample-average) problem over parameter samples (`ensemble`): the brute-force
+alternative to the sensitivity penalty."""
 
 from collections.abc import Callable
 

@@ -131,7 +131,8 @@ def test_closed_loop_sensitivity_is_vmappable_over_gains():
 
 def test_the_ensemble_cost_is_the_mean_of_the_members_costs():
     """The ensemble's cost of controls is the mean of the problem's cost under each sample (each
-    simulated on its own), and each member's states are that sample's trajectory."""
+    simulated on its own), each member's states are that sample's trajectory, and its optimum
+    serves the samples better than the nominal optimum does."""
     problem = pendulum_problem(N=41, T=3.0)
     samples = {"c": jnp.array([0.05, 0.1, 0.2]), "g": jnp.array([9.0, 9.81, 10.5])}
     us = 0.5 * jnp.sin(jnp.linspace(0.0, 3.0, 41))[:, None]
@@ -143,7 +144,47 @@ def test_the_ensemble_cost_is_the_mean_of_the_members_costs():
     np.testing.assert_allclose(_objective(group, us), np.mean(members), rtol=1e-13)
     xs = group.simulate(us).xs.reshape(41, 3, 2)
     np.testing.assert_allclose(xs[:, 1], problem.simulate(us).xs, rtol=1e-13)
+    sol = js.pronto(group, jnp.zeros((41, 1)), order=2)
+    standard = js.pronto(problem, jnp.zeros((41, 1)), order=2)
+    assert sol.converged and float(sol.cost) < _objective(group, standard.trajectory.us)
     with pytest.raises(ValueError, match="same leading axis"):
         js.ensemble(problem, {"c": jnp.zeros(3), "g": jnp.zeros(2)})
     with pytest.raises(ValueError, match="structure"):
         js.ensemble(problem, {"c": jnp.zeros(3)})
+
+
+def test_redesigned_gains_reach_a_fixed_point_of_design_and_optimum():
+    """`redesign` with TV-LQR gains designed along each round's optimum stops where the gains
+    no longer change: its last solution is the closed-loop optimum under its gains, and the
+    gains designed anew along that optimum (computed here) equal them to the tolerance."""
+    problem = pendulum_problem(N=41, T=3.0)
+    Q, R = jnp.diag(jnp.array([10.0, 1.0])), jnp.array([[0.1]])
+    design = lambda trajectory: js.tvlqr(problem.dynamics, trajectory, Q, R, params=problem.params)
+    standard = js.pronto(problem, jnp.zeros((41, 1)), order=2)
+    lines = []
+    out = js.redesign(
+        problem,
+        5.0,
+        design,
+        standard.trajectory,
+        wrt=lambda p: p["c"],
+        rtol=1e-6,
+        rounds=20,
+        progress=lines.append,
+        order=2,
+        tol=1e-12,
+    )
+    assert out.converged and len(out.gain_change) == len(lines) > 1
+    assert np.all(np.diff(out.gain_change) < 0)  # the gains settle round by round
+    np.testing.assert_allclose(
+        design(js.nominal(out.problem, out.solution.trajectory)),
+        out.gains,
+        rtol=0,
+        atol=1e-6 * float(jnp.max(jnp.abs(out.gains))),
+    )
+    fixed = js.pronto(
+        js.with_sensitivity(problem, 5.0, wrt=lambda p: p["c"], feedback=out.gains), out.solution.trajectory.us, order=2
+    )
+    np.testing.assert_allclose(float(fixed.cost), float(out.solution.cost), rtol=1e-8)  # the solves' tolerance
+    with pytest.raises(ValueError, match="rounds"):
+        js.redesign(problem, 5.0, design, standard.trajectory, rounds=0)
