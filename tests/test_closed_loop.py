@@ -47,13 +47,26 @@ def test_a_linear_maps_closed_loop_sensitivity_is_its_recursion():
     np.testing.assert_allclose(float(problem.cost_of(simulated)), total, rtol=1e-13)
 
 
-def _tracked(problem, trajectory, gains, params):
-    return np.asarray(js.rollout(problem.dynamics, trajectory, gains, params).xs)
+def _tracked(trajectory, gains, g, c):
+    """The pendulum tracked by the held law u_k = u*_k + K_k (x*_k - x_k), in numpy: one
+    classical RK4 step per interval with u_k held."""
+    ts, xs_ref, us_ref, K = (np.asarray(a) for a in (trajectory.ts, trajectory.xs, trajectory.us, gains))
+    f = lambda x, u: np.array([x[1], -g * np.sin(x[0]) - c * x[1] + u[0]])
+    x, out = xs_ref[0].copy(), [xs_ref[0].copy()]
+    for k in range(len(ts) - 1):
+        u, h = us_ref[k] + K[k] @ (xs_ref[k] - x), ts[k + 1] - ts[k]
+        k1 = f(x, u)
+        k2 = f(x + h / 2 * k1, u)
+        k3 = f(x + h / 2 * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append(x)
+    return np.array(out)
 
 
 def test_the_sampled_data_closed_loop_sensitivity_equals_differences_of_tracked_rollouts():
     """S of the pendulum under the held law u_k = u*_k + K_k (x*_k - x_k), with TV-LQR gains,
-    against central differences in each parameter of `rollout` with those gains; with zero
+    against central differences in each parameter of that loop simulated in numpy; with zero
     gains it is the open loop's."""
     problem = pendulum_problem(N=61, T=3.0)
     us = 0.5 * jnp.sin(jnp.linspace(0.0, 3.0, 61))[:, None]
@@ -61,10 +74,9 @@ def test_the_sampled_data_closed_loop_sensitivity_equals_differences_of_tracked_
     K = js.tvlqr(problem.dynamics, nominal, jnp.diag(jnp.array([10.0, 1.0])), jnp.array([[0.1]]), params=problem.params)
     S = np.asarray(js.with_sensitivity(problem, 1.0, feedback=K).simulate(us).xs[:, 2:]).reshape(-1, 2, 2)
     h = 1e-6
-    for j, name in enumerate(sorted(problem.params)):  # the flattening order of the dict
-        up, down = dict(problem.params), dict(problem.params)
-        up[name], down[name] = up[name] + h, down[name] - h
-        fd = (_tracked(problem, nominal, K, up) - _tracked(problem, nominal, K, down)) / (2 * h)
+    g, c = 9.81, 0.1
+    for j, (dg, dc) in enumerate(((0.0, h), (h, 0.0))):  # c, g: the flattening order of the dict
+        fd = (_tracked(nominal, K, g + dg, c + dc) - _tracked(nominal, K, g - dg, c - dc)) / (2 * h)
         np.testing.assert_allclose(S[:, :, j], fd, rtol=1e-6, atol=1e-8)
     open_loop = js.with_sensitivity(problem, 1.0).simulate(us).xs
     np.testing.assert_array_equal(js.with_sensitivity(problem, 1.0, feedback=0 * K).simulate(us).xs, open_loop)
@@ -104,8 +116,35 @@ def test_pronto_lowers_the_closed_loop_sensitivity_it_is_given():
     np.testing.assert_allclose(float(first.cost), float(second.cost), rtol=1e-10)
 
 
+def test_the_closed_loop_optimums_derivative_in_the_weight_equals_differences():
+    """d h* / d W_S of the closed-loop optimum (implicit differentiation) against central
+    differences of re-solved problems."""
+    problem = pendulum_problem(N=41, T=3.0)
+    standard = js.pronto(problem, jnp.zeros((41, 1)), order=2)
+    K = js.tvlqr(
+        problem.dynamics,
+        standard.trajectory,
+        jnp.diag(jnp.array([10.0, 1.0])),
+        jnp.array([[0.1]]),
+        params=problem.params,
+    )
+
+    def optimal_cost(w):
+        closed = js.with_sensitivity(problem, w, wrt=lambda p: p["c"], feedback=K)
+        return js.pronto(closed, standard.trajectory.us, order=2, tol=1e-14, max_steps=50, throw=False).cost
+
+    w, h = 5.0, 1e-4
+    fd = (optimal_cost(w + h) - optimal_cost(w - h)) / (2 * h)
+    np.testing.assert_allclose(jax.grad(optimal_cost)(w), fd, rtol=1e-6)
+
+
 def test_bad_feedback_is_named():
     problem = _linear_problem()
+    no_parameters = js.DiscreteProblem(
+        lambda k, x, u, p: x + u[:n], js.QuadraticCost(np.eye(n), np.eye(m), np.eye(n)), np.ones(n), N
+    )
+    with pytest.raises(ValueError, match="no parameters"):
+        js.with_sensitivity(no_parameters, 1.0, feedback=jnp.asarray(GAINS))
     with pytest.raises(ValueError, match=r"\(N, m, n\) = \(13, m, 3\)"):
         js.with_sensitivity(problem, 1.0, feedback=jnp.zeros((N, m, n)))
     with pytest.raises(ValueError, match="R is"):
