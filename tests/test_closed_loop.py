@@ -88,19 +88,24 @@ def _objective(problem, us):
     return float(problem.cost_of(problem.simulate(us)))
 
 
+def _swing_up_and_its_gains():
+    """The pendulum's swing-up on 41 points, its standard optimum, and TV-LQR gains along it."""
+    problem = pendulum_problem(N=41, T=3.0)
+    standard = js.pronto(problem, jnp.zeros((41, 1)), order=2)
+    return problem, standard, _tracking_design(problem)(standard.trajectory)
+
+
+def _tracking_design(problem):
+    """TV-LQR gains (Q = diag(10, 1), R = 0.1) along a trajectory of the pendulum `problem`."""
+    Q, R = jnp.diag(jnp.array([10.0, 1.0])), jnp.array([[0.1]])
+    return lambda trajectory: js.tvlqr(problem.dynamics, trajectory, Q, R, params=problem.params)
+
+
 def test_pronto_lowers_the_closed_loop_sensitivity_it_is_given():
     """The closed-loop optimum's closed-loop objective is below that of the open-loop
     sensitivity optimum and of the standard optimum; on the linear map, first and second
     order reach the same closed-loop optimum."""
-    problem = pendulum_problem(N=41, T=3.0)
-    standard = js.pronto(problem, jnp.zeros((41, 1)), order=2)
-    K = js.tvlqr(
-        problem.dynamics,
-        standard.trajectory,
-        jnp.diag(jnp.array([10.0, 1.0])),
-        jnp.array([[0.1]]),
-        params=problem.params,
-    )
+    problem, standard, K = _swing_up_and_its_gains()
     closed = js.with_sensitivity(problem, 5.0, wrt=lambda p: p["c"], feedback=K, input_weight=1.0)
     sol = js.pronto(closed, standard.trajectory.us, order=2)
     open_loop = js.pronto(js.with_sensitivity(problem, 5.0, wrt=lambda p: p["c"]), standard.trajectory.us, order=2)
@@ -119,15 +124,7 @@ def test_pronto_lowers_the_closed_loop_sensitivity_it_is_given():
 def test_the_closed_loop_optimums_derivative_in_the_weight_equals_differences():
     """d h* / d W_S of the closed-loop optimum (implicit differentiation) against central
     differences of re-solved problems."""
-    problem = pendulum_problem(N=41, T=3.0)
-    standard = js.pronto(problem, jnp.zeros((41, 1)), order=2)
-    K = js.tvlqr(
-        problem.dynamics,
-        standard.trajectory,
-        jnp.diag(jnp.array([10.0, 1.0])),
-        jnp.array([[0.1]]),
-        params=problem.params,
-    )
+    problem, standard, K = _swing_up_and_its_gains()
 
     def optimal_cost(w):
         closed = js.with_sensitivity(problem, w, wrt=lambda p: p["c"], feedback=K)
@@ -196,10 +193,8 @@ def test_redesigned_gains_reach_a_fixed_point_of_design_and_optimum():
     """`redesign` with TV-LQR gains designed along each round's optimum stops where the gains
     no longer change: its last solution is the closed-loop optimum under its gains, and the
     gains designed anew along that optimum (computed here) equal them to the tolerance."""
-    problem = pendulum_problem(N=41, T=3.0)
-    Q, R = jnp.diag(jnp.array([10.0, 1.0])), jnp.array([[0.1]])
-    design = lambda trajectory: js.tvlqr(problem.dynamics, trajectory, Q, R, params=problem.params)
-    standard = js.pronto(problem, jnp.zeros((41, 1)), order=2)
+    problem, standard, _ = _swing_up_and_its_gains()
+    design = _tracking_design(problem)
     lines = []
     out = js.redesign(
         problem,
