@@ -34,8 +34,6 @@ def worker(port, process_id, processes, rollouts, repeats, out):
 
     import equinox as eqx
     import jax.numpy as jnp
-    import numpy as np
-    from jax.experimental import multihost_utils
 
     import jaxsens as js
     from jaxsens.experiments import paper
@@ -53,8 +51,7 @@ def worker(port, process_id, processes, rollouts, repeats, out):
     ratios = jnp.linspace(0.55, 1.75, rollouts)
 
     def run():
-        E = js.sweep(error, ratios, (nominal, gains), chunk_size=256)
-        return np.asarray(multihost_utils.process_allgather(E, tiled=True))
+        return js.sweep(error, ratios, (nominal, gains), chunk_size=256, gather=True)
 
     t0 = time.perf_counter()
     E = run()

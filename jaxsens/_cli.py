@@ -1,8 +1,12 @@
-"""The `jaxsens` command line: `jaxsens reproduce [--out DIR] [--quick]`, `jaxsens --version`."""
+"""The `jaxsens` command line: `jaxsens reproduce [--out DIR] [--quick]`, `jaxsens sweep
+SOLUTIONS [--out DIR]`, `jaxsens --version`; either command across processes with
+`--coordinator HOST:PORT --num-processes N --process-id I` (or `--distributed` on a cluster
+whose variables JAX reads, such as SLURM's)."""
 
 import argparse
 import os
 import sys
+import threading
 
 
 def enable_persistent_cache(cache_dir: str):
@@ -25,6 +29,45 @@ def _enable_jax(cache_dir: str):
     enable_persistent_cache(cache_dir)
 
 
+def _join(args) -> str | None:
+    """`jax.distributed.initialize` with the command's process flags; why it failed, or None.
+    JAX ends the process from C++ (a multi-line abort) when the processes do not all join in
+    time, so a watchdog ends it first, after `--join-timeout` seconds, with one line."""
+    import jax
+
+    explicit = (args.coordinator, args.num_processes, args.process_id)
+    if not args.distributed and all(v is None for v in explicit):
+        return None
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")  # CPU's; a GPU's stay NCCL
+    joined = threading.Event()
+
+    def watchdog():
+        if not joined.wait(args.join_timeout):
+            where = args.coordinator or "the coordinator that JAX detected"
+            print(
+                f"jaxsens: not every process joined {where} within {args.join_timeout:g} s: check that all "
+                f"{args.num_processes or 'the'} processes are started with the same --coordinator (process 0's "
+                "address and a free port), distinct --process-id values, and that the port is reachable.",
+                file=sys.stderr,
+                flush=True,
+            )
+            os._exit(3)
+
+    threading.Thread(target=watchdog, daemon=True).start()
+    try:
+        jax.distributed.initialize(
+            coordinator_address=args.coordinator,
+            num_processes=args.num_processes,
+            process_id=args.process_id,
+            initialization_timeout=int(args.join_timeout) + 60,  # the watchdog's, not JAX's abort
+        )
+    except (ValueError, RuntimeError) as e:  # e.g. no cluster detected for --distributed
+        return f"cannot start the processes: {str(e).splitlines()[0]}"
+    finally:
+        joined.set()
+    return None
+
+
 def _writable(out: str) -> str | None:
     """Why `out` cannot take the reproduction's files, or None where it can (made if missing)."""
     try:
@@ -39,11 +82,36 @@ def _writable(out: str) -> str | None:
 def main(argv=None):
     from . import __version__
 
+    processes = argparse.ArgumentParser(add_help=False)
+    group = processes.add_argument_group(
+        "across processes",
+        "each process computes its share of the friction sweeps; only process 0 prints and writes. "
+        "Start one command per process, with the same --coordinator.",
+    )
+    group.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address and a free port")
+    group.add_argument("--num-processes", type=int, metavar="N", help="how many processes take part")
+    group.add_argument("--process-id", type=int, metavar="I", help="this process's number, 0 to N-1")
+    group.add_argument(
+        "--distributed",
+        action="store_true",
+        help="let JAX find the coordinator and this process's place from the cluster (e.g. under SLURM's srun)",
+    )
+    group.add_argument(
+        "--join-timeout", type=float, default=300.0, metavar="S", help="seconds to wait for every process (300)"
+    )
+    cache = argparse.ArgumentParser(add_help=False)
+    cache.add_argument(
+        "--cache",
+        default=os.path.join(os.path.expanduser("~"), ".cache", "jaxsens"),
+        help="JAX's persistent compilation cache folder",
+    )
+
     parser = argparse.ArgumentParser(prog="jaxsens", description=__doc__)
     parser.add_argument("--version", action="version", version=f"jaxsens {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     rep = sub.add_parser(
         "reproduce",
+        parents=[cache, processes],
         help="the paper's Figures 1, 3, 4 on the built-in vehicle",
         description="Solve the vehicle's standard and sensitivity problems and sweep friction under the four "
         "feedback cases; write fig1.png, fig3.png, fig4.png, convergence.png, results.json and solutions.eqx "
@@ -52,21 +120,42 @@ def main(argv=None):
     )
     rep.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
     rep.add_argument("--quick", action="store_true", help="351 grid points and 13 frictions instead of 701 and 49")
-    rep.add_argument(
-        "--cache",
-        default=os.path.join(os.path.expanduser("~"), ".cache", "jaxsens"),
-        help="JAX's persistent compilation cache folder",
+    swp = sub.add_parser(
+        "sweep",
+        parents=[cache, processes],
+        help="Figures 3 and 4's friction sweeps of saved optima",
+        description="Sweep friction under the four feedback cases along the optima that `jaxsens reproduce` "
+        "saved (its solutions.eqx, of either grid); write fig3.png, fig4.png and sweeps.json into --out.",
     )
+    swp.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
+    swp.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
     args = parser.parse_args(argv)
-    problem = _writable(args.out)
-    if problem is not None:
-        print(f"jaxsens reproduce: {problem}; pass a folder you can write with --out.", file=sys.stderr)
-        return 2
+    if args.command == "sweep" and not os.path.isfile(args.solutions):
+        return _fail(args, f"no file {args.solutions!r}; pass the solutions.eqx that `jaxsens reproduce` wrote")
     _enable_jax(args.cache)
+    failure = _join(args)
+    if failure is not None:
+        return _fail(args, failure)
+    import jax
+
+    first = jax.process_index() == 0
+    if first:
+        problem = _writable(args.out)
+        if problem is not None:
+            return _fail(args, f"{problem}; pass a folder you can write with --out")
+    progress = (lambda s: print(s, flush=True)) if first else (lambda s: None)
     from .experiments import paper
 
-    paper.run(args.out, quick=args.quick, progress=lambda s: print(s, flush=True))
+    if args.command == "reproduce":
+        paper.run(args.out, quick=args.quick, progress=progress)
+    else:
+        paper.run_sweeps(args.solutions, args.out, progress=progress)
     return 0
+
+
+def _fail(args, why: str) -> int:
+    print(f"jaxsens {args.command}: {why}.", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

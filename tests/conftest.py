@@ -40,11 +40,11 @@ def pytest_unconfigure(config):
 
 
 def pytest_collection_modifyitems(items):
-    """Run the end-to-end reproduction first and the vehicle notebook after it, on one worker
-    (the "vehicle" xdist group): the notebook then loads the reproduction's optima
-    (REPRODUCE_OUT/solutions.eqx) and finds its compiled sweeps in the shared persistent cache,
-    instead of solving and compiling again."""
-    order = {"test_reproduce.py": 0, "vehicle_sensitivity.ipynb": 1}
+    """Run the end-to-end reproduction first, then the vehicle notebook and the two-process
+    command-line sweep, on one worker (the "vehicle" xdist group): they load the reproduction's
+    optima (REPRODUCE_OUT/solutions.eqx) and find its compiled programs in the shared persistent
+    cache, instead of solving and compiling again."""
+    order = {"test_reproduce.py": 0, "vehicle_sensitivity.ipynb": 1, "test_the_cli_sweep_across": 2}
 
     def rank(item):
         return next((r for key, r in order.items() if key in item.nodeid), len(order))

@@ -23,7 +23,7 @@ def _options_of(lowered):
 
 
 @pytest.mark.parametrize(
-    "entry_point", [js.pronto, js.rollout, js.tvlqr, js._sweep._sharded_map, paper._solve, paper._tvlqr, paper.sweep]
+    "entry_point", [js.pronto, js.rollout, js.tvlqr, js._sweep._sharded_map, paper._solve, paper._tvlqr]
 )
 def test_every_entry_point_is_compiled_by_jaxsens_jit(entry_point):
     assert isinstance(entry_point.lower.__self__, _jit._Jit)

@@ -37,6 +37,8 @@ def test_sweep_equals_vmap_and_rejects_bad_batches():
     E = js.sweep(sweep_worker.error, c, nominal, chunk_size=8)
     ref = jax.vmap(lambda c: sweep_worker.error(c, *nominal))(c)
     np.testing.assert_allclose(E, ref, rtol=1e-12)
+    gathered = js.sweep(sweep_worker.error, c, nominal, chunk_size=8, gather=True)
+    assert isinstance(gathered, np.ndarray) and np.array_equal(gathered, np.asarray(E))
     with pytest.raises(ValueError, match="same leading size"):
         js.sweep(lambda b: b["a"], {"a": c, "b": c[:3]})
     with pytest.raises(ValueError, match=r"got a list of 3 scalars: `jnp.asarray\(batch\)`"):

@@ -13,7 +13,9 @@ A rollout that goes non-finite or leaves the path by more than `DIVERGED_M` is f
 diverged: reported as such, never plotted as a number.
 """
 
+import json
 import os
+import platform
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -31,6 +33,7 @@ from .._scalarize import scalarize
 from .._search import Armijo
 from .._simulate import l2_error, rollout
 from .._solution import RESULTS, Solution
+from .._sweep import sweep as sharded_sweep
 from .._trajectory import Trajectory
 from .._tvlqr import tvlqr
 from ..models import viv
@@ -298,22 +301,24 @@ def _tvlqr(trajectory, scale):
     return tvlqr(VEHICLE, trajectory, viv.Q, scale * viv.R, viv.P, viv.Params())
 
 
-@jit
 def sweep(trajectory: Trajectory, K, ratios):
-    """Rollouts at mu = r mu0 for every r (one vmapped call) under the gains `K`: the arrays
-    E(r) (position error, m s^(1/2)), E_full(r) (over the full state), diverged(r), and the
-    paths (x, y), shape (len(ratios), N, 2). A diverged rollout's E can still be a number
-    (a path that left by more than `DIVERGED_M` and came back finite): mask it with
-    `diverged`, as `evaluate` does."""
+    """Rollouts at mu = r mu0 for every r under the gains `K`, as numpy arrays: E(r) (position
+    error, m s^(1/2)), E_full(r) (over the full state), diverged(r), and the paths (x, y), shape
+    (len(ratios), N, 2). One `jaxsens.sweep`: a vmapped call in one process; after
+    `jax.distributed.initialize()` each process computes its share of the frictions and every
+    process gets the whole arrays. A diverged rollout's E can still be a number (a path that
+    left by more than `DIVERGED_M` and came back finite): mask it with `diverged`, as
+    `evaluate` does."""
+    ratios = jnp.asarray(ratios)
+    return sharded_sweep(_rollout, ratios, (trajectory, K), chunk_size=ratios.shape[0], gather=True)
+
+
+def _rollout(r, trajectory, K):
     base = viv.Params()
-
-    def one(r):
-        sim = rollout(VEHICLE, trajectory, K, eqx.tree_at(lambda p: p.mu, base, r * base.mu))
-        gap = jnp.max(jnp.linalg.norm(sim.xs[:, :2] - trajectory.xs[:, :2], axis=-1))
-        diverged = ~jnp.all(jnp.isfinite(sim.xs)) | ~(gap < DIVERGED_M)
-        return l2_error(sim, trajectory, (0, 1)), l2_error(sim, trajectory), diverged, sim.xs[:, :2]
-
-    return jax.vmap(one)(ratios)
+    sim = rollout(VEHICLE, trajectory, K, eqx.tree_at(lambda p: p.mu, base, r * base.mu))
+    gap = jnp.max(jnp.linalg.norm(sim.xs[:, :2] - trajectory.xs[:, :2], axis=-1))
+    diverged = ~jnp.all(jnp.isfinite(sim.xs)) | ~(gap < DIVERGED_M)
+    return l2_error(sim, trajectory, (0, 1)), l2_error(sim, trajectory), diverged, sim.xs[:, :2]
 
 
 def _compile_evaluation(standard, trajectory: Trajectory, cfg: dict):
@@ -322,7 +327,7 @@ def _compile_evaluation(standard, trajectory: Trajectory, cfg: dict):
     jax.block_until_ready(standard.cost_of(trajectory))
     K = gains(trajectory, "medium")
     for ratios in (jnp.linspace(0.55, 1.75, cfg["n_ratios"]), jnp.asarray(RATIOS_FIG1)):
-        jax.block_until_ready(sweep(trajectory, K, ratios))
+        sweep(trajectory, K, ratios)
 
 
 def evaluate(solutions: dict, quick: bool = False, progress=print) -> dict:
@@ -429,31 +434,42 @@ def _jsonable(x):
     return x
 
 
+def _machine() -> dict:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "processes": jax.process_count(),
+    }
+
+
+def _write_json(path, record: dict):
+    with open(path, "w") as f:
+        json.dump(_jsonable(record), f, indent=1)
+
+
 def run(out_dir, quick: bool = False, progress=print) -> dict:
     """The whole reproduction: solves, sweeps, `fig1.png`, `fig3.png`, `fig4.png`, `results.json`,
-    and the optimal `Solution`s in `solutions.eqx` (read back with `load_solutions`)."""
-    import json
-    import os
-    import platform
-
+    and the optimal `Solution`s in `solutions.eqx` (read back with `load_solutions`). After
+    `jax.distributed.initialize()`, every process solves (the same problems, to the same optima)
+    and computes its share of the sweeps; only process 0 writes the files."""
     from .. import plotting
 
     t_start = time.perf_counter()
-    os.makedirs(out_dir, exist_ok=True)
+    writes = jax.process_index() == 0
+    if writes:
+        os.makedirs(out_dir, exist_ok=True)
     solutions = solve(quick, progress)
-    save_solutions(os.path.join(out_dir, SOLUTIONS_FILE), solutions)
+    if writes:
+        save_solutions(os.path.join(out_dir, SOLUTIONS_FILE), solutions)
     progress("friction sweeps")
     results = evaluate(solutions, quick, progress)
     problems = solutions["problems"]
     checked = claims(results)
     record = {
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(),
-            "jax": jax.__version__,
-            "backend": jax.default_backend(),
-        },
+        "machine": _machine(),
         "config": {**config(quick), "quick": quick},
         "solves": {m: _solve_record(problems, m, solutions[m]) for m in METHODS},
         "multistart": solutions["multistart"],
@@ -461,6 +477,8 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
         "sweeps": results["sweeps"],
         "claims": checked,
     }
+    if not writes:
+        return record
     progress("figures")
     desired = np.asarray(viv.desired_state(jnp.linspace(0.0, viv.T_FINAL, 2001)))[:, :2]
     nominal_xy = {m: np.asarray(nominal(solutions[m][0]).xs[:, :2]) for m in METHODS}
@@ -469,8 +487,7 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
     plotting.figure4(os.path.join(out_dir, "fig4.png"), results["ratios"], results["sweeps"])
     plotting.convergence(os.path.join(out_dir, "convergence.png"), {m: solutions[m][0] for m in METHODS})
     record["wall_s"] = time.perf_counter() - t_start
-    with open(os.path.join(out_dir, "results.json"), "w") as f:
-        json.dump(_jsonable(record), f, indent=1)
+    _write_json(os.path.join(out_dir, "results.json"), record)
     table = summary_table(checked)
     progress("\nsolves:")
     for m, s in record["solves"].items():
@@ -483,4 +500,39 @@ def run(out_dir, quick: bool = False, progress=print) -> dict:
         f"\ntotal {record['wall_s']:.1f} s; wrote {out_dir}/fig1.png, fig3.png, fig4.png, "
         f"convergence.png, results.json, {SOLUTIONS_FILE}"
     )
+    return record
+
+
+def run_sweeps(solutions_file, out_dir, progress=print) -> dict:
+    """The friction sweeps of Figures 3 and 4 alone, over the optima in `solutions_file` (a
+    reproduction's `solutions.eqx`, of either grid): `fig3.png`, `fig4.png` and `sweeps.json`
+    (the frictions, every case's E(r) and the claims, as in `results.json`). After
+    `jax.distributed.initialize()` each process computes its share; only process 0 writes."""
+    from .. import plotting
+
+    t_start = time.perf_counter()
+    try:
+        quick, solutions = False, load_solutions(solutions_file)
+    except ValueError:  # the other grid's file
+        quick, solutions = True, load_solutions(solutions_file, quick=True)
+    progress(f"friction sweeps of {solutions_file} ({config(quick)['n_ratios']} frictions)")
+    results = evaluate(solutions, quick, progress)
+    checked = claims(results)
+    record = {
+        "machine": _machine(),
+        "config": {**config(quick), "quick": quick},
+        "solutions": os.path.abspath(solutions_file),
+        "ratios": results["ratios"],
+        "sweeps": results["sweeps"],
+        "claims": checked,
+    }
+    if jax.process_index() != 0:
+        return record
+    os.makedirs(out_dir, exist_ok=True)
+    plotting.figure3(os.path.join(out_dir, "fig3.png"), results["ratios"], results["sweeps"])
+    plotting.figure4(os.path.join(out_dir, "fig4.png"), results["ratios"], results["sweeps"])
+    record["wall_s"] = time.perf_counter() - t_start
+    _write_json(os.path.join(out_dir, "sweeps.json"), record)
+    progress("\nposition error E(r), mean over r != 1:\n" + summary_table(checked))
+    progress(f"\ntotal {record['wall_s']:.1f} s; wrote {out_dir}/fig3.png, fig4.png, sweeps.json")
     return record
