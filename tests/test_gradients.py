@@ -219,14 +219,11 @@ def test_values_captured_by_closures_are_differentiated(adjoint):
     mode is the LQ gradient test's `jacfwd`), the unrolled one under grad."""
     base = pendulum_problem(101)
     Q, R, P = base.cost.Q, base.cost.R, base.cost.P
-    # unrolled: the derivative of 6 first-order iterations (both ways alike), which is cheaper to
-    # compile (the derivative through Newton's steps has its own tests)
+    # the derivative at 6 first-order iterations (both ways alike), which is cheaper to compile
+    # than Newton's (the derivatives through Newton's steps and at Newton's optimum have their
+    # own tests)
     unrolled = adjoint == "unrolled"
-    options = (
-        dict(adjoint=js.UnrolledAdjoint(), order=1, max_steps=6)
-        if unrolled
-        else dict(adjoint=js.ImplicitAdjoint(), order=2, max_steps=30)
-    )
+    options = dict(adjoint=js.UnrolledAdjoint() if unrolled else js.ImplicitAdjoint(), order=1, max_steps=6)
 
     def solve(problem):
         return js.pronto(problem, jnp.zeros((101, 1)), throw=False, **options).cost
