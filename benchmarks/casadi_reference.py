@@ -110,12 +110,16 @@ def _interval_times(ts):
     return ts[:-1][None, :], np.diff(ts)[None, :], np.nextafter(ts[1:], ts[:-1])[None, :]
 
 
-def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=None, repeats=1):
+def solve_ms(
+    f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=None, repeats=1, x_bounds=None, u_bounds=None
+):
     """Solve min sum_k c_k + m(x_N) by multiple shooting with IPOPT (see the module docstring).
 
     `f(x, u)`, `l(t, x, u)`, `m(x)` take CasADi symbols; `x0` (n,), `ts` (N+1,), `u_guess`
     (N, m), `x_guess` (N+1, n) defaults to the RK4 rollout of `u_guess` from `x0`; the same
-    solve runs `repeats` times (for timing).
+    solve runs `repeats` times (for timing). `x_bounds` and `u_bounds`, pairs (lower, upper) of
+    (n,) and (m,) arrays (+-inf where unbounded), bound the states at the grid points after x0
+    and the controls of every interval.
     Returns a dict: ts, xs (N+1, n), us (N, m), cost (the discrete cost at the solution),
     defect (max |x_{k+1} - Phi_k|), status, iterations, solve_times (one per repeat), solve_s
     (their median), build_s, hessian.
@@ -148,6 +152,12 @@ def solve_ms(f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=N
     lbw = np.full(w.shape[0], -np.inf)
     ubw = np.full(w.shape[0], np.inf)
     lbw[:n] = ubw[:n] = x0
+    if x_bounds is not None:
+        lbw[n : n * (N + 1)] = np.tile(np.asarray(x_bounds[0], float), N)
+        ubw[n : n * (N + 1)] = np.tile(np.asarray(x_bounds[1], float), N)
+    if u_bounds is not None:
+        lbw[n * (N + 1) :] = np.tile(np.asarray(u_bounds[0], float), N)
+        ubw[n * (N + 1) :] = np.tile(np.asarray(u_bounds[1], float), N)
     w_guess = np.concatenate([np.asarray(x_guess, float).ravel(), u_guess.ravel()])
     build_s = time.perf_counter() - start
 

@@ -5,7 +5,11 @@ import importlib.metadata as _metadata
 from ._adjoint import AbstractAdjoint as AbstractAdjoint
 from ._adjoint import ImplicitAdjoint as ImplicitAdjoint
 from ._adjoint import UnrolledAdjoint as UnrolledAdjoint
+from ._barrier import Barrier as Barrier
 from ._bfgs import BFGS as BFGS
+from ._constraints import AbstractConstraint as AbstractConstraint
+from ._constraints import Bounds as Bounds
+from ._constraints import Inequality as Inequality
 from ._continuous_descent import ContinuousFirstOrder as ContinuousFirstOrder
 from ._cost import AbstractCost as AbstractCost
 from ._cost import QuadraticCost as QuadraticCost

@@ -128,7 +128,8 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
     (`ImplicitAdjoint`'s custom JVP, `UnrolledAdjoint`'s checkpointed loop) would not see it:
     its derivative would come out zero, or JAX would raise. Here the functions that close over
     one are replaced by their `equinox.filter_closure_convert` (a jaxpr with the captured
-    values as leaves), the dynamics by itself and the cost by a `_ConvertedCost`; a problem
+    values as leaves), the dynamics by itself, the cost by a `_ConvertedCost` and a constraint
+    by an `Inequality` of its converted `values`; a problem
     whose functions capture no tracer (its own leaves do not count) is returned as it is.
     `m` is the number of controls (for the functions' example arguments).
     """
@@ -149,6 +150,16 @@ def with_closed_over_tracers_as_leaves(problem, m: int):
             eqx.filter_closure_convert(cost.running, t, x, u), eqx.filter_closure_convert(cost.terminal, x), cost.convex
         )
         problem = eqx.tree_at(lambda p: p.cost, problem, cost)
+    if any(captures(c.values, t, x, u, problem.params) for c in problem.constraints):
+        from ._constraints import Inequality
+
+        constraints = tuple(
+            Inequality(eqx.filter_closure_convert(c.values, t, x, u, problem.params))
+            if captures(c.values, t, x, u, problem.params)
+            else c
+            for c in problem.constraints
+        )
+        problem = eqx.tree_at(lambda p: p.constraints, problem, constraints)
     return problem
 
 

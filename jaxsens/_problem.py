@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, PyTree
 
+from ._constraints import AbstractConstraint, Bounds
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import RK4, DiscreteMap, check_solver, interval_flow
 from ._jit import jit
@@ -55,11 +56,15 @@ class Problem(eqx.Module):
       `diffrax.Euler()`, or a diffrax one built with `scan_kind="bounded"`, as
       `diffrax.Tsit5(scan_kind="bounded")`).
     - `substeps`: Runge-Kutta steps per grid interval (default 1).
+    - `constraints`: path constraints c(t, x, u, params) <= 0 imposed at every grid point, a
+      list of `Bounds` and `Inequality` (default none); `pronto` then solves by its barrier
+      method (`Barrier`) and reports `Solution.max_violation`.
 
     **Raises:** `ValueError` if `x0` is not a vector, `ts` is not a finite increasing grid, the
     cost's weights do not match `x0`, or `substeps` is not a positive integer; `TypeError` if
-    `cost` has no `running` and `terminal` methods or `solver` is not an explicit one-step
-    Runge-Kutta method (`_integrate.check_solver`); `pronto`
+    `cost` has no `running` and `terminal` methods, `solver` is not an explicit one-step
+    Runge-Kutta method (`_integrate.check_solver`) or a constraint is not an
+    `AbstractConstraint`; `ValueError` if x0 violates the state `Bounds`; `pronto`
     raises if `dynamics` does not return a vector of the state's shape and dtype, the running
     cost a scalar of that dtype, or the terminal cost a scalar.
     """
@@ -71,8 +76,20 @@ class Problem(eqx.Module):
     params: PyTree
     solver: diffrax.AbstractSolver = eqx.field(static=True, default=RK4())
     substeps: int = eqx.field(static=True, default=1)
+    constraints: tuple = ()
 
-    def __init__(self, dynamics, cost, x0, ts, params=None, *, solver: diffrax.AbstractSolver = RK4(), substeps=1):
+    def __init__(
+        self,
+        dynamics,
+        cost,
+        x0,
+        ts,
+        params=None,
+        *,
+        solver: diffrax.AbstractSolver = RK4(),
+        substeps=1,
+        constraints=(),
+    ):
         self.dynamics = as_pytree_callable(dynamics)
         x0, ts = jnp.asarray(x0), jnp.asarray(ts)
         dtype = floating(jnp.promote_types(x0.dtype, ts.dtype))  # integer states or times: floats
@@ -94,6 +111,16 @@ class Problem(eqx.Module):
         if not whole:
             raise ValueError(f"`substeps` must be a positive integer, got {substeps!r}.")
         self.substeps = int(substeps)
+        constraints = (constraints,) if isinstance(constraints, AbstractConstraint) else tuple(constraints)
+        for c in constraints:
+            if not isinstance(c, AbstractConstraint):
+                raise TypeError(
+                    f"`constraints` takes `jaxsens.Bounds(...)` and `jaxsens.Inequality(fn)` objects, got a "
+                    f"{type(c).__name__}: wrap a function c(t, x, u, params) as `jaxsens.Inequality(c)`."
+                )
+            if isinstance(c, Bounds):
+                c.check_initial_state(self.x0)
+        self.constraints = constraints
 
     def __check_init__(self):
         if self.x0.ndim != 1:
@@ -239,7 +266,7 @@ def _cost_of(problem: Problem, trajectory: Trajectory):
     return jnp.sum(c) + problem.cost.terminal(trajectory.xs[-1])
 
 
-def DiscreteProblem(step, cost, x0, n_steps: int, params=None, *, ts=None) -> Problem:
+def DiscreteProblem(step, cost, x0, n_steps: int, params=None, *, ts=None, constraints=()) -> Problem:
     """A problem in discrete form, as a `Problem` whose dynamics are a `DiscreteMap`:
 
         minimize   h = sum_{k=0}^{N-1} l(t_k, x_k, u_k) + m(x_N)
@@ -263,6 +290,8 @@ def DiscreteProblem(step, cost, x0, n_steps: int, params=None, *, ts=None) -> Pr
     - `params`: the parameters of `step` (a pytree of arrays; vmappable, differentiable).
     - `ts`: the times of the N + 1 points, for plotting and for time-varying references
       (default 0, 1, ..., N).
+    - `constraints`: as for `Problem`, c(t, x_k, u_k, params) <= 0 at every point, t = ts[k]
+      (the step index k with the default `ts`).
 
     **Raises:** `ValueError` for an `n_steps` that is not a positive int, or a `ts` that is not
     of its N + 1 points; as `Problem` does for the rest. `pronto` raises `ValueError` where `step`
@@ -276,4 +305,4 @@ def DiscreteProblem(step, cost, x0, n_steps: int, params=None, *, ts=None) -> Pr
         raise ValueError(
             f"`ts` must hold the n_steps + 1 = {n_steps + 1} times of the points, got shape {jnp.shape(ts)}."
         )
-    return Problem(DiscreteMap(as_pytree_callable(step)), cost, x0, ts, params)
+    return Problem(DiscreteMap(as_pytree_callable(step)), cost, x0, ts, params, constraints=constraints)

@@ -26,6 +26,8 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
+from ._barrier import Barrier
+from ._constraints import check_constraints, check_finite_at, violation
 from ._descent import AbstractDescent, FirstOrder, Iterate, dh_zeta, zero_direction
 from ._integrate import first_argument
 from ._jit import jit
@@ -149,7 +151,8 @@ def _check_first_step(problem, guess):
 def _prepare(problem, guess, *, tol=TOL, **options):
     """`pronto`'s arguments as it compiles them (see `_jit.jit`), checked: a `Trajectory` guess,
     where it is concrete, on the problem's grid (to rounding; a traced one is compared at run
-    time, `RESULTS.guess_off_grid`), and a concrete guess finite; the guess's arrays in the
+    time, `RESULTS.guess_off_grid`), a concrete guess finite, and the constraints finite along
+    it (all concrete); the guess's arrays in the
     problem's dtype (a weakly typed guess, as `jnp.full` makes, or a list would compile a program
     of its own), and `tol` an array of that dtype too (one program serves every tolerance)."""
     check_moved("pronto", options)
@@ -163,6 +166,10 @@ def _prepare(problem, guess, *, tol=TOL, **options):
     _check_tol(tol)
     if problem.discrete:
         _check_first_step(problem, guess)
+    if problem.constraints and jnp.ndim(arrays[-1]) == 2 and jnp.shape(arrays[-1])[0] == problem.ts.shape[0]:
+        us = jnp.asarray(arrays[-1])
+        xs = guess.xs if isinstance(guess, Trajectory) else jnp.broadcast_to(problem.x0, (us.shape[0], problem.n))
+        check_finite_at(problem.constraints, Trajectory(problem.ts, xs, us), problem.params)
     as_array = lambda a: jnp.asarray(a, problem.x0.dtype)
     if isinstance(guess, Trajectory):
         guess = eqx.tree_at(lambda g: (g.xs, g.us), guess, (as_array(guess.xs), as_array(guess.us)))
@@ -188,6 +195,7 @@ def _checked(problem, guess, descent, regulator):
         )
     regulator.check(problem, guess.m)
     descent.check(problem)
+    check_constraints(problem.constraints, problem.n, guess.m, guess, problem.params)
     return with_closed_over_tracers_as_leaves(problem, guess.m), guess, off
 
 
@@ -324,6 +332,7 @@ def pronto(
     search: AbstractSearch | None = None,
     regulator: Regulator | None = None,
     adjoint: AbstractAdjoint = ImplicitAdjoint(),
+    barrier: Barrier | None = None,
     max_steps: int = 100,
     tol: float = TOL,
     throw: bool = True,
@@ -350,6 +359,9 @@ def pronto(
     - `adjoint`: how derivatives of the solution are computed: `ImplicitAdjoint()` (the default:
       the implicit function theorem at the optimum, one LQ solve per direction) or
       `UnrolledAdjoint()` (through the iterations).
+    - `barrier`: how a problem with `constraints` is solved (`Barrier`; None: `Barrier()`):
+      a sequence of relaxed-barrier solves, each with the options above, of which the last
+      is the solution (its `stats`; `Solution.max_violation`, `Solution.stage_iterations`).
     - `max_steps`: the most descent iterations (0: only project the guess; as for any solve
       stopped by `max_steps`, the result is then `pronto_max_steps_reached`: pass `throw=False`).
     - `tol`: stop when -Dh(xi).zeta < tol (a number or a scalar array, taken in the problem's
@@ -383,15 +395,31 @@ def pronto(
             f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
             f"got {type(adjoint).__name__}."
         )
+    if barrier is None:
+        barrier = Barrier()
+    elif not isinstance(barrier, Barrier):
+        raise TypeError(f"`barrier` must be a `jaxsens.Barrier`, got {type(barrier).__name__}.")
     problem, guess, off = _checked(problem, guess, descent, regulator)
-    final = adjoint.apply(_Solver(descent, search, regulator, jnp.asarray(tol), max_steps, verbose), problem, guess)
+    solver = _Solver(descent, search, regulator, jnp.asarray(tol), max_steps, verbose)
+    worst = stage_iterations = None
+    if problem.constraints:
+        # solved with the barrier's cost (and regulated by it); reported in the problem's own
+        final, relaxed, stage_iterations = barrier.apply(solver, adjoint, problem, guess)
+        worst = violation(problem.constraints, final.trajectory, problem.params)
+        cost = jnp.where(jnp.isfinite(final.cost), problem.cost_of(final.trajectory), final.cost)
+        problem = relaxed
+    else:
+        final = adjoint.apply(solver, problem, guess)
+        cost = final.cost
     result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
+    if worst is not None:
+        result = RESULTS.where(worst > barrier.violation_tol, RESULTS.infeasible, result)
     result = RESULTS.where(off, RESULTS.guess_off_grid, result)
     # The loop's last gains, differentiated as the gains along the final trajectory: their
     # value is that (unless the solve stopped at max_steps), without tracing it again.
     xs, us = final.trajectory.xs, final.trajectory.us
     gains = carried(final.gains, regulator, problem, xs, us, fn=Regulator.gains_along)
-    sol = Solution(final.trajectory, gains, final.cost, result, final.stats)
+    sol = Solution(final.trajectory, gains, cost, result, final.stats, worst, stage_iterations)
     if throw:
         sol = result.error_if(sol, result != RESULTS.successful)
     return sol

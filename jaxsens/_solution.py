@@ -43,6 +43,13 @@ class RESULTS(diffrax.RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
         "where they were traced), so the solve started from a misread guess: pass a Trajectory "
         "on the problem's grid (e.g. `problem.simulate(us)`), or the controls alone."
     )
+    infeasible = (
+        "The barrier method ended with a constraint violated at a grid point by more than "
+        "`Barrier(violation_tol=...)` (`Solution.max_violation`): no feasible trajectory was found "
+        "from this guess. The constraints may admit none (check them, and that x0 satisfies "
+        "them); otherwise start from a feasible guess, or give the barrier more room "
+        "(`Barrier(weight=..., delta=...)` larger, more `stages` or `max_steps`)."
+    )
     not_differentiable = (
         "The solve converged, but its implicit derivative does not exist there: the discrete "
         "Lagrangian's Hessian is not positive definite along the solution (a saddle, where a "
@@ -130,7 +137,11 @@ class Solution(eqx.Module):
       `jaxsens reproduce` does.
     - `cost`: h(trajectory) (inf where there is no iterate, above).
     - `result`: a `RESULTS` code.
-    - `stats`: a `Stats` history.
+    - `stats`: a `Stats` history (of a constrained problem's solve: its last barrier stage's).
+    - `violation`: for a problem with constraints, the largest c(t_k, x_k, u_k) over the grid
+      points of `trajectory`, floored at 0 (read it as `max_violation`); None without them.
+    - `stage_iterations`: for a problem with constraints, the descent iterations of each
+      barrier stage (`Barrier`); None without them.
 
     `converged` is `result == RESULTS.successful`; `status` the name of `result` (which prints
     as its message, an empty one on success: equinox's enumerations carry messages, not names).
@@ -141,6 +152,14 @@ class Solution(eqx.Module):
     cost: Float[Array, ""]
     result: RESULTS
     stats: Stats
+    violation: Float[Array, ""] | None = None
+    stage_iterations: Int[Array, " stages"] | None = None
+
+    @property
+    def max_violation(self) -> Float[Array, ""]:
+        """The largest constraint value c over the grid points, 0.0 where every constraint holds
+        (measured on the constraints themselves, not on their barrier); 0.0 without constraints."""
+        return jnp.zeros_like(self.cost) if self.violation is None else self.violation
 
     @classmethod
     def like(cls, ts, n: int, m: int, max_steps: int) -> "Solution":
@@ -166,8 +185,8 @@ class Solution(eqx.Module):
     @property
     def status(self):
         """The name of `result` ("successful", "line_search_failed", "riccati_failed",
-        "regulator_failed", "pronto_max_steps_reached", "guess_off_grid", "not_differentiable",
-        "nonfinite", else "other"), for a solution outside jit: a `str`, or for a batch of solutions
+        "regulator_failed", "pronto_max_steps_reached", "guess_off_grid", "infeasible",
+        "not_differentiable", "nonfinite", else "other"), for a solution outside jit: a `str`, or for a batch of solutions
         (`jax.vmap(pronto)`) a numpy array of them. Inside jit it raises `TypeError`: compare
         `result` with `RESULTS` members there (or use `converged`)."""
         if not is_concrete(self.result):
@@ -184,6 +203,7 @@ class Solution(eqx.Module):
             "regulator_failed",
             "pronto_max_steps_reached",
             "guess_off_grid",
+            "infeasible",
             "not_differentiable",
             "nonfinite",
         ):
