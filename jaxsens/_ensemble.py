@@ -63,8 +63,8 @@ def ensemble(problem: Problem, params) -> Problem:
     reshape to (N, M, n)), with x0 repeated and the mean cost. `pronto` solves it as any
     other problem; its controls are the one sequence that serves every sample.
 
-    **Raises:** `ValueError` if `params` is not of `problem.params`'s structure or its leaves
-    do not share one leading axis.
+    **Raises:** `ValueError` if `params` is not of `problem.params`'s structure, its leaves
+    do not share one leading axis, or the problem has constraints.
     """
     structure = jax.tree.structure(problem.params)
     if jax.tree.structure(params) != structure:
@@ -80,6 +80,11 @@ def ensemble(problem: Problem, params) -> Problem:
             "e.g. `jnp.full(M, 9.81)`)."
         )
     (members,) = leading
+    if problem.constraints:
+        raise ValueError(
+            "`ensemble` takes a problem without `constraints` (imposing them on every sample is not "
+            "built): build the nominal problem without them."
+        )
     if problem.discrete:
         dynamics = DiscreteMap(EnsembleDynamics(problem.dynamics.step, members))
     else:

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from ._constraints import OnNominalStates
 from ._cost import AbstractCost, QuadraticCost
 from ._integrate import DiscreteMap, SampledData, first_argument
 from ._misc import check_positive_semidefinite, check_square, is_concrete, keys_of, warn
@@ -420,7 +421,7 @@ def _tracking_gains(problem: Problem, feedback) -> TrackingGains:
 
 
 def with_sensitivity(
-    problem: Problem, weight, terminal_weight=None, wrt=None, *, feedback=None, input_weight=None
+    problem: Problem, weight, terminal_weight=None, wrt=None, *, feedback=None, input_weight=None, tighten=None
 ) -> Problem:
     """The sensitivity-augmented problem (the paper's equation (16)), open loop or under the
     tracking law that will run.
@@ -444,14 +445,21 @@ def with_sensitivity(
     - `input_weight`: W_U on vec(V), the input sensitivity `V = dU/dp = -K S` (m k entries:
       the actuator effort the law spends on a parameter error), as `weight`; it needs
       `feedback` (without feedback dU/dp = 0).
+    - `tighten`: robust constraints over a parameter range |dp_j| <= `tighten`_j (a scalar or
+      a vector of k): each of the problem's constraints c(t, x, u) <= 0 becomes
+      `c + |c_x S| tighten <= 0`, so that the first-order-moved trajectory x + S dp stays
+      feasible for every dp in the range (exactly so where x is affine in p). Default: the
+      constraints as they are, on the nominal states.
 
     **Returns:** a `Problem` on xbar = [x, vec(S)] with x0 padded by S(T0) = 0, the dynamics
-    `augment_sensitivity(problem.dynamics, wrt)` (under `feedback`, the closed loop's) and a
-    `SensitivityCost`.
+    `augment_sensitivity(problem.dynamics, wrt)` (under `feedback`, the closed loop's), a
+    `SensitivityCost`, and the problem's constraints imposed on x (not on S), tightened by
+    `tighten`.
 
     **Raises:** `ValueError` if the problem has no parameters, a concrete weight is negative
     (a scalar), of the wrong size or not positive semidefinite, `feedback` is not of shape
-    (N, m, n) on the problem's grid, or `input_weight` comes without `feedback`; `TypeError`
+    (N, m, n) on the problem's grid, `input_weight` comes without `feedback`, or `tighten` is
+    negative, of the wrong size or given for a problem without constraints; `TypeError`
     for a `wrt` that is not a function selecting leaves of the parameters, or a `feedback`
     that is not an array of gains.
     """
@@ -481,6 +489,7 @@ def with_sensitivity(
         feedback=gains,
         input_weight=None if input_weight is None else _weight("input_weight", input_weight, m * k, dtype),
     )
+    spread = None if tighten is None else _spread(problem, tighten, k, dtype)
     augmented = Problem(
         dynamics,
         cost,
@@ -489,8 +498,27 @@ def with_sensitivity(
         problem.params,
         solver=problem.solver,
         substeps=problem.substeps,
+        constraints=[OnNominalStates(c, n, spread) for c in problem.constraints],
     )
     return eqx.tree_at(lambda p: p.params, augmented, problem.params)  # constant ones stay constant
+
+
+def _spread(problem: Problem, tighten, k: int, dtype):
+    """`with_sensitivity`'s `tighten` as the (k,) parameter range, checked."""
+    if not problem.constraints:
+        raise ValueError(
+            "`tighten` tightens the problem's constraints, and it has none: pass `constraints=` to `Problem`."
+        )
+    spread = jnp.asarray(tighten, dtype)
+    spread = jnp.broadcast_to(spread, (k,)) if spread.ndim == 0 else spread
+    if spread.shape != (k,):
+        raise ValueError(
+            f"`tighten` must be a scalar or a vector of the {k} parameters `wrt` selects (a range per "
+            f"parameter), got shape {spread.shape}."
+        )
+    if is_concrete(spread) and (np.asarray(spread) < 0).any():
+        raise ValueError(f"`tighten` is a range |dp_j| <= tighten_j and must be >= 0, got {np.asarray(spread)}.")
+    return spread
 
 
 def nominal(problem: Problem, trajectory: Trajectory) -> Trajectory:

@@ -174,3 +174,45 @@ def test_bad_constraints_are_named():
         js.pronto(with_constraint(js.Inequality(lambda t, x, u, p: jnp.log(x[:1]))), guess)
     with pytest.raises(ValueError, match=r"Barrier\(shrink=...\)"):
         js.Barrier(shrink=1.0)
+
+
+def pushed(t, x, u, p):
+    """The double integrator pushed by a constant force w (nominal 0): x'' = u + w."""
+    return jnp.array([x[1], u[0] + p["w"]])
+
+
+def test_tightening_by_the_sensitivity_keeps_the_trajectory_feasible_across_the_parameter_range():
+    """Bryson-Denham under an unknown push |w| <= 0.2. `with_sensitivity(tighten=0.2)` imposes
+    x + |S_x| 0.2 <= 1/9 (S = dx/dw); the states are affine in w, so the tightened optimum's
+    controls keep x <= 1/9 at both ends of the range, replayed open loop (exactly) and tracked
+    by TV-LQR, where the untightened optimum's (`tighten=0`, the same compiled solve) cross it."""
+    nominal_problem = eqx.tree_at(
+        lambda p: (p.dynamics, p.params),
+        bryson_denham(),
+        (pushed, {"w": jnp.asarray(0.0)}),
+        is_leaf=lambda x: x is None,
+    )
+    wrt = lambda p: p["w"]
+
+    def solve(spread):
+        problem = js.with_sensitivity(nominal_problem, 0.0, wrt=wrt, tighten=spread)
+        sol = _solve(problem)
+        assert sol.converged and float(sol.max_violation) <= 1e-6
+        return js.nominal(problem, sol.trajectory)
+
+    peak = {}
+    for spread in (0.0, 0.2):
+        trajectory = solve(spread)
+        gains = js.tvlqr(pushed, trajectory, np.diag([100.0, 1.0]), np.eye(1), np.eye(2), {"w": 0.0})
+        peak[spread] = {
+            (w, name): float(jnp.max(js.rollout(pushed, trajectory, K, {"w": jnp.asarray(w)}).xs[:, 0]))
+            for w in (-0.2, 0.2)
+            for name, K in (("open loop", None), ("TV-LQR", gains))
+        }
+    for case, x in peak[0.2].items():
+        assert x <= 1 / 9 + 1e-6, case
+    assert peak[0.0][(0.2, "open loop")] > 1 / 9 + 0.01 and peak[0.0][(0.2, "TV-LQR")] > 1 / 9 + 1e-3
+    with pytest.raises(ValueError, match="`tighten` must be a scalar or a vector of the 1 parameters"):
+        js.with_sensitivity(nominal_problem, 0.0, wrt=wrt, tighten=[0.1, 0.2])
+    with pytest.raises(ValueError, match="it has none"):
+        js.with_sensitivity(pendulum_problem(N=21), 0.0, wrt=lambda p: p["c"], tighten=0.1)
