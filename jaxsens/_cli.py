@@ -1,7 +1,7 @@
 """The `jaxsens` command line: `jaxsens reproduce [--out DIR] [--quick]`, `jaxsens sweep
-SOLUTIONS [--out DIR]`, `jaxsens --version`; either command across processes with
-`--coordinator HOST:PORT --num-processes N --process-id I` (or `--distributed` on a cluster
-whose variables JAX reads, such as SLURM's)."""
+SOLUTIONS [--out DIR]`, `jaxsens bounded SOLUTIONS [--out DIR]`, `jaxsens --version`; the first
+two also across processes with `--coordinator HOST:PORT --num-processes N --process-id I` (or
+`--distributed` on a cluster whose variables JAX reads, such as SLURM's)."""
 
 import argparse
 import os
@@ -129,11 +129,21 @@ def main(argv=None):
     )
     swp.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
     swp.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
+    bnd = sub.add_parser(
+        "bounded",
+        parents=[cache],
+        help="the vehicle with bounded inputs, solved by the barrier method",
+        description="Solve the standard and the sensitivity problem with |F| <= 150 N, |Psi| <= 0.3 rad, "
+        "|nu| <= 1 m/s^2 from the unconstrained optima that `jaxsens reproduce` saved (its solutions.eqx); "
+        "write bounded.png and bounded.json into --out.",
+    )
+    bnd.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
+    bnd.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
     args = parser.parse_args(argv)
-    if args.command == "sweep" and not os.path.isfile(args.solutions):
+    if args.command in ("sweep", "bounded") and not os.path.isfile(args.solutions):
         return _fail(args, f"no file {args.solutions!r}; pass the solutions.eqx that `jaxsens reproduce` wrote")
     _enable_jax(args.cache)
-    failure = _join(args)
+    failure = _join(args) if args.command != "bounded" else None
     if failure is not None:
         return _fail(args, failure)
     import jax
@@ -148,8 +158,12 @@ def main(argv=None):
 
     if args.command == "reproduce":
         paper.run(args.out, quick=args.quick, progress=progress)
-    else:
+    elif args.command == "sweep":
         paper.run_sweeps(args.solutions, args.out, progress=progress)
+    else:
+        from .experiments import bounded
+
+        bounded.run(args.out, args.solutions, progress=progress)
     return 0
 
 

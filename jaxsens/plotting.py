@@ -121,6 +121,30 @@ def convergence(path, solutions: dict):
     plt.close(fig)
 
 
+def bounded_controls(path, ts, controls: dict, u_max, labels):
+    """Each control against its bounds +-`u_max`: for each named method (rows), the
+    unconstrained and the bounded optimum's `us` (a pair in `controls`), one column per control."""
+    plt = _plt()
+    rows, columns = len(controls), len(u_max)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 2.8 * rows), sharex=True, squeeze=False)
+    for r, (method, (free, bounded)) in enumerate(controls.items()):
+        for j in range(columns):
+            ax = axes[r, j]
+            ax.plot(ts, free[:, j], color="0.6", lw=1, label="unconstrained")
+            ax.plot(ts, bounded[:, j], color="C0", lw=1.2, label="bounded")
+            for sign in (-1, 1):
+                ax.axhline(sign * u_max[j], color="C3", ls="--", lw=0.8)
+            ax.set_ylim(-2.2 * u_max[j], 2.2 * u_max[j])
+            ax.set_title(f"{method}: {labels[j]}", fontsize=9)
+            ax.grid(alpha=0.3)
+            if r == rows - 1:
+                ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def descent(path, profile, beta: float = 0.7):
     """The true projected cost along a descent direction against the model and the Armijo line.
 
