@@ -67,9 +67,9 @@ class Barrier(eqx.Module):
     search, regulator, `max_steps` and `tol`. The barrier keeps an optimum of stage i strictly
     inside the constraints (by about eps_i over the constraint's multiplier), so the last
     stage's is within O(eps) of the constrained optimum in cost. The solution is the last
-    stage's: its result code is that solve's, except that one which ends with a constraint
-    violated by more than `violation_tol` at a grid point is `RESULTS.infeasible`, never a
-    violating "optimum". Its derivatives (`ImplicitAdjoint`) are those of the last stage's
+    stage's: its result code is that solve's, except that a successful one which ends with a
+    constraint violated by more than `violation_tol` at a grid point is `RESULTS.infeasible`,
+    never a violating "optimum". Its derivatives (`ImplicitAdjoint`) are those of the last stage's
     optimum; the earlier stages only warm-start it.
 
     **Arguments:**

@@ -1,5 +1,6 @@
 """The `jaxsens` command line: `jaxsens reproduce [--out DIR] [--quick]`, `jaxsens sweep
-SOLUTIONS [--out DIR]`, `jaxsens bounded SOLUTIONS [--out DIR]`, `jaxsens --version`; the first
+SOLUTIONS [--out DIR]`, `jaxsens bounded SOLUTIONS [--out DIR]`, `jaxsens figure5 SOLUTIONS
+[--out DIR]`, `jaxsens --version`; the first
 two also across processes with `--coordinator HOST:PORT --num-processes N --process-id I` (or
 `--distributed` on a cluster whose variables JAX reads, such as SLURM's)."""
 
@@ -139,11 +140,22 @@ def main(argv=None):
     )
     bnd.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
     bnd.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
+    fig5 = sub.add_parser(
+        "figure5",
+        parents=[cache],
+        help="the standard, open- and closed-loop sensitivity and ensemble optima under the tracking loop",
+        description="Solve the vehicle's closed-loop sensitivity problem under the medium and the high "
+        "tracking gains and its ensemble problem, and sweep friction for them and the optima that "
+        "`jaxsens reproduce` saved (its solutions.eqx); write fig5.png and fig5.json into --out.",
+    )
+    fig5.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
+    fig5.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
     args = parser.parse_args(argv)
-    if args.command in ("sweep", "bounded") and not os.path.isfile(args.solutions):
+    experiments = ("sweep", "bounded", "figure5")
+    if args.command in experiments and not os.path.isfile(args.solutions):
         return _fail(args, f"no file {args.solutions!r}; pass the solutions.eqx that `jaxsens reproduce` wrote")
     _enable_jax(args.cache)
-    failure = _join(args) if args.command != "bounded" else None
+    failure = _join(args) if args.command in ("reproduce", "sweep") else None
     if failure is not None:
         return _fail(args, failure)
     import jax
@@ -160,10 +172,14 @@ def main(argv=None):
         paper.run(args.out, quick=args.quick, progress=progress)
     elif args.command == "sweep":
         paper.run_sweeps(args.solutions, args.out, progress=progress)
-    else:
+    elif args.command == "bounded":
         from .experiments import bounded
 
         bounded.run(args.out, args.solutions, progress=progress)
+    else:
+        from .experiments import figure5
+
+        figure5.run(args.out, args.solutions, progress=progress)
     return 0
 
 

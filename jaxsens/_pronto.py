@@ -322,6 +322,39 @@ def _print(i, first_pass, retry, projected, cost, dh, gamma, tau):
     )
 
 
+def _checked_adjoint_and_barrier(adjoint, barrier) -> Barrier:
+    """Raise `TypeError` for an `adjoint` or a `barrier` of the wrong type; the barrier (None:
+    `Barrier()`)."""
+    if not isinstance(adjoint, AbstractAdjoint):
+        raise TypeError(
+            f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
+            f"got {type(adjoint).__name__}."
+        )
+    if barrier is None:
+        return Barrier()
+    if not isinstance(barrier, Barrier):
+        raise TypeError(f"`barrier` must be a `jaxsens.Barrier`, got {type(barrier).__name__}.")
+    return barrier
+
+
+def _solve(solver, adjoint, barrier, problem, guess):
+    """The solver's final state, the problem it solved (a constrained problem's last barrier
+    stage), the cost and result to report, the constraints' largest violation and the
+    iterations of each barrier stage (None, None without constraints)."""
+    if not problem.constraints:
+        final = adjoint.apply(solver, problem, guess)
+        result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
+        return final, problem, final.cost, result, None, None
+    # solved with the barrier's cost (and regulated by it); reported in the problem's own
+    final, relaxed, stage_iterations = barrier.apply(solver, adjoint, problem, guess)
+    worst = violation(problem.constraints, final.trajectory, problem.params)
+    cost = jnp.where(jnp.isfinite(final.cost), problem.cost_of(final.trajectory), final.cost)
+    result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
+    # a violating "optimum" is no success (other failures keep their code)
+    result = RESULTS.where((result == RESULTS.successful) & (worst > barrier.violation_tol), RESULTS.infeasible, result)
+    return final, relaxed, cost, result, worst, stage_iterations
+
+
 @jit(prepare=_prepare)
 def pronto(
     problem: Problem,
@@ -390,30 +423,10 @@ def pronto(
         raise ValueError(f"`max_steps` must be a non-negative Python int (0 projects the guess), got {max_steps!r}.")
     descent = descent_of(order, descent)
     regulator, search = strategies(regulator, search)
-    if not isinstance(adjoint, AbstractAdjoint):
-        raise TypeError(
-            f"`adjoint` must be `jaxsens.ImplicitAdjoint()` or `jaxsens.UnrolledAdjoint()`, "
-            f"got {type(adjoint).__name__}."
-        )
-    if barrier is None:
-        barrier = Barrier()
-    elif not isinstance(barrier, Barrier):
-        raise TypeError(f"`barrier` must be a `jaxsens.Barrier`, got {type(barrier).__name__}.")
+    barrier = _checked_adjoint_and_barrier(adjoint, barrier)
     problem, guess, off = _checked(problem, guess, descent, regulator)
     solver = _Solver(descent, search, regulator, jnp.asarray(tol), max_steps, verbose)
-    worst = stage_iterations = None
-    if problem.constraints:
-        # solved with the barrier's cost (and regulated by it); reported in the problem's own
-        final, relaxed, stage_iterations = barrier.apply(solver, adjoint, problem, guess)
-        worst = violation(problem.constraints, final.trajectory, problem.params)
-        cost = jnp.where(jnp.isfinite(final.cost), problem.cost_of(final.trajectory), final.cost)
-        problem = relaxed
-    else:
-        final = adjoint.apply(solver, problem, guess)
-        cost = final.cost
-    result = RESULTS.where(final.done, final.result, RESULTS.pronto_max_steps_reached)
-    if worst is not None:
-        result = RESULTS.where(worst > barrier.violation_tol, RESULTS.infeasible, result)
+    final, problem, cost, result, worst, stage_iterations = _solve(solver, adjoint, barrier, problem, guess)
     result = RESULTS.where(off, RESULTS.guess_off_grid, result)
     # The loop's last gains, differentiated as the gains along the final trajectory: their
     # value is that (unless the solve stopped at max_steps), without tracing it again.

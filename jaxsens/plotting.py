@@ -2,8 +2,13 @@
 
 import numpy as np
 
-COLORS = {"standard": "tab:blue", "sensitivity": "tab:orange"}
-LABELS = {"standard": "standard optimum", "sensitivity": "sensitivity optimum"}
+COLORS = {"standard": "tab:blue", "sensitivity": "tab:orange", "closed-loop": "tab:green", "ensemble": "tab:purple"}
+LABELS = {
+    "standard": "standard optimum",
+    "sensitivity": "sensitivity optimum",
+    "closed-loop": "closed-loop sensitivity optimum",
+    "ensemble": "ensemble optimum",
+}
 
 
 def _plt():
@@ -97,6 +102,23 @@ def figure4(path, ratios, sweeps: dict):
         ax.legend(fontsize=8)
     axes[0].set_ylabel("position error E(r) [m s^1/2]")
     fig.suptitle("Figure 4: partial-state feedback")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def figure5(path, ratios, cases: dict, seconds: dict):
+    """Position L2 error vs friction of the four optima (`cases[level][method]`, as Figure 3's
+    cases) under each tracking gain; `seconds` each optimum's solve time, in the legend."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(cases), figsize=(6.5 * len(cases), 4.6), squeeze=False)
+    names = {"medium": "medium gain (Q, 50 R)", "high": "high gain (Q, R)"}
+    for ax, (level, case) in zip(axes[0], cases.items()):
+        _error_panel(ax, ratios, case, f"{names.get(level, level)}, gains around the standard optimum")
+        ax.set_ylabel("position error E(r) [m s^1/2]")
+        ax.legend(fontsize=7, loc="best")
+    timing = ", ".join(f"{LABELS[m].replace(' optimum', '')} {s:.0f} s" for m, s in seconds.items() if s is not None)
+    fig.suptitle(f"Figure 5: robust optima under the tracking loop (solve times: {timing})", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -216,3 +216,31 @@ def test_tightening_by_the_sensitivity_keeps_the_trajectory_feasible_across_the_
         js.with_sensitivity(nominal_problem, 0.0, wrt=wrt, tighten=[0.1, 0.2])
     with pytest.raises(ValueError, match="it has none"):
         js.with_sensitivity(pendulum_problem(N=21), 0.0, wrt=lambda p: p["c"], tighten=0.1)
+
+
+def test_a_discrete_problem_with_an_input_bound_is_the_quadratic_programs_optimum():
+    """A discrete double integrator steered to rest with |u| <= 0.5 (active over the first
+    steps): the cost and controls of the box-constrained QP, solved by IPOPT, the cost above it
+    by no more than the log barrier's duality gap on a convex problem, (constraints) x eps."""
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.005], [0.1]])
+    Q, R, P, steps = np.eye(2), np.array([[0.1]]), 10 * np.eye(2), 30
+    step = lambda k, x, u, p: jnp.asarray(A) @ x + jnp.asarray(B) @ u
+    cost = js.QuadraticCost(Q, R, P)
+    problem = js.DiscreteProblem(step, cost, jnp.array([1.0, 0.0]), steps, constraints=[js.Bounds([-0.5], [0.5])])
+    sol = js.pronto(problem, jnp.zeros((steps + 1, 1)), order=2)
+    opti = ca.Opti()
+    X, U = opti.variable(2, steps + 1), opti.variable(1, steps)
+    opti.subject_to(X[:, 0] == np.array([1.0, 0.0]))
+    for k in range(steps):
+        opti.subject_to(X[:, k + 1] == A @ X[:, k] + B @ U[:, k])
+    opti.subject_to(opti.bounded(-0.5, U, 0.5))
+    stage = sum(0.5 * ca.bilin(Q, X[:, k]) + 0.5 * ca.bilin(R, U[:, k]) for k in range(steps))
+    opti.minimize(stage + 0.5 * ca.bilin(P, X[:, steps]))
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-12})
+    ref = opti.solve()
+    us = np.asarray(sol.trajectory.us[:-1, 0])
+    assert np.sum(np.abs(us) > 0.5 - 1e-3) >= 3 and float(sol.max_violation) <= 1e-6  # the bound is active
+    barrier = js.Barrier()
+    gap = 2 * steps * barrier.weight * barrier.shrink ** (barrier.stages - 1)  # 60 entries x the last eps
+    assert -1e-9 <= float(sol.cost) - ref.value(opti.f) <= gap
+    np.testing.assert_allclose(us, np.asarray(ref.value(U)).ravel(), atol=1e-3)

@@ -219,11 +219,14 @@ def test_values_captured_by_closures_are_differentiated(adjoint):
     mode is the LQ gradient test's `jacfwd`), the unrolled one under grad."""
     base = pendulum_problem(101)
     Q, R, P = base.cost.Q, base.cost.R, base.cost.P
-    # the derivative at 6 first-order iterations (both ways alike), which is cheaper to compile
-    # than Newton's (the derivatives through Newton's steps and at Newton's optimum have their
-    # own tests)
+    # the derivative at a few first-order iterations (both ways alike), which is cheaper to
+    # compile than Newton's (the derivatives through Newton's steps and at Newton's optimum have
+    # their own tests): 3 unrolled (whose compile grows with them), 6 for the implicit rule
+    # (which needs a positive definite Lagrangian Hessian, not yet there after 3)
     unrolled = adjoint == "unrolled"
-    options = dict(adjoint=js.UnrolledAdjoint() if unrolled else js.ImplicitAdjoint(), order=1, max_steps=6)
+    options = dict(
+        adjoint=js.UnrolledAdjoint() if unrolled else js.ImplicitAdjoint(), order=1, max_steps=3 if unrolled else 6
+    )
 
     def solve(problem):
         return js.pronto(problem, jnp.zeros((101, 1)), throw=False, **options).cost

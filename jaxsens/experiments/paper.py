@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._bfgs import BFGS
+from .._descent import AbstractDescent
 from .._jit import jit
 from .._newton import Newton
 from .._pronto import pronto
@@ -90,7 +91,7 @@ SENSITIVITY_SEARCH = Armijo(max_step=4.0)
 
 
 @jit
-def _solve(problem, guess, max_steps, descent=Newton(), search=None):
+def _solve(problem, guess, max_steps, descent: AbstractDescent = Newton(), search=None):
     """Second-order PRONTO, the faster order on both problems once compiled: `Newton()` (the
     standard solves) or `SENSITIVITY_DESCENT`, with `SENSITIVITY_SEARCH` as `search` (None:
     `Armijo()`): on each problem the fastest of the jaxsens variants timed in the benchmarks
