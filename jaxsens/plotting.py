@@ -107,18 +107,17 @@ def figure4(path, ratios, sweeps: dict):
     plt.close(fig)
 
 
-def figure5(path, ratios, cases: dict, seconds: dict):
+def figure5(path, ratios, cases: dict, timing: str):
     """Position L2 error vs friction of the four optima (`cases[level][method]`, as Figure 3's
-    cases) under each tracking gain; `seconds` each optimum's solve time, in the legend."""
+    cases) under each tracking gain; `timing` (the solve times) under the title."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(cases), figsize=(6.5 * len(cases), 4.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(cases), figsize=(6.5 * len(cases), 4.8), squeeze=False)
     names = {"medium": "medium gain (Q, 50 R)", "high": "high gain (Q, R)"}
     for ax, (level, case) in zip(axes[0], cases.items()):
         _error_panel(ax, ratios, case, f"{names.get(level, level)}, gains around the standard optimum")
         ax.set_ylabel("position error E(r) [m s^1/2]")
         ax.legend(fontsize=7, loc="best")
-    timing = ", ".join(f"{LABELS[m].replace(' optimum', '')} {s:.0f} s" for m, s in seconds.items() if s is not None)
-    fig.suptitle(f"Figure 5: robust optima under the tracking loop (solve times: {timing})", fontsize=10)
+    fig.suptitle(f"Figure 5: robust optima under the tracking loop\n{timing}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

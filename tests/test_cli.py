@@ -1,4 +1,5 @@
-"""The command line: `jaxsens --version`, and one clear line for an output folder it cannot write."""
+"""The command line: `jaxsens --version`, and one clear line for an output folder it cannot
+write or a file of optima that is not there."""
 
 import subprocess
 import sys
@@ -31,3 +32,11 @@ def test_the_reproduce_help_says_what_it_writes_and_how_long_it_takes():
     assert done.returncode == 0
     text = " ".join(done.stdout.split())
     assert "fig1.png" in text and "results.json" in text and "minute" in text
+
+
+def test_the_commands_on_saved_optima_name_a_missing_file_in_one_line(tmp_path):
+    for command in ("sweep", "bounded", "figure5"):
+        done = _jaxsens(command, str(tmp_path / "solutions.eqx"), "--out", str(tmp_path / "out"))
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 2 and len(lines) == 1, done.stderr
+        assert lines[0].startswith(f"jaxsens {command}: no file") and "jaxsens reproduce" in lines[0]

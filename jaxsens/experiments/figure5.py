@@ -115,11 +115,13 @@ def run(out_dir, solutions_file, progress=print) -> dict:
             + ", ".join(f"{m} {v:.4f}" for m, v in means.items() if v is not None)
         )
     os.makedirs(out_dir, exist_ok=True)
-    seconds = {
-        "ensemble": record["solves"]["ensemble"]["seconds"],
-        "closed-loop": record["solves"]["closed-loop high"]["seconds"],
-    }
-    plotting.figure5(os.path.join(out_dir, "fig5.png"), ratios, cases, seconds)
+    solves = record["solves"]
+    timing = (
+        f"solve times, compilation included: ensemble {solves['ensemble']['seconds']:.0f} s; closed-loop "
+        f"sensitivity {solves['closed-loop medium']['seconds']:.0f} s (medium gains), "
+        f"{solves['closed-loop high']['seconds']:.0f} s (high gains, the medium solve's compiled program)"
+    )
+    plotting.figure5(os.path.join(out_dir, "fig5.png"), ratios, cases, timing)
     paper._write_json(os.path.join(out_dir, "fig5.json"), record)
     progress(f"wrote {out_dir}/fig5.png, fig5.json")
     return record
