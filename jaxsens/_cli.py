@@ -1,8 +1,8 @@
 """The `jaxsens` command line: `jaxsens reproduce [--out DIR] [--quick]`, `jaxsens sweep
 SOLUTIONS [--out DIR]`, `jaxsens bounded SOLUTIONS [--out DIR]`, `jaxsens figure5 SOLUTIONS
-[--out DIR]`, `jaxsens --version`; the first
-two also across processes with `--coordinator HOST:PORT --num-processes N --process-id I` (or
-`--distributed` on a cluster whose variables JAX reads, such as SLURM's)."""
+[--out DIR]`, `jaxsens --version`; `reproduce` and `sweep` also across processes with
+`--coordinator HOST:PORT --num-processes N --process-id I` (or `--distributed` on a cluster
+whose variables JAX reads, such as SLURM's)."""
 
 import argparse
 import os
