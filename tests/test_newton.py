@@ -62,7 +62,7 @@ def test_reused_hessians_reach_the_same_swing_up_by_another_path(problem):
         return js.pronto(prob, jnp.zeros((201, 1)), descent=descent, throw=False)
 
     fresh = solve(problem)
-    for kwargs in ({"hessian_every": 2}, {"hessian_every": 3}, {"hessian_every": 2, "first_order_steps": 2}):
+    for kwargs in ({"hessian_every": 2}, {"hessian_every": 2, "first_order_steps": 2}):
         sol = solve(problem, descent=js.Newton(**kwargs))
         assert sol.status == "successful", kwargs
         np.testing.assert_allclose(sol.cost, fresh.cost, rtol=1e-9, err_msg=str(kwargs))

@@ -36,12 +36,16 @@ def _scipy_defects(problem, trajectory):
     return np.stack(defects)
 
 
-@pytest.mark.parametrize("max_steps", [3, 100])
-def test_every_iterate_is_feasible(problem, max_steps):
-    sol = js.pronto(problem, jnp.zeros((201, 1)), max_steps=max_steps, throw=False)
-    assert np.array_equal(sol.trajectory.xs[0], problem.x0)
-    defects = _scipy_defects(problem, sol.trajectory)
-    assert np.max(np.abs(defects)) < 1e-6 * np.max(np.abs(sol.trajectory.xs))
+def _assert_feasible(problem, trajectory):
+    assert np.array_equal(trajectory.xs[0], problem.x0)
+    defects = _scipy_defects(problem, trajectory)
+    assert np.max(np.abs(defects)) < 1e-6 * np.max(np.abs(trajectory.xs))
+
+
+def test_an_early_iterate_is_feasible(problem):
+    """After 3 iterations, far from the optimum (the converged solve's feasibility is checked
+    with its line search below)."""
+    _assert_feasible(problem, js.pronto(problem, jnp.zeros((201, 1)), max_steps=3, throw=False).trajectory)
 
 
 def test_simulate_is_feasible_and_pronto_starts_from_it_unchanged(problem):
@@ -57,8 +61,9 @@ def test_simulate_is_feasible_and_pronto_starts_from_it_unchanged(problem):
         problem.simulate(us[1:])
 
 
-def test_armijo_decrease_and_monotone_cost(problem):
+def test_armijo_decrease_and_monotone_cost_to_a_feasible_optimum(problem):
     sol = js.pronto(problem, jnp.zeros((201, 1)))
+    _assert_feasible(problem, sol.trajectory)
     n = int(sol.stats.iterations)
     c = np.asarray(sol.stats.cost[: n + 1])
     dh, step = np.asarray(sol.stats.dh_zeta[:n]), np.asarray(sol.stats.step[:n])
