@@ -121,38 +121,42 @@ def main(argv=None):
     )
     rep.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
     rep.add_argument("--quick", action="store_true", help="351 grid points and 13 frictions instead of 701 and 49")
-    swp = sub.add_parser(
-        "sweep",
-        parents=[cache, processes],
-        help="Figures 3 and 4's friction sweeps of saved optima",
-        description="Sweep friction under the four feedback cases along the optima that `jaxsens reproduce` "
-        "saved (its solutions.eqx, of either grid); write fig3.png, fig4.png and sweeps.json into --out.",
+    on_saved_optima = (
+        (
+            "sweep",
+            [cache, processes],
+            "Figures 3 and 4's friction sweeps of saved optima",
+            "Sweep friction under the four feedback cases along the optima; write fig3.png, fig4.png and "
+            "sweeps.json into --out.",
+        ),
+        (
+            "bounded",
+            [cache],
+            "the vehicle with bounded inputs, solved by the barrier method",
+            "Solve the standard and the sensitivity problem with |F| <= 150 N, |Psi| <= 0.3 rad, "
+            "|nu| <= 1 m/s^2 from the unconstrained optima; write bounded.png and bounded.json into --out.",
+        ),
+        (
+            "figure5",
+            [cache],
+            "the standard, open- and closed-loop sensitivity and ensemble optima under the tracking loop",
+            "Solve the vehicle's closed-loop sensitivity problem under the medium and the high tracking "
+            "gains and its ensemble problem, and sweep friction for them and the saved optima; write "
+            "fig5.png and fig5.json into --out.",
+        ),
     )
-    swp.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
-    swp.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
-    bnd = sub.add_parser(
-        "bounded",
-        parents=[cache],
-        help="the vehicle with bounded inputs, solved by the barrier method",
-        description="Solve the standard and the sensitivity problem with |F| <= 150 N, |Psi| <= 0.3 rad, "
-        "|nu| <= 1 m/s^2 from the unconstrained optima that `jaxsens reproduce` saved (its solutions.eqx); "
-        "write bounded.png and bounded.json into --out.",
-    )
-    bnd.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
-    bnd.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
-    fig5 = sub.add_parser(
-        "figure5",
-        parents=[cache],
-        help="the standard, open- and closed-loop sensitivity and ensemble optima under the tracking loop",
-        description="Solve the vehicle's closed-loop sensitivity problem under the medium and the high "
-        "tracking gains and its ensemble problem, and sweep friction for them and the optima that "
-        "`jaxsens reproduce` saved (its solutions.eqx); write fig5.png and fig5.json into --out.",
-    )
-    fig5.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
-    fig5.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
+    for name, parents, summary, description in on_saved_optima:
+        command = sub.add_parser(
+            name,
+            parents=parents,
+            help=summary,
+            description=description + " The optima are those that `jaxsens reproduce` saved (its "
+            "solutions.eqx, of either grid).",
+        )
+        command.add_argument("solutions", help="a solutions.eqx that `jaxsens reproduce` wrote")
+        command.add_argument("--out", default="out", help="output folder, made if missing (default: ./out)")
     args = parser.parse_args(argv)
-    experiments = ("sweep", "bounded", "figure5")
-    if args.command in experiments and not os.path.isfile(args.solutions):
+    if args.command != "reproduce" and not os.path.isfile(args.solutions):
         return _fail(args, f"no file {args.solutions!r}; pass the solutions.eqx that `jaxsens reproduce` wrote")
     _enable_jax(args.cache)
     failure = _join(args) if args.command in ("reproduce", "sweep") else None

@@ -62,10 +62,7 @@ def run(out_dir, solutions_file, progress=print) -> dict:
     write `fig5.png` and `fig5.json` into `out_dir`."""
     from .. import plotting
 
-    try:
-        quick, solutions = False, paper.load_solutions(solutions_file)
-    except ValueError:
-        quick, solutions = True, paper.load_solutions(solutions_file, quick=True)
+    quick, solutions = paper.load_saved(solutions_file)
     cfg = paper.config(quick)
     ratios = jnp.linspace(0.55, 1.75, cfg["n_ratios"])
     standard = paper.nominal(solutions["standard"][0])

@@ -272,6 +272,15 @@ def load_solutions(path, quick: bool = False) -> dict:
     return {"problems": problems, **{m: (sol, None, None) for m, sol in zip(METHODS, loaded)}}
 
 
+def load_saved(path) -> tuple[bool, dict]:
+    """The `Solution`s in `path` (as `load_solutions` returns them) of either grid, and whether
+    it is the quick one's."""
+    try:
+        return False, load_solutions(path)
+    except ValueError:  # the other grid's file
+        return True, load_solutions(path, quick=True)
+
+
 def nominal(solution) -> Trajectory:
     """The optimal trajectory of `solution` on the vehicle's own 8 states (drops dX/dmu; for
     any problem and trajectory, `jaxsens.nominal(problem, trajectory)` does the same)."""
@@ -512,10 +521,7 @@ def run_sweeps(solutions_file, out_dir, progress=print) -> dict:
     from .. import plotting
 
     t_start = time.perf_counter()
-    try:
-        quick, solutions = False, load_solutions(solutions_file)
-    except ValueError:  # the other grid's file
-        quick, solutions = True, load_solutions(solutions_file, quick=True)
+    quick, solutions = load_saved(solutions_file)
     progress(f"friction sweeps of {solutions_file} ({config(quick)['n_ratios']} frictions)")
     results = evaluate(solutions, quick, progress)
     checked = claims(results)
