@@ -10,9 +10,9 @@ Each constraint c_j(t, x, u) <= 0 enters the cost through a relaxed log barrier,
 
 which is twice continuously differentiable and finite everywhere, so that a guess that
 violates the constraints still has a finite cost and gradient. `Barrier` solves a sequence of
-such problems with eps and delta shrinking by `shrink` per stage, each by the usual PRONTO
-(any descent: Newton's model takes the barrier's exact Hessian) warm-started from the last;
-its final stage's optimum is the solution, differentiated like any solve's.
+such problems, eps shrinking by `shrink` per stage and delta by its square, each by the usual
+PRONTO (any descent: Newton's model takes the barrier's exact Hessian) warm-started from the
+last; its final stage's optimum is the solution, differentiated like any solve's.
 """
 
 import equinox as eqx
@@ -62,11 +62,15 @@ class Barrier(eqx.Module):
     """How `pronto` solves a problem with constraints: PRONTO's barrier method.
 
     Stage i = 0 .. `stages`-1 minimizes the relaxed-barrier cost (the module docstring) with
-    eps_i = `weight` shrink^i and delta_i = `delta` shrink^i, from the last stage's solution
+    eps_i = `weight` shrink^i and delta_i = `delta` shrink^(2 i), from the last stage's solution
     (the first from the guess); every stage is a whole PRONTO solve with `pronto`'s descent,
     search, regulator, `max_steps` and `tol`. The barrier keeps an optimum of stage i strictly
-    inside the constraints (by about eps_i over the constraint's multiplier), so the last
-    stage's is within O(eps) of the constrained optimum in cost. The solution is the last
+    inside the constraints (by about eps_i over the constraint's multiplier nu), once delta_i
+    is below eps_i / nu: delta shrinks faster than eps so that the last stages are pure log
+    barriers (above delta the quadratic branch pushes back with a slope of at most
+    2 eps / delta, and a constraint whose multiplier exceeds it ends violated). The last stage's
+    optimum is within O(eps) of the constrained optimum in cost (for a convex problem, within
+    the number of constraint entries times eps). The solution is the last
     stage's: its result code is that solve's, except that a successful one which ends with a
     constraint violated by more than `violation_tol` at a grid point is `RESULTS.infeasible`,
     never a violating "optimum". Its derivatives (`ImplicitAdjoint`) are those of the last stage's
@@ -77,7 +81,7 @@ class Barrier(eqx.Module):
     - `weight`: eps_0, the first stage's barrier weight, in the cost's units.
     - `delta`: delta_0, where the first stage's barrier turns quadratic, in the constraints'
       units (below it, an infeasible point still has a finite cost).
-    - `shrink`: the factor on eps and delta from one stage to the next, in (0, 1).
+    - `shrink`: the factor on eps from one stage to the next (on delta its square), in (0, 1).
     - `stages`: how many solves.
     - `violation_tol`: the largest c at a grid point that still counts as feasible.
     """
