@@ -224,7 +224,7 @@ def violation(constraints, trajectory: Trajectory, params) -> Float[Array, ""]:
     """The largest c of `constraints` over the grid points of `trajectory`, 0.0 where every
     constraint holds (`Solution.max_violation`)."""
     c = values_along(constraints, trajectory, params)
-    return jnp.maximum(jnp.max(c, initial=0.0), 0.0).astype(trajectory.xs.dtype)
+    return jnp.max(c, initial=0.0).astype(trajectory.xs.dtype)
 
 
 def check_constraints(constraints, n: int, m: int, guess: Trajectory, params):

@@ -72,7 +72,7 @@ def run(out_dir, solutions_file, progress=print) -> dict:
         for name, along in (("bounded", trajectory), ("unconstrained", paper.nominal(free))):
             errors, _, diverged, _ = paper.sweep(along, paper.gains(along, "medium"), ratios)
             E[name] = np.where(diverged, np.nan, errors)
-        off = np.abs(np.asarray(ratios) - 1.0) > 1e-9  # as `paper.claims`: r = 1 left out
+        off = paper.off_nominal(ratios)
         record["solves"][method] = {
             "cost": float(sol.cost),
             "unconstrained_cost": float(free.cost),
@@ -91,7 +91,7 @@ def run(out_dir, solutions_file, progress=print) -> dict:
         s = record["solves"][method]
         progress(
             f"  {method:11s} bounded: cost {s['cost']:.4f} (unconstrained {s['unconstrained_cost']:.4f}), "
-            f"{s['result']}, max violation {s['max_violation']:.1e}, Newton steps per stage "
+            f"{s['result']}, max violation {s['max_violation']:.1e}, descent steps per stage "
             f"{s['stage_iterations']}, {seconds:.1f} s (compile included); medium-gain mean E "
             f"{s['mean_E_medium']:.4f} (unconstrained {s['mean_E_medium_unconstrained']:.4f})"
         )

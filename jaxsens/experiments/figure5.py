@@ -32,7 +32,6 @@ from . import paper
 WEIGHT = 10.0
 ENSEMBLE_RATIOS = (0.55, 0.85, 1.0, 1.3, 1.75)
 LEVELS = ("medium", "high")
-METHODS = ("standard", "sensitivity", "closed-loop", "ensemble")
 
 
 def _timed_solve(problem, guess, cfg):
@@ -97,14 +96,14 @@ def run(out_dir, solutions_file, progress=print) -> dict:
             case[method] = {"E_position": np.where(diverged, np.nan, E), "diverged": diverged}
         cases[level] = case
         bounded = {m: int(np.sum(~c["diverged"])) for m, c in case.items()}
-        everywhere = np.all([~c["diverged"] for c in case.values()], axis=0) & (np.abs(np.asarray(ratios) - 1) > 1e-9)
+        everywhere = np.all([~c["diverged"] for c in case.values()], axis=0) & paper.off_nominal(ratios)
         means = {m: float(np.mean(c["E_position"][everywhere])) if everywhere.any() else None for m, c in case.items()}
         record["gains"][level] = {
             "bounded": bounded,
             "all_bounded_at": int(everywhere.sum()),
             "mean_E_where_all": means,
+            "E_position": {m: c["E_position"] for m, c in case.items()},
         }
-        record["gains"][level]["E_position"] = {m: c["E_position"] for m, c in case.items()}
         progress(
             f"  {level} gain, of {len(ratios)} frictions bounded: "
             + ", ".join(f"{m} {b}" for m, b in bounded.items())

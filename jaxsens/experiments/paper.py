@@ -387,13 +387,17 @@ def _solve_record(problems, name, entry) -> dict:
     return record
 
 
+def off_nominal(ratios) -> np.ndarray:
+    """Where the friction ratio is not 1 (the nominal itself, E = 0, which the means leave out)."""
+    return np.abs(np.asarray(ratios) - 1.0) > 1e-9
+
+
 def claims(results: dict) -> dict:
     """The paper's claims, checked on the sweeps (r = 1 excluded), as they come out: per case
     each method's mean E over its bounded runs, and `ratio_where_both`, the sensitivity
     trajectory's mean E over the standard one's on the `both_bounded` frictions where neither
     diverged (the means over each method's own bounded runs compare different sets)."""
-    r = results["ratios"]
-    off = np.abs(r - 1.0) > 1e-9
+    off = off_nominal(results["ratios"])
     out = {}
     for protocol, cases in results["sweeps"].items():
         for fb, case in cases.items():
