@@ -8,7 +8,8 @@ controls) at N = 1000, and a batch of 1000 unicycles (N = 100) from random initi
 Both sides start from zero controls and stop on the same predicted-decrease rule: Crocoddyl's
 FDDP stops where its `stop`, half its expected first-order improvement d1, falls below
 `th_stop` = 1e-10; jaxsens (exact Newton, `order=2`) where -Dh.zeta, that d1, falls below
-2e-10. They must reach the same cost to 1e-9 relative. jaxsens's compile time is reported apart; each timed round runs every solver
+2e-10. jaxsens runs twice: projected by the regulator's gains (PRONTO's iteration) and by
+Newton's own LQ gains (`Regulator(projection="descent")`, the lean iteration). They must reach the same cost to 1e-9 relative. jaxsens's compile time is reported apart; each timed round runs every solver
 once in turn, and the report gives the median and minimum over the rounds and the ratio of the
 medians (jaxsens / Crocoddyl: above 1, jaxsens is slower). The batch is one `jax.vmap`-ed call
 of `pronto` against Crocoddyl solving the same problems one after another. Prints a table and
@@ -60,13 +61,22 @@ def _lqr_model(seed=0, n=10, m=4):
     )
 
 
-def _jaxsens_solver(problem, m):
-    solve = eqx.filter_jit(
-        lambda p: js.pronto(p, jnp.zeros((p.ts.shape[0], m)), order=2, tol=TOL, max_steps=200, throw=False),
-        compiler_options=js.compiler_options(),
+# jaxsens's two iterations: PRONTO's, projecting with the regulator's gains (a second Riccati
+# recursion per iteration), and the lean one, projecting with Newton's own LQ gains (DDP's
+# forward pass, one recursion per iteration).
+VARIANTS = {"jaxsens": js.Regulator(), "jaxsens, lean": js.Regulator(projection="descent")}
+
+
+def _pronto(p, m, regulator):
+    return js.pronto(
+        p, jnp.zeros((p.ts.shape[0], m)), order=2, tol=TOL, max_steps=200, throw=False, regulator=regulator
     )
+
+
+def _compiled(fn, *args):
+    solve = eqx.filter_jit(fn, compiler_options=js.compiler_options())
     t0 = time.perf_counter()
-    compiled = solve.lower(problem).compile()
+    compiled = solve.lower(*args).compile()
     return compiled, time.perf_counter() - t0
 
 
@@ -89,22 +99,25 @@ def _timed(fn):
 
 
 def single(name, ours, theirs, m, rounds):
-    compiled, compile_s = _jaxsens_solver(ours, m)
+    compiled = {k: _compiled(lambda p, r=r: _pronto(p, m, r), ours) for k, r in VARIANTS.items()}
     solver = _crocoddyl_solver(theirs)
-    times = {"jaxsens": [], "crocoddyl": []}
+    times = {k: [] for k in (*VARIANTS, "crocoddyl")}
+    sols = {}
     for _ in range(rounds):
-        sol, t = _timed(lambda: jax.block_until_ready(compiled(ours)))
-        times["jaxsens"].append(t)
+        for k, (solve, _) in compiled.items():
+            sols[k], t = _timed(lambda: jax.block_until_ready(solve(ours)))
+            times[k].append(t)
         fddp, t = _timed(lambda: _crocoddyl_solve(solver))
         times["crocoddyl"].append(t)
-    gap = abs(float(sol.cost) - fddp.cost) / abs(fddp.cost)
-    assert sol.status == "successful" and gap < 1e-9, (name, sol.status, float(sol.cost), fddp.cost)
+    gaps = {k: abs(float(sol.cost) - fddp.cost) / abs(fddp.cost) for k, sol in sols.items()}
+    for k, sol in sols.items():
+        assert sol.status == "successful" and gaps[k] < 1e-9, (name, k, sol.status, float(sol.cost), fddp.cost)
     return {
         "case": name,
-        "compile_s": compile_s,
-        "iterations": {"jaxsens": int(sol.stats.iterations), "crocoddyl": int(fddp.iter)},
-        "cost": float(sol.cost),
-        "relative_cost_gap": gap,
+        "compile_s": {k: c for k, (_, c) in compiled.items()},
+        "iterations": {**{k: int(sol.stats.iterations) for k, sol in sols.items()}, "crocoddyl": int(fddp.iter)},
+        "cost": float(fddp.cost),
+        "relative_cost_gap": max(gaps.values()),
         **_summary(times),
     }
 
@@ -113,40 +126,32 @@ def batch(n_problems, n_steps, rounds):
     x0s = UNICYCLE_X0 + 0.5 * np.random.default_rng(1).standard_normal((n_problems, 3))
     base = unicycle_problem(n_steps)
     problems = jax.vmap(lambda x0: eqx.tree_at(lambda p: p.x0, base, x0))(jnp.asarray(x0s))
-    solve = eqx.filter_jit(
-        eqx.filter_vmap(
-            lambda p: js.pronto(p, jnp.zeros((n_steps + 1, 2)), order=2, tol=TOL, max_steps=200, throw=False)
-        ),
-        compiler_options=js.compiler_options(),
-    )
-    t0 = time.perf_counter()
-    compiled = solve.lower(problems).compile()
-    compile_s = time.perf_counter() - t0
+    compiled = {k: _compiled(eqx.filter_vmap(lambda p, r=r: _pronto(p, 2, r)), problems) for k, r in VARIANTS.items()}
     theirs = [_crocoddyl_solver(crocoddyl_problem(crocoddyl.ActionModelUnicycle(), n_steps, x0)) for x0 in x0s]
-    times = {"jaxsens": [], "crocoddyl": []}
+    times = {k: [] for k in (*VARIANTS, "crocoddyl")}
+    sols = {}
     for _ in range(rounds):
-        sols, t = _timed(lambda: jax.block_until_ready(compiled(problems)))
-        times["jaxsens"].append(t)
+        for k, (solve, _) in compiled.items():
+            sols[k], t = _timed(lambda: jax.block_until_ready(solve(problems)))
+            times[k].append(t)
         solved, t = _timed(lambda: [_crocoddyl_solve(p) for p in theirs])
         times["crocoddyl"].append(t)
-    ours_cost, their_cost = np.asarray(sols.cost), np.array([s.cost for s in solved])
-    gaps = np.abs(ours_cost - their_cost) / np.abs(their_cost)
-    gap = float(np.max(gaps))
-    converged = int(np.sum(np.asarray(sols.converged)))
-    assert converged == n_problems, converged
-    return {
-        "case": f"{n_problems} unicycles, N = {n_steps}",
-        "compile_s": compile_s,
-        "iterations": {
-            "jaxsens": int(np.max(np.asarray(sols.stats.iterations))),
-            "crocoddyl": int(max(s.iter for s in solved)),
-        },
-        "converged": converged,
-        "relative_cost_gap": gap,
-        "same_minimum": int(np.sum(gaps < 1e-9)),
-        "jaxsens_lower": int(np.sum(ours_cost < their_cost * (1 - 1e-9))),
-        **_summary(times),
-    }
+    their_cost = np.array([s.cost for s in solved])
+    record = {"case": f"{n_problems} unicycles, N = {n_steps}", "compile_s": {k: c for k, (_, c) in compiled.items()}}
+    record["iterations"] = {k: int(np.max(np.asarray(sol.stats.iterations))) for k, sol in sols.items()}
+    record["iterations"]["crocoddyl"] = int(max(s.iter for s in solved))
+    for k, sol in sols.items():
+        ours_cost = np.asarray(sol.cost)
+        gaps = np.abs(ours_cost - their_cost) / np.abs(their_cost)
+        converged = int(np.sum(np.asarray(sol.converged)))
+        assert converged == n_problems, (k, converged)
+        record[k] = {
+            "converged": converged,
+            "relative_cost_gap": float(np.max(gaps)),
+            "same_minimum": int(np.sum(gaps < 1e-9)),
+            "jaxsens_lower": int(np.sum(ours_cost < their_cost * (1 - 1e-9))),
+        }
+    return {**record, **_summary(times)}
 
 
 def _summary(times):
@@ -154,8 +159,8 @@ def _summary(times):
     return {
         "median_s": med,
         "min_s": {k: min(v) for k, v in times.items()},
-        "rounds": len(times["jaxsens"]),
-        "ratio": med["jaxsens"] / med["crocoddyl"],
+        "rounds": len(times["crocoddyl"]),
+        "ratio": {k: med[k] / med["crocoddyl"] for k in VARIANTS},
     }
 
 
@@ -181,23 +186,25 @@ def main(quick=False, rounds=5):
     records = [single(name, ours, theirs, m, rounds) for name, ours, theirs, m in cases]
     records.append(batch(100 if quick else 1000, 100, max(1, rounds // 2)))
     print(
-        f"jaxsens (exact Newton) against Crocoddyl (FDDP), {machine()['cpu']}, float64; times in ms, "
-        f"median [min] of the rounds; ratio = jaxsens / Crocoddyl medians"
+        f"jaxsens (exact Newton; lean: projected with its own LQ gains) against Crocoddyl (FDDP), "
+        f"{machine()['cpu']}, float64; times in ms, median [min] of the rounds; ratio = jaxsens / Crocoddyl medians"
     )
-    print("| case | jaxsens | Crocoddyl | ratio | iterations (jaxsens / Crocoddyl) | jaxsens compile s |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| case | jaxsens | jaxsens, lean | Crocoddyl | ratios | iterations | jaxsens compile s |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in records:
         ms = lambda k: f"{1e3 * r['median_s'][k]:.1f} [{1e3 * r['min_s'][k]:.1f}]"
-        its = r["iterations"]
+        cells = " / ".join
         print(
-            f"| {r['case']} | {ms('jaxsens')} | {ms('crocoddyl')} | {r['ratio']:.2f} | "
-            f"{its['jaxsens']} / {its['crocoddyl']} | {r['compile_s']:.1f} |"
+            f"| {r['case']} | {ms('jaxsens')} | {ms('jaxsens, lean')} | {ms('crocoddyl')} | "
+            f"{cells(f'{v:.2f}' for v in r['ratio'].values())} | {cells(str(v) for v in r['iterations'].values())} | "
+            f"{cells(f'{v:.1f}' for v in r['compile_s'].values())} |"
         )
     last = records[-1]
-    print(
-        f"batch: {last['same_minimum']} of {last['converged']} solves reach Crocoddyl's minimum to 1e-9, "
-        f"{last['jaxsens_lower']} a lower one (the unicycle from random states has several)"
-    )
+    for k in VARIANTS:
+        print(
+            f"batch, {k}: {last[k]['same_minimum']} of {last[k]['converged']} solves reach Crocoddyl's minimum "
+            f"to 1e-9, {last[k]['jaxsens_lower']} a lower one (the unicycle from random states has several)"
+        )
     out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "crocoddyl_solves.json")
     with open(out, "w") as f:
         json.dump({"machine": machine(), "records": records}, f, indent=1)

@@ -157,4 +157,4 @@ def continuous_direction(problem, iterate, metric: str, rtol: float, atol: float
     _, v, ok = jax.vmap(law)(ts[:-1], zs[:-1])
     z, v = projection_derivative(lin, gains, zs, v)
     ok = jnp.all(ok) & (back.result == diffrax.RESULTS.successful) & (fwd.result == diffrax.RESULTS.successful)
-    return Direction(z, v, ok, jnp.zeros((), z.dtype), jnp.array(False))
+    return Direction(z, v, ok, jnp.zeros((), z.dtype), jnp.array(False), gains)  # the feedback it was projected with

@@ -70,6 +70,9 @@ class Direction(eqx.Module):
     - `first_order`: whether it is the discrete first-order step. A failed line search along any
       other direction is followed by a pass that has `Iterate.fallback`; along this one, the solve
       ends with `RESULTS.line_search_failed`.
+    - `gains`: the feedback of the LQ problem it solves, (N, m, n) in the projection's convention
+      (v_k = -gains_k z_k + kappa_k), for `Regulator(projection="descent")`; None for a direction
+      that solves none.
     """
 
     z: Float[Array, "N n"]
@@ -77,6 +80,7 @@ class Direction(eqx.Module):
     ok: Bool[Array, ""]
     curvature: Float[Array, ""]
     first_order: Bool[Array, ""]
+    gains: Float[Array, "N m n"] | None = None
 
 
 class AbstractDescent(eqx.Module):
@@ -112,15 +116,20 @@ def lq_direction(linearization: Linearization, W, WP, curvature, first_order) ->
     """The direction that solves the LQ problem of the module docstring with weights (W, WP)."""
     lin = linearization
     lq = lq_solve(lin.A, lin.B, W, WP, lin.q, lin.r, lin.p)
-    return Direction(lq.z, lq.v, lq.ok, jnp.asarray(curvature, W.dtype), jnp.asarray(first_order))
+    gains = -jnp.concatenate([lq.K, lq.K[-1:]])
+    return Direction(lq.z, lq.v, lq.ok, jnp.asarray(curvature, W.dtype), jnp.asarray(first_order), gains)
 
 
-def zero_direction(linearization: Linearization) -> Direction:
-    """The zero direction: a line search along it projects the current curve."""
+def zero_direction(linearization: Linearization, gains=None) -> Direction:
+    """The zero direction (a line search along it projects the current curve), with `gains` (by
+    default zeros, as `lq_direction`'s to stand in for one in a `lax.cond`)."""
     K, n, m = linearization.B.shape
     dtype = linearization.A.dtype
     zero = jnp.zeros((), dtype)
-    return Direction(jnp.zeros((K + 1, n), dtype), jnp.zeros((K, m), dtype), jnp.array(True), zero, jnp.array(False))
+    gains = jnp.zeros((K + 1, m, n), dtype) if gains is None else gains
+    return Direction(
+        jnp.zeros((K + 1, n), dtype), jnp.zeros((K, m), dtype), jnp.array(True), zero, jnp.array(False), gains
+    )
 
 
 def check_metric(owner: str, metric: str):

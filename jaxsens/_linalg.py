@@ -53,3 +53,21 @@ def _spd_solve_jvp(primals, tangents):
     dM, db = tangents
     x = spd_solve(M, b)
     return x, spd_solve(M, db - dM @ x)
+
+
+# Above this size a dot's own call costs less than the broadcast product's arithmetic (measured:
+# a Riccati recursion with 10 states and 4 controls runs 1.6x faster by products, one with 16
+# states and 3 controls 1.3x slower).
+SMALL = 12
+
+
+def mul(a, b):
+    """a @ b for a matrix a and a matrix or vector b. Where both are small (no dimension above
+    `SMALL`), as the broadcast product summed over the inner dimension: XLA fuses that with the
+    arithmetic around it, where a dot of tiny matrices is a call of its own on a CPU (in a
+    Riccati stage, most of the stage's time)."""
+    if max(a.shape + b.shape) > SMALL:
+        return a @ b
+    if b.ndim == 1:
+        return jnp.sum(a * b, axis=-1)
+    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)

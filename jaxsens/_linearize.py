@@ -51,6 +51,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._integrate import interval_flow
+from ._linalg import mul
 from ._problem import Problem
 from ._sensitivity import augmented_parameter_count
 from ._trajectory import Trajectory
@@ -178,7 +179,7 @@ def costate(lin: Linearization, gains=None) -> Float[Array, "N n"]:
 
     def back(lam, stage):
         A, B, q, r, K = stage
-        lam = q - K.T @ r + (A - B @ K).T @ lam
+        lam = q - mul(K.T, r) + mul((A - mul(B, K)).T, lam)
         return lam, lam
 
     _, lams = jax.lax.scan(back, lin.p, (lin.A, lin.B, lin.q, lin.r, gains[:-1]), reverse=True)

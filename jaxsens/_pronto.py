@@ -3,7 +3,8 @@
 Each iteration, from the feasible trajectory xi_i:
 
 1. linearize the discretized problem along xi_i (`_linearize`);
-2. the projection regulator K_r(t): time-varying LQR along xi_i (`Regulator`);
+2. the projection regulator K_r(t): time-varying LQR along xi_i (`Regulator`; with
+   `Regulator(projection="descent")`, the feedback of step 3's LQ problem instead, DDP's);
 3. the descent direction zeta = (z, v) (`AbstractDescent`: the LQ problem
        min Dh(xi).zeta + 1/2 sum_k zeta_k' W_k zeta_k,   z_{k+1} = A_k z_k + B_k v_k, z_0 = 0,
    with a first-order metric W (`FirstOrder`), the Lagrangian's Hessian (`Newton`) or an
@@ -16,6 +17,7 @@ vmappable and pure; derivatives of the solution come from `_adjoint` (implicit a
 or unrolled).
 """
 
+import dataclasses
 import numbers
 
 import equinox as eqx
@@ -28,6 +30,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._barrier import Barrier
 from ._constraints import check_constraints, check_finite_at, violation
+from ._continuous_descent import ContinuousFirstOrder
 from ._descent import AbstractDescent, FirstOrder, Iterate, dh_zeta, zero_direction
 from ._integrate import first_argument
 from ._jit import jit
@@ -194,6 +197,12 @@ def _checked(problem, guess, descent, regulator):
             "`jax.config.update('jax_enable_x64', True)`, or filter this warning if float32 is meant."
         )
     regulator.check(problem, guess.m)
+    if regulator.projection == "descent" and isinstance(descent, ContinuousFirstOrder):
+        raise ValueError(
+            "`Regulator(projection='descent')` projects with the gains of the descent's discrete LQ "
+            "problem, and `ContinuousFirstOrder` solves a continuous one: use the default "
+            "`Regulator()` with it, or `FirstOrder()`."
+        )
     descent.check(problem)
     check_constraints(problem.constraints, problem.n, guess.m, guess, problem.params)
     return with_closed_over_tracers_as_leaves(problem, guess.m), guess, off
@@ -211,7 +220,7 @@ def _finite(*arrays) -> Bool[Array, ""]:
 
 class _State(eqx.Module):
     trajectory: Trajectory
-    gains: Float[Array, "N m n"]  # the regulator along the last trajectory the loop linearized
+    gains: Float[Array, "N m n"]  # the last projection's, along the last trajectory the loop linearized
     cost: Float[Array, ""]  # inf before the guess is projected
     step: Int[Array, ""]
     result: RESULTS
@@ -267,14 +276,15 @@ class _Solver(eqx.Module):
     def step(self, problem, s: _State, loop_kind) -> _State:
         """One pass: linearize, regulate, descend, search (steps 1-5 of the module docstring)."""
         lin = linearize(problem, s.trajectory)
-        gains = self.regulator.gains(problem, s.trajectory, lin)
         first_pass = ~jnp.isfinite(s.cost)  # only the guess's projection starts from an infinite cost
+        gains = self._regulator_gains(problem, s, lin, first_pass)
         iterate = Iterate(s.trajectory, lin, gains, s.step, s.fallback, self.tol, loop_kind)
         direction, descent_state = jax.lax.cond(
             first_pass,
-            lambda: (zero_direction(lin), s.descent_state),
-            lambda: self.descent.step(problem, iterate, s.descent_state),
+            lambda: (zero_direction(lin, gains), s.descent_state),
+            lambda: self._descent_step(problem, iterate, s.descent_state),
         )
+        gains = direction.gains  # the projection's along this direction
         dh = dh_zeta(lin, direction.z, direction.v)
         converged = ~first_pass & (-dh < self.tol)
         trial = lambda gamma: _trial(problem, s.trajectory, direction, gains, gamma)
@@ -295,6 +305,29 @@ class _Solver(eqx.Module):
             _print(s.step, first_pass, retry, found.cost, cost, dh, stats.step[s.step], direction.curvature)
         step = s.step + (take & ~first_pass).astype(int)
         return _State(trajectory, gains, cost, step, result, ~take & ~retry, stats, retry, descent_state)
+
+    def _regulator_gains(self, problem, s: _State, lin, first_pass):
+        """The regulator's gains along the iterate; with `projection="descent"` only on the first
+        pass, after which the last projection's stand in (Newton's costate takes them)."""
+        gains = lambda: self.regulator.gains(problem, s.trajectory, lin)
+        if self.regulator.projection == "regulator":
+            return gains()
+        return jax.lax.cond(eqxi.unvmap_any(first_pass), gains, lambda: s.gains)
+
+    def _descent_step(self, problem, iterate: Iterate, descent_state):
+        """The descent's step, its direction carrying the gains to project along it."""
+        direction, descent_state = self.descent.step(problem, iterate, descent_state)
+        if self.regulator.projection == "regulator":
+            gains = iterate.gains
+        elif direction.gains is None:
+            raise ValueError(
+                f"`Regulator(projection='descent')` projects with the descent's LQ gains, and "
+                f"`{type(self.descent).__name__}`'s directions carry none (`Direction.gains`): use "
+                "the default `Regulator()`, or set the gains in your descent's directions."
+            )
+        else:
+            gains = direction.gains
+        return dataclasses.replace(direction, gains=gains), descent_state
 
 
 def _print(i, first_pass, retry, projected, cost, dh, gamma, tau):
@@ -431,7 +464,10 @@ def pronto(
     # The loop's last gains, differentiated as the gains along the final trajectory: their
     # value is that (unless the solve stopped at max_steps), without tracing it again.
     xs, us = final.trajectory.xs, final.trajectory.us
-    gains = carried(final.gains, regulator, problem, xs, us, fn=Regulator.gains_along)
+    if regulator.projection == "regulator":
+        gains = carried(final.gains, regulator, problem, xs, us, fn=Regulator.gains_along)
+    else:  # the loop carried the descent's
+        gains = regulator.gains_along(problem, xs, us)
     sol = Solution(final.trajectory, gains, cost, result, final.stats, worst, stage_iterations)
     if throw:
         sol = result.error_if(sol, result != RESULTS.successful)

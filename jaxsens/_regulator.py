@@ -34,6 +34,14 @@ class Regulator(eqx.Module):
     - `method`: `"discrete"` (the exact discretization's Riccati recursion) or `"continuous"`
       (the differential Riccati equation integrated by diffrax, `tvlqr(method="continuous")`;
       needs `Q` and `R`).
+    - `projection`: the gains that project the line search's trials after the guess's own
+      projection. `"regulator"` (the default, PRONTO's): these weights' TV-LQR along each
+      iterate. `"descent"`: the feedback of the descent's own LQ problem at the iterate, as
+      DDP's forward pass uses it, so an iteration runs one Riccati recursion instead of two
+      (with `FirstOrder()` and the default weights the two have the same gains). Newton's
+      costate then takes the gains of the last projection. These weights still project the
+      guess and give `Solution.gains`, computed once along the solution. Not for
+      `ContinuousFirstOrder`, which solves no discrete LQ problem.
 
     Concrete weights are checked here (R positive definite, Q and P semidefinite). Traced ones
     (a `Regulator` built inside `jax.jit` or `jax.vmap`) cannot be: the solve then ends with
@@ -47,8 +55,11 @@ class Regulator(eqx.Module):
     R: Any = None
     P: Any = None
     method: str = eqx.field(static=True, default="discrete")
+    projection: str = eqx.field(static=True, default="regulator")
 
     def __check_init__(self):
+        if self.projection not in ("regulator", "descent"):
+            raise ValueError(f"`Regulator(projection=...)` must be 'regulator' or 'descent', got {self.projection!r}.")
         if (self.Q is None) != (self.R is None):
             raise ValueError("`Regulator` takes both `Q` and `R`, or neither (the cost's curvature).")
         if self.method not in ("discrete", "continuous"):

@@ -36,28 +36,28 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ._linalg import cholesky_solve
+from ._linalg import cholesky_solve, mul
 
 
 class LQSolution(eqx.Module):
-    """The trajectory (z, v) that solves the discrete LQ problem, and whether every factor of
-    its Riccati recursion succeeded."""
+    """The trajectory (z, v) that solves the discrete LQ problem, its feedback gains K_k
+    (v_k = K_k z_k + kappa_k) and whether every factor of its Riccati recursion succeeded."""
 
     z: Float[Array, "N n"]
     v: Float[Array, "K m"]
+    K: Float[Array, "K m n"]
     ok: Bool[Array, ""]
 
 
 def _riccati_step(A, B, W, P):
     """One stage of the Riccati recursion from P = P_{k+1}: `(K, P_k, H_uu, ok)`."""
     n = A.shape[-1]
-    PB = P @ B
-    H_uu = W[n:, n:] + B.T @ PB
-    H_uu = 0.5 * (H_uu + H_uu.T)
-    H_ux = W[n:, :n] + PB.T @ A
+    PB = mul(P, B)
+    H_uu = W[n:, n:] + mul(B.T, PB)  # symmetric; its factor reads the lower triangle
+    H_ux = W[n:, :n] + mul(PB.T, A)
     sol, ok = cholesky_solve(H_uu, H_ux)
     K = -sol
-    P_prev = W[:n, :n] + A.T @ P @ A + H_ux.T @ K
+    P_prev = W[:n, :n] + mul(A.T, mul(P, A)) + mul(H_ux.T, K)
     return K, 0.5 * (P_prev + P_prev.T), H_uu, ok
 
 
@@ -85,18 +85,18 @@ def lq_solve(A, B, W, WP, q, r, p, e=None, z0=None) -> LQSolution:
     def back(carry, stage):
         P, s = carry
         A, B, W, q, r, e = stage
-        s_e = s + P @ e
-        h_u = r + B.T @ s_e
+        s_e = s + mul(P, e)
+        h_u = r + mul(B.T, s_e)
         K, P_prev, H_uu, ok = _riccati_step(A, B, W, P)
         kappa = -cholesky_solve(H_uu, h_u)[0]
-        return (P_prev, q + A.T @ s_e + K.T @ h_u), (K, kappa, ok)
+        return (P_prev, q + mul(A.T, s_e) + mul(K.T, h_u)), (K, kappa, ok)
 
     _, (K, kappa, ok) = jax.lax.scan(back, (WP, p), (A, B, W, q, r, e), reverse=True)
 
     def forward(z, stage):
         A, B, K, kappa, e = stage
-        v = K @ z + kappa
-        return A @ z + B @ v + e, (z, v)
+        v = mul(K, z) + kappa
+        return mul(A, z) + mul(B, v) + e, (z, v)
 
     zN, (z, v) = jax.lax.scan(forward, z0, (A, B, K, kappa, e))
-    return LQSolution(z=jnp.concatenate([z, zN[None]]), v=v, ok=jnp.all(ok))
+    return LQSolution(z=jnp.concatenate([z, zN[None]]), v=v, K=K, ok=jnp.all(ok))
