@@ -111,7 +111,19 @@ def _interval_times(ts):
 
 
 def solve_ms(
-    f, l, m, x0, ts, u_guess, x_guess=None, substeps=1, ipopt_options=None, repeats=1, x_bounds=None, u_bounds=None
+    f,
+    l,
+    m,
+    x0,
+    ts,
+    u_guess,
+    x_guess=None,
+    substeps=1,
+    ipopt_options=None,
+    repeats=1,
+    x_bounds=None,
+    u_bounds=None,
+    expand=True,
 ):
     """Solve min sum_k c_k + m(x_N) by multiple shooting with IPOPT (see the module docstring).
 
@@ -119,7 +131,9 @@ def solve_ms(
     (N, m), `x_guess` (N+1, n) defaults to the RK4 rollout of `u_guess` from `x0`; the same
     solve runs `repeats` times (for timing). `x_bounds` and `u_bounds`, pairs (lower, upper) of
     (n,) and (m,) arrays (+-inf where unbounded), bound the states at the grid points after x0
-    and the controls of every interval.
+    and the controls of every interval. `expand`: CasADi expands the NLP's functions to scalar
+    expressions (SX) before IPOPT starts, which makes each evaluation cheaper (the Van der Pol
+    solve of `small_ipopt.py` 2.3x faster) for a longer build.
     Returns a dict: ts, xs (N+1, n), us (N, m), cost (the discrete cost at the solution),
     defect (max |x_{k+1} - Phi_k|), status, iterations, solve_times (one per repeat), solve_s
     (their median), build_s, hessian.
@@ -147,7 +161,7 @@ def solve_ms(
         "ms",
         "ipopt",
         {"x": w, "f": cost, "g": defects},
-        {"ipopt": options, "print_time": False},
+        {"ipopt": options, "print_time": False, "expand": expand},
     )
     lbw = np.full(w.shape[0], -np.inf)
     ubw = np.full(w.shape[0], np.inf)

@@ -95,3 +95,12 @@ def record(benchmark, implementation, result, **extra):
         **extra,
         "machine": machine(),
     }
+
+
+def jaxsens_iterations():
+    """The regulators of jaxsens's two iterations, by name: PRONTO's, projecting with the
+    regulator's gains (a second Riccati recursion per iteration), and the lean one, projecting
+    with the descent's own LQ gains (`Regulator(projection="descent")`, DDP's forward pass)."""
+    import jaxsens as js
+
+    return {"jaxsens": js.Regulator(), "jaxsens, lean": js.Regulator(projection="descent")}

@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import jaxsens as js  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import machine  # noqa: E402
+from common import jaxsens_iterations, machine  # noqa: E402
 from peer_problems import UNICYCLE_X0, crocoddyl_problem, lqr_problem, unicycle_problem  # noqa: E402
 
 TH_STOP = 1e-10  # Crocoddyl's threshold on d1 / 2
@@ -61,10 +61,7 @@ def _lqr_model(seed=0, n=10, m=4):
     )
 
 
-# jaxsens's two iterations: PRONTO's, projecting with the regulator's gains (a second Riccati
-# recursion per iteration), and the lean one, projecting with Newton's own LQ gains (DDP's
-# forward pass, one recursion per iteration).
-VARIANTS = {"jaxsens": js.Regulator(), "jaxsens, lean": js.Regulator(projection="descent")}
+VARIANTS = jaxsens_iterations()
 
 
 def _pronto(p, m, regulator):

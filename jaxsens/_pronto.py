@@ -388,6 +388,17 @@ def _solve(solver, adjoint, barrier, problem, guess):
     return final, relaxed, cost, result, worst, stage_iterations
 
 
+def _solution_gains(regulator: Regulator, problem, trajectory: Trajectory, last):
+    """`Solution.gains`: the regulator's along `trajectory`. With the regulator projecting, the
+    loop's `last` gains, differentiated as the gains along the final trajectory: their value is
+    that (unless the solve stopped at max_steps), without tracing it again. With the descent
+    projecting, the loop carried the descent's: the regulator's are computed here."""
+    xs, us = trajectory.xs, trajectory.us
+    if regulator.projection == "descent":
+        return regulator.gains_along(problem, xs, us)
+    return carried(last, regulator, problem, xs, us, fn=Regulator.gains_along)
+
+
 @jit(prepare=_prepare)
 def pronto(
     problem: Problem,
@@ -461,13 +472,7 @@ def pronto(
     solver = _Solver(descent, search, regulator, jnp.asarray(tol), max_steps, verbose)
     final, problem, cost, result, worst, stage_iterations = _solve(solver, adjoint, barrier, problem, guess)
     result = RESULTS.where(off, RESULTS.guess_off_grid, result)
-    # The loop's last gains, differentiated as the gains along the final trajectory: their
-    # value is that (unless the solve stopped at max_steps), without tracing it again.
-    xs, us = final.trajectory.xs, final.trajectory.us
-    if regulator.projection == "regulator":
-        gains = carried(final.gains, regulator, problem, xs, us, fn=Regulator.gains_along)
-    else:  # the loop carried the descent's
-        gains = regulator.gains_along(problem, xs, us)
+    gains = _solution_gains(regulator, problem, final.trajectory, final.gains)
     sol = Solution(final.trajectory, gains, cost, result, final.stats, worst, stage_iterations)
     if throw:
         sol = result.error_if(sol, result != RESULTS.successful)

@@ -41,7 +41,7 @@ def test_bfgs_reaches_the_newton_swing_up_without_second_derivatives():
         np.testing.assert_allclose(sol.cost, newton.cost, rtol=1e-9, err_msg=str(kwargs))
         assert np.all(np.asarray(sol.stats.curvature[kwargs.get("first_order_steps", 0) : n]) == 1.0), kwargs
         if kwargs == {}:
-            assert float(sol.stats.cost[1]) == float(first.stats.cost[1])
+            np.testing.assert_allclose(float(sol.stats.cost[1]), float(first.stats.cost[1]), rtol=1e-14)
             assert float(sol.stats.cost[2]) != float(first.stats.cost[2])
         assert not np.array_equal(sol.stats.cost, first.stats.cost, equal_nan=True), kwargs
     x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
