@@ -1,10 +1,11 @@
 """jaxsens against Crocoddyl (C++ DDP/FDDP) on Crocoddyl's own problems, in one process.
 
-    python benchmarks/crocoddyl_solves.py [--quick] [--rounds R]
+    python benchmarks/crocoddyl_solves.py [--quick] [--rounds R] [--horizons]
 
 The problems are `peer_problems.py`'s (the same discrete dynamics and costs in both libraries):
 the unicycle at N = 100 and 1000, an LQR with drift, cross and linear terms (10 states, 4
-controls) at N = 1000, and a batch of 1000 unicycles (N = 100) from random initial states.
+controls) at N = 1000, and a batch of 1000 unicycles (N = 100) from random initial states;
+with `--horizons`, also the unicycle at N = 1e4 and 1e5.
 Both sides start from zero controls and stop on the same predicted-decrease rule: Crocoddyl's
 FDDP stops where its `stop`, half its expected first-order improvement d1, falls below
 `th_stop` = 1e-10; jaxsens (exact Newton, `order=2`) where -Dh.zeta, that d1, falls below
@@ -161,26 +162,27 @@ def _summary(times):
     }
 
 
-def main(quick=False, rounds=5):
+def _unicycle(steps):
+    return (
+        f"unicycle, N = {steps}",
+        unicycle_problem(steps),
+        crocoddyl_problem(crocoddyl.ActionModelUnicycle(), steps, UNICYCLE_X0),
+        2,
+    )
+
+
+def main(quick=False, rounds=5, horizons=False):
     big = 200 if quick else 1000
     lqr = _lqr_model()
     x0_lqr = np.random.default_rng(2).standard_normal(10)
     cases = [
-        (
-            "unicycle, N = 100",
-            unicycle_problem(100),
-            crocoddyl_problem(crocoddyl.ActionModelUnicycle(), 100, UNICYCLE_X0),
-            2,
-        ),
-        (
-            f"unicycle, N = {big}",
-            unicycle_problem(big),
-            crocoddyl_problem(crocoddyl.ActionModelUnicycle(), big, UNICYCLE_X0),
-            2,
-        ),
+        _unicycle(100),
+        _unicycle(big),
         (f"LQR 10x4, N = {big}", lqr_problem(lqr, big, x0_lqr), crocoddyl_problem(lqr, big, x0_lqr), 4),
     ]
     records = [single(name, ours, theirs, m, rounds) for name, ours, theirs, m in cases]
+    if horizons:  # the unicycle at long horizons, fewer rounds
+        records += [single(*_unicycle(steps), max(1, rounds // 2)) for steps in (10_000, 100_000)]
     records.append(batch(100 if quick else 1000, 100, max(1, rounds // 2)))
     print(
         f"jaxsens (exact Newton; lean: projected with its own LQ gains) against Crocoddyl (FDDP), "
@@ -212,5 +214,6 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="N = 200 instead of 1000, a batch of 100")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--horizons", action="store_true", help="also the unicycle at N = 1e4 and 1e5")
     args = parser.parse_args()
-    main(args.quick, args.rounds)
+    main(args.quick, args.rounds, args.horizons)

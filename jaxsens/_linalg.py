@@ -55,19 +55,21 @@ def _spd_solve_jvp(primals, tangents):
     return x, spd_solve(M, db - dM @ x)
 
 
-# Above this size a dot's own call costs less than the broadcast product's arithmetic (measured:
-# a Riccati recursion with 10 states and 4 controls runs 1.6x faster by products, one with 16
-# states and 3 controls 1.3x slower).
+# Above this size a dot's own call costs less than the products' arithmetic.
 SMALL = 12
 
 
 def mul(a, b):
     """a @ b for a matrix a and a matrix or vector b. Where both are small (no dimension above
-    `SMALL`), as the broadcast product summed over the inner dimension: XLA fuses that with the
-    arithmetic around it, where a dot of tiny matrices is a call of its own on a CPU (in a
-    Riccati stage, most of the stage's time)."""
+    `SMALL`), as the sum of the products of a's columns and b's rows, written out: elementwise
+    arithmetic that XLA fuses with the code around it, also under `jax.vmap`, where a dot of
+    tiny matrices is a call of its own on a CPU (in a Riccati stage, most of the stage's time).
+    Measured on the unicycle's exact-Newton solve: 1.8-1.9x faster alone, 1.6x faster vmapped
+    over 200 problems, than with dots."""
     if max(a.shape + b.shape) > SMALL:
         return a @ b
-    if b.ndim == 1:
-        return jnp.sum(a * b, axis=-1)
-    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
+    product = (lambda j: a[:, j] * b[j]) if b.ndim == 1 else (lambda j: a[:, j, None] * b[None, j, :])
+    out = product(0)
+    for j in range(1, a.shape[1]):
+        out = out + product(j)
+    return out
