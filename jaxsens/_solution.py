@@ -130,8 +130,8 @@ class Solution(eqx.Module):
       u = mu + K_r (alpha - x) keeps trajectories near it. They come from the solver's last
       linearization: if it stopped at `max_steps`, they are the gains along the iterate before
       the last (whose projection gave `trajectory`); with `Regulator(projection="descent")`
-      they are computed along `trajectory` after the solve. Their derivatives are those of the gains
-      along `trajectory`. On a sensitivity-augmented problem (`with_sensitivity`) n counts the
+      they are computed along `trajectory` after the solve. Their derivatives are those of the
+      gains along `trajectory`. On a sensitivity-augmented problem (`with_sensitivity`) n counts the
       augmented state (x, dx/dp), and the gains are the augmented regulator's; their first
       columns are not a design for the nominal system: for feedback on the system itself, take
       `tvlqr` along the nominal part (`jaxsens.nominal(problem, trajectory)`), as
