@@ -80,7 +80,7 @@ def descent_profile(
     dh = dh_zeta(lin, direction.z, direction.v)
     h0 = problem.cost_of(trajectory)
 
-    projecting = gains if regulator.projection == "regulator" else direction.gains
+    projecting = regulator.projecting(descent, direction, gains)
 
     def true_cost(gamma):
         return _trial(problem, trajectory, direction, projecting, gamma)[1]

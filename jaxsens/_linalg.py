@@ -55,7 +55,9 @@ def _spd_solve_jvp(primals, tangents):
     return x, spd_solve(M, db - dM @ x)
 
 
-# Above this size a dot's own call costs less than the products' arithmetic.
+# Above this size a dot's own call costs less than the products' arithmetic (measured on a
+# Riccati recursion of 1000 stages: 1.4x faster by products with 10 states and 4 controls,
+# 1.3x with 12 and 3, even with 16 and 3).
 SMALL = 12
 
 

@@ -30,7 +30,6 @@ from jaxtyping import Array, Bool, Float, Int
 from ._adjoint import AbstractAdjoint, ImplicitAdjoint, carried, with_closed_over_tracers_as_leaves
 from ._barrier import Barrier
 from ._constraints import check_constraints, check_finite_at, violation
-from ._continuous_descent import ContinuousFirstOrder
 from ._descent import AbstractDescent, FirstOrder, Iterate, dh_zeta, zero_direction
 from ._integrate import first_argument
 from ._jit import jit
@@ -197,12 +196,6 @@ def _checked(problem, guess, descent, regulator):
             "`jax.config.update('jax_enable_x64', True)`, or filter this warning if float32 is meant."
         )
     regulator.check(problem, guess.m)
-    if regulator.projection == "descent" and isinstance(descent, ContinuousFirstOrder):
-        raise ValueError(
-            "`Regulator(projection='descent')` projects with the gains of the descent's discrete LQ "
-            "problem, and `ContinuousFirstOrder` solves a continuous one: use the default "
-            "`Regulator()` with it, or `FirstOrder()`."
-        )
     descent.check(problem)
     check_constraints(problem.constraints, problem.n, guess.m, guess, problem.params)
     return with_closed_over_tracers_as_leaves(problem, guess.m), guess, off
@@ -317,16 +310,7 @@ class _Solver(eqx.Module):
     def _descent_step(self, problem, iterate: Iterate, descent_state):
         """The descent's step, its direction carrying the gains to project along it."""
         direction, descent_state = self.descent.step(problem, iterate, descent_state)
-        if self.regulator.projection == "regulator":
-            gains = iterate.gains
-        elif direction.gains is None:
-            raise ValueError(
-                f"`Regulator(projection='descent')` projects with the descent's LQ gains, and "
-                f"`{type(self.descent).__name__}`'s directions carry none (`Direction.gains`): use "
-                "the default `Regulator()`, or set the gains in your descent's directions."
-            )
-        else:
-            gains = direction.gains
+        gains = self.regulator.projecting(self.descent, direction, iterate.gains)
         return dataclasses.replace(direction, gains=gains), descent_state
 
 

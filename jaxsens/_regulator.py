@@ -16,6 +16,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
+from ._continuous_descent import ContinuousFirstOrder
 from ._linearize import linearize, metric_weights
 from ._misc import check_positive_definite, check_positive_semidefinite, check_square
 from ._riccati import riccati
@@ -92,6 +93,26 @@ class Regulator(eqx.Module):
             for name, w, dim in (("Q", self.Q, n), ("R", self.R, m), ("P", self.P, n)):
                 if w is not None:
                     check_square(f"Regulator({name}=...)", w, dim)
+
+    def projecting(self, descent, direction, gains):
+        """The gains that project the trials along `direction` (the descent's step at an iterate
+        where the regulator's are `gains`): those, or with `projection="descent"` the
+        direction's own. Raises `ValueError` for a descent that has none to give."""
+        if self.projection == "regulator":
+            return gains
+        if isinstance(descent, ContinuousFirstOrder):
+            raise ValueError(
+                "`Regulator(projection='descent')` projects with the gains of the descent's discrete LQ "
+                "problem, and `ContinuousFirstOrder` solves a continuous one: use the default "
+                "`Regulator()` with it, or `FirstOrder()`."
+            )
+        if direction.gains is None:
+            raise ValueError(
+                f"`Regulator(projection='descent')` projects with the descent's LQ gains, and "
+                f"`{type(descent).__name__}`'s directions carry none (`Direction.gains`): use "
+                "the default `Regulator()`, or set the gains in your descent's directions."
+            )
+        return direction.gains
 
     def weights(self, problem, trajectory):
         """The regulator's LQ weights (W_k on (x, u), W_P) along `trajectory`."""

@@ -116,13 +116,17 @@ def test_descent_profile_matches_model_to_first_order(problem, tmp_path):
 
 def test_projecting_with_the_descents_gains_needs_a_descent_that_has_them(problem):
     """`Regulator(projection="descent")` refuses a descent whose directions carry no LQ gains
-    (one of your own, as `GradientDescent`; `ContinuousFirstOrder`), and a projection it does not
-    know, naming what to pass."""
+    (one of your own, as `GradientDescent`; `ContinuousFirstOrder`, also in `descent_profile`), and a
+    projection it does not know, naming what to pass."""
     lean = js.Regulator(projection="descent")
     us = jnp.zeros((problem.ts.shape[0], 1))
     with pytest.raises(ValueError, match=re.escape("`GradientDescent`'s directions carry none (`Direction.gains`)")):
         js.pronto(problem, us, descent=GradientDescent(), regulator=lean, max_steps=1, throw=False)
     with pytest.raises(ValueError, match="`ContinuousFirstOrder` solves a continuous one"):
         js.pronto(problem, us, descent=js.ContinuousFirstOrder(), regulator=lean, max_steps=1, throw=False)
+    with pytest.raises(ValueError, match="`ContinuousFirstOrder` solves a continuous one"):  # and its profile
+        js.descent_profile(
+            problem, problem.simulate(us), jnp.array([0.5]), descent=js.ContinuousFirstOrder(), regulator=lean
+        )
     with pytest.raises(ValueError, match=re.escape("`Regulator(projection=...)` must be 'regulator' or 'descent'")):
         js.Regulator(projection="ddp")
