@@ -7,6 +7,11 @@ import tempfile
 # notebook kernels and `jaxsens reproduce` runs it starts. Set it to "false" to test the
 # optimized programs.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "true")
+# XLA's CPU compiler without its fusion emitters, as jaxsens's own calls compile
+# (`jaxsens.compiler_options()`), for the programs the tests jit themselves too (the gradients'
+# through the solver: 13.7 -> 5.9 s for one).
+if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_cpu_use_fusion_emitters=false".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

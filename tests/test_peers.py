@@ -1,6 +1,6 @@
 """Crocoddyl's own problems stated natively in jaxsens's discrete form (`benchmarks/peer_problems.py`):
-the unicycle and the LQR action models. The same controls cost the same in both libraries (to
-rounding), and both solvers reach the same optimum."""
+the unicycle and the LQR action models, and example-robot-data's double pendulum. The same
+controls cost the same in both libraries (to rounding), and both solvers reach the same optimum."""
 
 import sys
 from pathlib import Path
@@ -15,7 +15,16 @@ import jaxsens as js
 
 crocoddyl = pytest.importorskip("crocoddyl")
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-from peer_problems import UNICYCLE_X0, crocoddyl_cost, crocoddyl_problem, lqr_problem, unicycle_problem  # noqa: E402
+from peer_problems import (  # noqa: E402
+    UNICYCLE_X0,
+    crocoddyl_cost,
+    crocoddyl_pendulum,
+    crocoddyl_problem,
+    lqr_problem,
+    pendulum_acceleration_gaps,
+    pendulum_problem,
+    unicycle_problem,
+)
 
 
 def _random_controls(n_steps, m, seed):
@@ -49,6 +58,20 @@ def test_the_lqr_with_drift_cross_and_linear_terms_costs_and_solves_as_crocoddyl
     sol = js.pronto(ours, jnp.zeros((n_steps + 1, 4)), order=2, tol=1e-14)
     assert int(sol.stats.iterations) == 1  # an LQ problem: one Newton step
     np.testing.assert_allclose(float(sol.cost), ddp.cost, rtol=1e-9)
+
+
+def test_the_double_pendulum_accelerates_as_pinocchio_and_costs_as_crocoddyls():
+    """The Euler-Lagrange equations of the pendulum's links (`lagrangian_dynamics`) give
+    pinocchio's articulated-body accelerations, as Crocoddyl's model does; random controls cost
+    the same in both problems."""
+    pytest.importorskip("example_robot_data")
+    assert max(pendulum_acceleration_gaps(samples=10)) < 1e-12
+    n_steps = 50
+    ours, theirs = pendulum_problem(n_steps), crocoddyl_pendulum(n_steps)
+    for seed in range(3):
+        us = _random_controls(n_steps, 2, seed)
+        cost = ours.cost_of(ours.simulate(jnp.asarray(us)))
+        np.testing.assert_allclose(float(cost), crocoddyl_cost(theirs, us), rtol=1e-12)
 
 
 def test_the_first_order_iteration_is_crocoddyls_ddp_with_either_projection():
