@@ -122,10 +122,9 @@ def single(name, ours, theirs, m, rounds):
         fddp, t = _timed(lambda: _crocoddyl_solve(solver))
         times["crocoddyl"].append(t)
     gaps = {k: abs(float(sol.cost) - fddp.cost) / abs(fddp.cost) for k, sol in sols.items()}
-    for k, sol in sols.items():
-        assert sol.status == "successful" and gaps[k] < 1e-9, (name, k, sol.status, float(sol.cost), fddp.cost)
     return {
         "case": name,
+        "status": {k: sol.status for k, sol in sols.items()},
         "compile_s": {k: c for k, (_, c) in compiled.items()},
         "iterations": {**{k: int(sol.stats.iterations) for k, sol in sols.items()}, "crocoddyl": int(fddp.iter)},
         "cost": float(fddp.cost),
@@ -252,6 +251,9 @@ def main(quick=False, rounds=5, horizons=False):
     out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "crocoddyl_solves.json")
     with open(out, "w") as f:
         json.dump({"machine": machine(), "pendulum_acceleration_gaps": gaps, "records": records}, f, indent=1)
+    missed = [(r["case"], r["status"], r["relative_cost_gap"]) for r in records if "status" in r]
+    missed = [m for m in missed if m[2] > 1e-9 or set(m[1].values()) != {"successful"}]
+    assert not missed, f"jaxsens did not reach Crocoddyl's optimum to 1e-9: {missed}"
     return records
 
 
