@@ -1,10 +1,12 @@
 """Where an iteration's time goes: jaxsens's exact-Newton iteration against Crocoddyl's FDDP one,
 part by part, on the same problem and the same iterate.
 
-    python benchmarks/iteration_breakdown.py [--steps N] [--rounds R]
+    python benchmarks/iteration_breakdown.py [--steps N] [--rounds R] [--pendulum]
 
 The unicycle of `peer_problems.py` (default N = 1000), at the rollout of zero controls (where
-both solvers start). jaxsens's parts, each compiled on its own (`jaxsens.compiler_options()`):
+both solvers start). With `--pendulum`, the double pendulum of `peer_problems.py` instead, its
+dynamics as written and scalarized (`jaxsens.scalarize`), each part with a rollout of the
+dynamics added, and no whole iterations (`crocoddyl_solves.py` times the solves). jaxsens's parts, each compiled on its own (`jaxsens.compiler_options()`):
 the linearization (A_k, B_k and the cost's gradients), the regulator's Riccati recursion (the
 projection's gains, which the lean iteration, `Regulator(projection="descent")`, skips), Newton's
 weights (the costate and the Lagrangian's Hessian), the LQ solve of the descent direction, and one
@@ -12,7 +14,8 @@ projection (a line-search trial); each part's time includes a call's own cost, m
 empty program. A whole iteration of each of jaxsens's solves is measured as the
 difference of two solves, 3 and 1 steps, halved. Crocoddyl's parts: `calcDiff`, `backwardPass`,
 `forwardPass(1)`, and its whole iteration as a full solve's time over its iterations. Medians of
-the rounds, ms. Prints a table and writes `iteration_breakdown.json` beside this file.
+the rounds, ms. Prints a table and writes `iteration_breakdown.json` (with `--pendulum`,
+`iteration_breakdown_pendulum.json`) beside this file.
 """
 
 import argparse
@@ -40,7 +43,13 @@ from jaxsens._pronto import _trial  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import jaxsens_iterations, machine  # noqa: E402
 from crocoddyl_solves import TH_STOP, TOL  # noqa: E402
-from peer_problems import UNICYCLE_X0, crocoddyl_problem, unicycle_problem  # noqa: E402
+from peer_problems import (  # noqa: E402
+    UNICYCLE_X0,
+    crocoddyl_pendulum,
+    crocoddyl_problem,
+    pendulum_problem,
+    unicycle_problem,
+)
 
 VARIANTS = jaxsens_iterations()
 
@@ -60,7 +69,7 @@ def _jitted(fn, *args):
     return lambda: compiled(*args)
 
 
-def jaxsens_parts(problem, start, rounds):
+def jaxsens_parts(problem, start, rounds, with_rollout=False):
     """The parts of one exact-Newton iteration at `start`, ms."""
     lin = linearize(problem, start)
     gains = js.Regulator().gains(problem, start, lin)
@@ -79,6 +88,8 @@ def jaxsens_parts(problem, start, rounds):
         "one projection (a trial)": _jitted(lambda p, t, d: _trial(p, t, d, d.gains, 1.0), problem, start, direction),
         "(a call's own cost: an empty program)": _jitted(lambda t: t.xs[0], start),
     }
+    if with_rollout:
+        parts["rollout of the dynamics"] = _jitted(lambda p, us: p.simulate(us), problem, start.us)
     return {name: _median_ms(fn, rounds) for name, fn in parts.items()}
 
 
@@ -93,18 +104,25 @@ def jaxsens_iteration(problem, start, regulator, rounds):
     return (_median_ms(three, rounds) - _median_ms(one, rounds)) / 2
 
 
+def _forward_pass_runs(fddp, step):
+    try:
+        fddp.forwardPass(step)
+    except Exception:  # Crocoddyl's "forward_error": the rollout diverged
+        return False
+    return True
+
+
 def crocoddyl_parts(problem, start, rounds):
-    """`calcDiff`, `backwardPass`, `forwardPass(1)` of FDDP at `start`, and a whole iteration, ms."""
+    """`calcDiff`, `backwardPass`, `forwardPass` of FDDP at `start` (with the largest step of its
+    line search, 1, 1/2, ..., that does not diverge), and a whole iteration, ms."""
     fddp = crocoddyl.SolverFDDP(problem)
     xs, us = [np.asarray(x) for x in start.xs], [np.zeros(2)] * problem.T
     fddp.setCandidate(xs, us, True)
     parts = {}
-    for name, fn in (
-        ("calcDiff", fddp.calcDiff),
-        ("backwardPass", fddp.backwardPass),
-        ("forwardPass(1)", lambda: fddp.forwardPass(1.0)),
-    ):
+    for name, fn in (("calcDiff", fddp.calcDiff), ("backwardPass", fddp.backwardPass)):
         parts[name] = _median_ms(fn, rounds)
+    step = next(a for a in 0.5 ** np.arange(20) if _forward_pass_runs(fddp, a))  # its line search's first
+    parts[f"forwardPass({step:g})"] = _median_ms(lambda: fddp.forwardPass(step), rounds)
     fddp.th_stop = TH_STOP
     times = []
     for _ in range(rounds):
@@ -115,10 +133,10 @@ def crocoddyl_parts(problem, start, rounds):
     return parts
 
 
-def main(steps=1000, rounds=20):
+def _unicycle_record(steps, rounds):
     ours = unicycle_problem(steps)
     start = ours.simulate(jnp.zeros((steps + 1, 2)))
-    record = {
+    return {
         "case": f"unicycle, N = {steps}",
         "rounds": rounds,
         "jaxsens": jaxsens_parts(ours, start, rounds),
@@ -127,19 +145,39 @@ def main(steps=1000, rounds=20):
             crocoddyl_problem(crocoddyl.ActionModelUnicycle(), steps, UNICYCLE_X0), start, rounds
         ),
     }
+
+
+def _pendulum_record(steps, rounds):
+    ours = pendulum_problem(steps)
+    scalarized = eqx.tree_at(lambda p: p.dynamics.step, ours, js.scalarize(ours.dynamics.step))
+    start = ours.simulate(jnp.zeros((steps + 1, 2)))
+    return {
+        "case": f"double pendulum, N = {steps}",
+        "rounds": rounds,
+        "jaxsens": jaxsens_parts(ours, start, rounds, with_rollout=True),
+        "jaxsens, scalarized": jaxsens_parts(scalarized, start, rounds, with_rollout=True),
+        "crocoddyl": crocoddyl_parts(crocoddyl_pendulum(steps), start, rounds),
+    }
+
+
+def main(steps=1000, rounds=20, pendulum=False):
+    record = (_pendulum_record if pendulum else _unicycle_record)(steps, rounds)
+    ours_name = "jaxsens (as written / scalarized)" if pendulum else "jaxsens (exact Newton)"
     print(f"One iteration at the zero-control rollout, {record['case']}, {machine()['cpu']}, float64; ms, medians")
-    print("| jaxsens (exact Newton) | ms | Crocoddyl (FDDP) | ms |")
+    print(f"| {ours_name} | ms | Crocoddyl (FDDP) | ms |")
     print("| --- | --- | --- | --- |")
-    ours_rows = list(record["jaxsens"].items()) + [
-        (f"whole iteration, {k}", v) for k, v in record["jaxsens_iteration"].items()
-    ]
+    if pendulum:
+        ours_rows = [(k, f"{v:.2f} / {record['jaxsens, scalarized'][k]:.2f}") for k, v in record["jaxsens"].items()]
+    else:
+        ours_rows = [(k, f"{v:.2f}") for k, v in record["jaxsens"].items()]
+        ours_rows += [(f"whole iteration, {k}", f"{v:.2f}") for k, v in record["jaxsens_iteration"].items()]
     theirs_rows = list(record["crocoddyl"].items())
     for i in range(max(len(ours_rows), len(theirs_rows))):
-        left = ours_rows[i] if i < len(ours_rows) else ("", None)
+        left = ours_rows[i] if i < len(ours_rows) else ("", "")
         right = theirs_rows[i] if i < len(theirs_rows) else ("", None)
-        cell = lambda v: "" if v is None else f"{v:.2f}"
-        print(f"| {left[0]} | {cell(left[1])} | {right[0]} | {cell(right[1])} |")
-    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "iteration_breakdown.json")
+        print(f"| {left[0]} | {left[1]} | {right[0]} | {'' if right[1] is None else f'{right[1]:.2f}'} |")
+    name = "iteration_breakdown_pendulum.json" if pendulum else "iteration_breakdown.json"
+    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), name)
     with open(out, "w") as f:
         json.dump({"machine": machine(), "records": [record]}, f, indent=1)
     return record
@@ -149,5 +187,6 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--rounds", type=int, default=20)
+    parser.add_argument("--pendulum", action="store_true", help="the double pendulum instead of the unicycle")
     args = parser.parse_args()
-    main(args.steps, args.rounds)
+    main(args.steps, args.rounds, args.pendulum)

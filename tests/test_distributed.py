@@ -17,7 +17,8 @@ import pytest
 
 HERE = Path(__file__).parent
 TIMEOUT_S = 300
-ENV = {**os.environ, "XLA_FLAGS": ""}  # one CPU device per process, whatever the caller forces
+# one CPU device per process, whatever the caller forces; XLA's compile flags as conftest's
+ENV = {**os.environ, "XLA_FLAGS": "--xla_cpu_use_fusion_emitters=false"}
 
 
 def _free_port() -> int:
