@@ -83,18 +83,23 @@ def pendulum_model():
     return example_robot_data.load("double_pendulum").model
 
 
-def chain_lagrangian(model, gravity=9.81):
+def chain_lagrangian(model):
     """L(q, q') = T - V of a pinocchio model's serial chain of joints revolving about their
     frames' x axes: each link's kinetic energy 1/2 m |c'|^2 + 1/2 w' I w (c its centre of mass,
-    w its angular velocity in its own frame, I its inertia about c) and potential m g c_z."""
+    w its angular velocity in its own frame, I its inertia about c) and potential -m g'c, with
+    the model's gravity g."""
     links = []
     for i in range(1, model.njoints):
         placement, inertia = model.jointPlacements[i], model.inertias[i]
-        assert model.joints[i].shortname() == "JointModelRX", model.joints[i].shortname()
+        if model.joints[i].shortname() != "JointModelRX":
+            raise ValueError(
+                f"`chain_lagrangian` takes joints about x only; joint {i} is {model.joints[i].shortname()}."
+            )
         links.append(
             (np.array(placement.rotation), np.array(placement.translation), inertia.mass, np.array(inertia.lever))
         )
     inertias = [np.array(model.inertias[i].inertia) for i in range(1, model.njoints)]
+    gravity = np.array(model.gravity.linear)
 
     def frames(q):  # each link's rotation and centre of mass
         R, origin, out = jnp.eye(3), jnp.zeros(3), []
@@ -111,7 +116,7 @@ def chain_lagrangian(model, gravity=9.81):
             W = R.T @ dR  # the angular velocity's skew matrix, in the link's frame
             w = jnp.array([W[2, 1], W[0, 2], W[1, 0]])
             T = T + 0.5 * mass * dcom @ dcom + 0.5 * w @ I @ w
-            V = V + mass * gravity * com[2]
+            V = V - mass * gravity @ com
         return T - V
 
     return lagrangian

@@ -1,6 +1,8 @@
 """Crocoddyl's own problems stated natively in jaxsens's discrete form (`benchmarks/peer_problems.py`):
 the unicycle and the LQR action models, and example-robot-data's double pendulum. The same
-controls cost the same in both libraries (to rounding), and both solvers reach the same optimum."""
+controls cost the same in both libraries (to rounding), and on the unicycle and the LQR both
+solvers reach the same optimum (the pendulum's solves, which take minutes to compile, are
+compared in `benchmarks/crocoddyl_solves.py`)."""
 
 import sys
 from pathlib import Path
