@@ -202,12 +202,10 @@ def _unicycle(steps):
 
 
 def _pendulums(steps):
-    ours = pendulum_problem(steps)
-    scalarized = eqx.tree_at(lambda p: p.dynamics.step, ours, js.scalarize(ours.dynamics.step))
     theirs = crocoddyl_pendulum(steps)
     return [
-        (f"double pendulum, N = {steps}", ours, theirs, 2),
-        (f"double pendulum, N = {steps}, scalarized", scalarized, theirs, 2),
+        (f"double pendulum, N = {steps}", pendulum_problem(steps), theirs, 2),
+        (f"double pendulum, N = {steps}, scalarized", pendulum_problem(steps, scalarized=True), theirs, 2),
     ]
 
 

@@ -6,16 +6,19 @@ part by part, on the same problem and the same iterate.
 The unicycle of `peer_problems.py` (default N = 1000), at the rollout of zero controls (where
 both solvers start). With `--pendulum`, the double pendulum of `peer_problems.py` instead, its
 dynamics as written and scalarized (`jaxsens.scalarize`), each part with a rollout of the
-dynamics added, and no whole iterations (`crocoddyl_solves.py` times the solves). jaxsens's parts, each compiled on its own (`jaxsens.compiler_options()`):
-the linearization (A_k, B_k and the cost's gradients), the regulator's Riccati recursion (the
-projection's gains, which the lean iteration, `Regulator(projection="descent")`, skips), Newton's
-weights (the costate and the Lagrangian's Hessian), the LQ solve of the descent direction, and one
+dynamics added, and no whole iterations (`crocoddyl_solves.py` times the solves).
+
+jaxsens's parts, each compiled on its own (`jaxsens.compiler_options()`): the linearization
+(A_k, B_k and the cost's gradients), the regulator's Riccati recursion (the projection's gains,
+which the lean iteration, `Regulator(projection="descent")`, skips), Newton's weights (the
+costate and the Lagrangian's Hessian), the LQ solve of the descent direction, and one
 projection (a line-search trial); each part's time includes a call's own cost, measured on an
-empty program. A whole iteration of each of jaxsens's solves is measured as the
-difference of two solves, 3 and 1 steps, halved. Crocoddyl's parts: `calcDiff`, `backwardPass`,
-`forwardPass(1)`, and its whole iteration as a full solve's time over its iterations. Medians of
-the rounds, ms. Prints a table and writes `iteration_breakdown.json` (with `--pendulum`,
-`iteration_breakdown_pendulum.json`) beside this file.
+empty program. A whole iteration of each of jaxsens's solves is measured as the difference of
+two solves, 3 and 1 steps, halved. Crocoddyl's parts: `calcDiff`, `backwardPass`, `forwardPass`
+with its line search's first step that does not diverge (1 on the unicycle), and its whole
+iteration as a full solve's time over its iterations. Medians of the rounds, ms. Prints a table
+and writes `iteration_breakdown.json` (with `--pendulum`, `iteration_breakdown_pendulum.json`)
+beside this file.
 """
 
 import argparse
@@ -148,8 +151,7 @@ def _unicycle_record(steps, rounds):
 
 
 def _pendulum_record(steps, rounds):
-    ours = pendulum_problem(steps)
-    scalarized = eqx.tree_at(lambda p: p.dynamics.step, ours, js.scalarize(ours.dynamics.step))
+    ours, scalarized = pendulum_problem(steps), pendulum_problem(steps, scalarized=True)
     start = ours.simulate(jnp.zeros((steps + 1, 2)))
     return {
         "case": f"double pendulum, N = {steps}",

@@ -122,9 +122,15 @@ def chain_lagrangian(model):
     return lagrangian
 
 
-def pendulum_problem(n_steps, model=None, weights=PENDULUM_WEIGHTS, dt=PENDULUM_DT):
-    """jaxsens's statement of the double pendulum (the module docstring)."""
-    accelerations = js.lagrangian_dynamics(chain_lagrangian(model or pendulum_model()), lambda t, q, qd, u, p: u)
+def pendulum_dynamics(model=None):
+    """The double pendulum's x' = (q', q'') under the joint torques u, by `lagrangian_dynamics`."""
+    return js.lagrangian_dynamics(chain_lagrangian(model or pendulum_model()), lambda t, q, qd, u, p: u)
+
+
+def pendulum_problem(n_steps, model=None, weights=PENDULUM_WEIGHTS, dt=PENDULUM_DT, scalarized=False):
+    """jaxsens's statement of the double pendulum (the module docstring); with `scalarized`, its
+    step passed through `jaxsens.scalarize`."""
+    accelerations = pendulum_dynamics(model)
 
     def step(k, x, u, p):
         v = x[2:] + dt * accelerations(k, x, u, p)[2:]
@@ -132,7 +138,7 @@ def pendulum_problem(n_steps, model=None, weights=PENDULUM_WEIGHTS, dt=PENDULUM_
 
     wx, wu, wT = weights
     cost = js.QuadraticCost(dt * wx * np.eye(4), dt * wu * np.eye(2), wT * np.eye(4))
-    return js.DiscreteProblem(step, cost, PENDULUM_X0, n_steps)
+    return js.DiscreteProblem(js.scalarize(step) if scalarized else step, cost, PENDULUM_X0, n_steps)
 
 
 def crocoddyl_pendulum(n_steps, model=None, weights=PENDULUM_WEIGHTS, dt=PENDULUM_DT):
@@ -161,18 +167,14 @@ def pendulum_acceleration_gaps(model=None, samples=5, seed=0):
     """The largest relative gaps, at random states and torques, between pinocchio's
     articulated-body accelerations (`pin.aba`) and (Crocoddyl's, jaxsens's): with some
     libpinocchio builds (4.1.0) Crocoddyl's models return wrong accelerations without an error,
-    so the comparisons check this first."""
-    import crocoddyl
+    so the comparisons check this first. Crocoddyl's are those of the running node of
+    `crocoddyl_pendulum`, jaxsens's `pendulum_dynamics`."""
     import pinocchio as pin
 
     model = model or pendulum_model()
-    state = crocoddyl.StateMultibody(model)
-    actuation = crocoddyl.ActuationModelFull(state)
-    theirs = crocoddyl.DifferentialActionModelFreeFwdDynamics(
-        state, actuation, crocoddyl.CostModelSum(state, actuation.nu)
-    )
+    theirs = crocoddyl_pendulum(1, model).runningModels[0].differential
     their_data = theirs.createData()
-    ours = js.lagrangian_dynamics(chain_lagrangian(model), lambda t, q, qd, u, p: u)
+    ours = pendulum_dynamics(model)
     rng = np.random.default_rng(seed)
     gaps = np.zeros(2)
     for _ in range(samples):
